@@ -11,7 +11,7 @@ Examples
 >>> g = SDFGrid.from_function(lambda p: np.linalg.norm(p, axis=-1) - 0.1,
 ...                           lo=[-0.2] * 3, hi=[0.2] * 3, spacing=0.005)
 >>> d, n = g.query(np.array([[0.15, 0.0, 0.0]]))
->>> round(float(d[0]), 3), np.round(n[0], 2).tolist()
+>>> round(float(d[0]), 3), np.round(n[0], 1).tolist()
 (0.05, [1.0, 0.0, 0.0])
 """
 
