@@ -1,0 +1,177 @@
+"""The ``dynhair`` command.
+
+::
+
+    dynhair info CAPTURE                      check a capture folder and describe it
+    dynhair run CAPTURE -o RUN                run the reconstruction stages into RUN/
+        [--scheduler tcp://HOST:8786 | local-cluster] [--workers N] [--processes]
+        [--stages a,b] [--force] [--quiet]
+    dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
+        [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
+    dynhair export SRC OUT [--format usd|hair|data|ply|npz]
+                                              convert dynamic strands (.zarr or .npz)
+
+``dynhair run`` is resumable: run the same command again after an interruption
+and only the missing items are computed; see :mod:`dynhair.pipeline` for what
+``RUN/`` holds and how to run on a Dask cluster. Heavy modules are imported
+inside the commands, so ``dynhair --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(
+    name="dynhair",
+    help="Dynamic hair capture from synchronized multi-view video (Xu et al. 2014).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+EXPORT_SUFFIXES = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".hair": "hair", ".data": "data",
+                   ".ply": "ply", ".npz": "npz"}
+
+
+def _fail(message: str, code: int = 2) -> "typer.Exit":
+    """Print a user-facing error in red on stderr and return the Exit to raise."""
+    from rich.console import Console
+
+    Console(stderr=True).print(message, style="red", markup=False, highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+@app.command()
+def info(capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json.")):
+    """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
+    from dynhair.capture import CaptureError, describe_capture
+
+    try:
+        text = describe_capture(capture)
+    except CaptureError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(text)
+
+
+@app.command()
+def run(
+    capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Run folder RUN/ (created; reused to resume)."),
+    scheduler: Optional[str] = typer.Option(
+        None, help="Dask scheduler address (tcp://HOST:8786), or 'local-cluster'. Default: local threads."),
+    workers: Optional[int] = typer.Option(None, min=1, help="Local workers (default: all CPUs)."),
+    processes: bool = typer.Option(False, help="Local worker processes instead of threads."),
+    stages: Optional[str] = typer.Option(
+        None, help="Comma-separated stages to run (plus the stages they need)."),
+    force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+):
+    """Run the reconstruction stages on a capture; re-run the same command to resume."""
+    from dynhair.capture import CaptureError, load_capture
+    from dynhair.pipeline import PipelineError, make_executor, run_pipeline
+    from dynhair.stages import default_stages
+
+    registered = default_stages()
+    if not registered:
+        raise _fail("no reconstruction stages are registered in dynhair.stages.default_stages()", 1)
+    only = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
+    known = {s.name for s in registered}
+    if only is not None and (not only or set(only) - known):
+        raise _fail(f"unknown stage(s) {sorted(set(only) - known) or only}; the stages are {sorted(known)}")
+    try:
+        load_capture(capture)  # every problem of the capture at once, before any work
+    except CaptureError as exc:
+        raise _fail(str(exc)) from None
+    try:
+        executor = make_executor(scheduler, workers, processes=processes)
+    except (ConnectionError, ValueError) as exc:
+        raise _fail(str(exc)) from None
+    try:
+        summary = run_pipeline(capture, output, registered, executor=executor, only=only, force=force,
+                               progress=not quiet)
+    except (PipelineError, ValueError) as exc:
+        raise _fail(str(exc), 1) from None
+    finally:
+        executor.close()
+    typer.echo(str(summary))
+    typer.echo(f"outputs: {summary.run_dir}/<stage>/<item>/ (each stage's manifest.json lists them)")
+
+
+def _parse_size(size: str) -> tuple[int, int]:
+    try:
+        w, h = size.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise _fail(f"--size {size!r}: use WIDTHxHEIGHT, e.g. 640x480") from None
+
+
+def _parse_assignments(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise _fail(f"--set {pair!r}: use KEY=VALUE, e.g. --set wind=4.0")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value  # a bare string such as hairstyle=curly_long
+    return out
+
+
+@app.command()
+def synth(
+    out: Path = typer.Argument(..., help="Folder to write the synthetic capture into."),
+    preset: str = typer.Option("demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper)."),
+    seed: int = typer.Option(0, help="Random seed; the same preset and seed give the same bytes."),
+    views: Optional[int] = typer.Option(None, help="Number of cameras."),
+    frames: Optional[int] = typer.Option(None, help="Number of frames."),
+    strands: Optional[int] = typer.Option(None, help="Number of hair strands."),
+    size: Optional[str] = typer.Option(None, help="Image size WIDTHxHEIGHT, e.g. 640x480."),
+    set_: list[str] = typer.Option([], "--set", help="Any other preset field, KEY=VALUE (repeatable)."),
+):
+    """Write a synthetic capture with ground-truth strands and motion."""
+    from dynhair.synth import make_capture
+
+    overrides = _parse_assignments(set_)
+    overrides.update({k: v for k, v in (("views", views), ("frames", frames), ("strands", strands)) if v is not None})
+    if size is not None:
+        overrides["width"], overrides["height"] = _parse_size(size)
+    try:
+        result = make_capture(out, preset=preset, seed=seed, **overrides)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"wrote synthetic capture {result if result is not None else out}")
+
+
+@app.command()
+def export(
+    src: Path = typer.Argument(..., help="Dynamic strands: a .zarr store or an .npz file."),
+    out: Path = typer.Argument(..., help="Output file (per-frame formats derive frame names from it)."),
+    format: Optional[str] = typer.Option(
+        None, "--format", "-f", help="usd, hair, data, ply or npz (default: from OUT's suffix)."),
+):
+    """Convert dynamic strands to USD, cyHair .hair, USC .data, PLY or .npz."""
+    fmt = format or EXPORT_SUFFIXES.get(out.suffix.lower())
+    if fmt not in set(EXPORT_SUFFIXES.values()):
+        raise _fail(f"cannot tell the export format of {out} ({format!r}); pass --format "
+                    f"one of {sorted(set(EXPORT_SUFFIXES.values()))}")
+    from dynhair.export import export_strands
+    from dynhair.export.store import load_npz, open_dynamic_strands
+
+    is_npz = src.suffix.lower() == ".npz"
+    if not is_npz and not (src.suffix.lower() == ".zarr" or src.is_dir()):
+        raise _fail(f"{src}: expected a .zarr store or an .npz file of dynamic strands")
+    try:
+        strands = load_npz(src) if is_npz else open_dynamic_strands(src)
+        written = export_strands(out, strands, fmt)
+    except (ValueError, OSError, RuntimeError) as exc:  # missing file, incomplete store, bad data
+        raise _fail(str(exc)) from None
+    typer.echo(f"wrote {written if written is not None else out}")
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,238 @@
+"""On-disk cache of stage items: capture fingerprint, atomic commit, done-markers.
+
+Layout of one stage folder ``RUN/<stage>/``::
+
+    <item>/                 the item's files, as written by the stage function
+    <item>/.done.json       done-marker: stage key, content hash, timings (written last)
+    <item>.error.txt        full traceback of the last failure of that item (if any)
+    .tmp-<item>-<uuid>/     an item being written (removed on the next run if stale)
+    manifest.json           summary of the stage (see :mod:`dynhair.pipeline.runner`)
+
+An item is *done* exactly when its marker exists and names the stage's current
+key. The commit order makes that safe against a crash or ``SIGKILL`` at any
+point: the function writes into ``.tmp-*``; its files are fsync'd; the folder
+is renamed into place with :func:`os.replace`; the marker is written to a
+temporary name, fsync'd and renamed last. A crash before the marker leaves an
+item without one, which the next run recomputes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = [
+    "CaptureIndex",
+    "MARKER_NAME",
+    "capture_fingerprint",
+    "commit_item",
+    "content_hash",
+    "new_tmp_dir",
+    "read_capture_index",
+    "read_marker",
+    "remove_tree",
+]
+
+MARKER_NAME = ".done.json"
+TMP_PREFIX = ".tmp-"
+_HASH_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class CaptureIndex:
+    """What the runner needs from a capture to list items.
+
+    Attributes
+    ----------
+    root : Path
+        Capture folder (absolute).
+    views : tuple of str
+        View names, in ``capture.json`` order.
+    frames : int
+        Number of frames T.
+    """
+
+    root: Path
+    views: tuple[str, ...]
+    frames: int
+
+
+def _capture_json(capture_path: str | os.PathLike) -> Path:
+    path = Path(capture_path).expanduser().resolve()
+    return path if path.is_file() else path / "capture.json"
+
+
+def read_capture_index(capture_path: str | os.PathLike) -> CaptureIndex:
+    """Read view names and frame count from ``capture.json`` (no full validation).
+
+    Parameters
+    ----------
+    capture_path : path
+        Capture folder, or its ``capture.json``.
+
+    Raises
+    ------
+    ValueError
+        If ``capture.json`` is missing, not JSON, or lacks ``frames`` / ``views[].name``.
+    """
+    cj = _capture_json(capture_path)
+    if not cj.is_file():
+        raise ValueError(f"{cj}: no capture.json here; point at a dynhair-capture/1 folder")
+    try:
+        doc = json.loads(cj.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{cj}: not readable JSON ({exc})") from exc
+    problems = []
+    frames = doc.get("frames") if isinstance(doc, dict) else None
+    if not isinstance(frames, int) or isinstance(frames, bool) or frames < 1:
+        problems.append("'frames' must be a positive integer (the number of frames)")
+    views = doc.get("views") if isinstance(doc, dict) else None
+    names: list[str] = []
+    if not isinstance(views, list) or not views:
+        problems.append("'views' must be a non-empty list of {'name': ..., ...}")
+    else:
+        for i, v in enumerate(views):
+            name = v.get("name") if isinstance(v, dict) else None
+            if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+                problems.append(f"views[{i}].name must be a plain non-empty name (it names folders)")
+            else:
+                names.append(name)
+        if len(set(names)) != len(names):
+            problems.append("view names must be unique")
+    if problems:
+        raise ValueError(f"{cj}:\n  - " + "\n  - ".join(problems))
+    return CaptureIndex(root=cj.parent, views=tuple(names), frames=frames)
+
+
+def capture_fingerprint(capture_path: str | os.PathLike) -> str:
+    """Cheap fingerprint of a capture: capture.json content + every file's size and mtime.
+
+    Reads only ``capture.json``; the other files are ``stat``-ed, not read
+    (about 50 ms for 25k frame images). Touching or copying files changes it,
+    which re-runs the pipeline: cheap and safe rather than exact.
+
+    Returns
+    -------
+    str
+        sha256 hex digest.
+    """
+    cj = _capture_json(capture_path)
+    h = hashlib.sha256(cj.read_bytes())
+    root = cj.parent
+    entries = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        for fn in filenames:
+            if fn.startswith("."):
+                continue
+            p = os.path.join(dirpath, fn)
+            st = os.stat(p)
+            entries.append(f"{os.path.relpath(p, root)}\0{st.st_size}\0{st.st_mtime_ns}")
+    h.update("\n".join(sorted(entries)).encode())
+    return h.hexdigest()
+
+
+def _item_files(folder: Path) -> list[Path]:
+    """Files under ``folder`` (recursively), sorted, excluding the marker."""
+    files = [p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(MARKER_NAME)]
+    return sorted(files, key=lambda p: p.relative_to(folder).as_posix())
+
+
+def content_hash(folder: Path) -> tuple[str, dict[str, int]]:
+    """sha256 over the relative paths and bytes of every file in an item folder.
+
+    Returns
+    -------
+    digest : str
+        sha256 hex digest (same bytes → same digest, whatever the executor).
+    sizes : dict of str to int
+        Relative path → size in bytes.
+    """
+    h = hashlib.sha256()
+    sizes: dict[str, int] = {}
+    for p in _item_files(folder):
+        rel = p.relative_to(folder).as_posix()
+        fh = hashlib.sha256()
+        with open(p, "rb") as f:
+            while chunk := f.read(_HASH_CHUNK):
+                fh.update(chunk)
+        h.update(f"{rel}\0{fh.hexdigest()}\n".encode())
+        sizes[rel] = p.stat().st_size
+    return h.hexdigest(), sizes
+
+
+def _fsync_path(path: Path, directory: bool = False) -> None:
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def new_tmp_dir(stage_dir: Path, item_name: str) -> Path:
+    """Create ``stage_dir/.tmp-<item>-<uuid>/`` and return it."""
+    tmp = stage_dir / f"{TMP_PREFIX}{item_name}-{uuid.uuid4().hex[:12]}"
+    tmp.mkdir(parents=True)
+    return tmp
+
+
+def remove_tree(path: Path) -> None:
+    """Remove a file or folder if it exists (renamed aside first, so a crash leaves only ``.tmp-*``)."""
+    if not os.path.lexists(path):
+        return
+    if path.is_dir() and not path.is_symlink():
+        aside = path.parent / f"{TMP_PREFIX}old-{path.name}-{uuid.uuid4().hex[:12]}"
+        os.replace(path, aside)
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        path.unlink()
+
+
+def commit_item(tmp: Path, final: Path, marker: dict) -> dict:
+    """Move a finished item into place and write its done-marker last.
+
+    Parameters
+    ----------
+    tmp : Path
+        ``.tmp-*`` folder the stage function wrote.
+    final : Path
+        ``RUN/<stage>/<item>/``; replaced if it exists.
+    marker : dict
+        JSON-able fields for the marker (at least ``"key"``); ``"content_hash"``
+        and ``"files"`` are added here.
+
+    Returns
+    -------
+    dict
+        The marker as written.
+    """
+    for p in _item_files(tmp):
+        _fsync_path(p)
+    digest, sizes = content_hash(tmp)
+    marker = {**marker, "content_hash": digest, "files": sizes}
+    remove_tree(final)
+    os.replace(tmp, final)
+    _fsync_path(final.parent, directory=True)
+    marker_tmp = final / f"{MARKER_NAME}.{uuid.uuid4().hex[:8]}.tmp"
+    with open(marker_tmp, "w") as f:
+        json.dump(marker, f, indent=1, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(marker_tmp, final / MARKER_NAME)
+    _fsync_path(final, directory=True)
+    return marker
+
+
+def read_marker(item_dir: Path) -> dict | None:
+    """The item's done-marker, or ``None`` if absent or unreadable."""
+    try:
+        with open(item_dir / MARKER_NAME) as f:
+            marker = json.load(f)
+    except (OSError, json.JSONDecodeError):
+        return None
+    return marker if isinstance(marker, dict) else None

@@ -1,0 +1,397 @@
+"""Run stages over a capture into a run folder, with caching and resume.
+
+``run_pipeline(capture, RUN, stages)`` orders the stages by their inputs,
+computes each stage's cache key, skips the items already done under that key,
+and sends the others to an executor. See :mod:`dynhair.pipeline` for the
+layout of ``RUN/`` and how resume works.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import time
+import uuid
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .cache import (
+    TMP_PREFIX,
+    capture_fingerprint,
+    content_hash,
+    read_capture_index,
+    read_marker,
+    remove_tree,
+)
+from .context import StageContext, UpstreamInfo
+from .executor import ItemResult, ItemTask, LocalExecutor, execute_item
+from .stage import Item, Stage, canonical_config_json, enumerate_items, stage_key, topological_order
+
+__all__ = ["PipelineError", "RunSummary", "StageFailed", "StageSummary", "run_pipeline"]
+
+MANIFEST_NAME = "manifest.json"
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+
+
+class PipelineError(RuntimeError):
+    """A pipeline could not run (bad stages, locked run folder, ...)."""
+
+
+class StageFailed(PipelineError):
+    """Some items of a stage failed; the others' finished work is kept.
+
+    Attributes
+    ----------
+    stage : str
+    failures : list of (str, str)
+        (item name, traceback summary) per failed item.
+    """
+
+    def __init__(self, stage: str, stage_dir: Path, n_items: int, failures: list[tuple[str, str]]):
+        self.stage, self.failures = stage, failures
+        lines = [
+            f"stage {stage!r} failed on {len(failures)} of {n_items} items "
+            "(finished items are kept; fix the cause and run again to resume):"
+        ]
+        for item, summary in failures[:10]:
+            lines.append(f"  - item {item}: " + summary.replace("\n", "\n    "))
+        if len(failures) > 10:
+            lines.append(f"  ... and {len(failures) - 10} more")
+        lines.append(f"full tracebacks: {stage_dir}/<item>.error.txt")
+        super().__init__("\n".join(lines))
+
+
+@dataclass
+class StageSummary:
+    """What happened to one stage in a run.
+
+    Attributes
+    ----------
+    name, key : str
+    dir : Path
+        ``RUN/<stage>/``.
+    items : int
+        Items of the stage.
+    computed, skipped, failed : int
+        Items computed now, found done (cache hits), failed now.
+    seconds : float
+        Wall-clock seconds spent on the stage in this run.
+    """
+
+    name: str
+    key: str
+    dir: Path
+    items: int
+    computed: int = 0
+    skipped: int = 0
+    failed: int = 0
+    seconds: float = 0.0
+
+
+@dataclass
+class RunSummary:
+    """Result of :func:`run_pipeline`: where the outputs are and what was done."""
+
+    run_dir: Path
+    capture: Path
+    stages: list[StageSummary] = field(default_factory=list)
+
+    def __getitem__(self, name: str) -> StageSummary:
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    def __str__(self) -> str:
+        lines = [f"run folder {self.run_dir} (capture {self.capture})"]
+        for s in self.stages:
+            lines.append(
+                f"  {s.name:<20} {s.items:>6} items  {s.computed:>6} computed  {s.skipped:>6} cached  "
+                f"{s.seconds:8.2f} s  -> {s.dir}"
+            )
+        return "\n".join(lines)
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def _run_lock(run_dir: Path):
+    """Exclusive lock on ``RUN/.lock``; released by the OS even on SIGKILL."""
+    fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise PipelineError(
+                f"{run_dir} is in use by another dynhair run (or by its leftover workers); "
+                "wait for it to finish or use another -o folder"
+            ) from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _item_done(item_dir: Path, key: str, verify: bool) -> dict | None:
+    """The marker if the item is done under ``key`` (files present, same sizes)."""
+    marker = read_marker(item_dir)
+    if marker is None or marker.get("key") != key:
+        return None
+    files = marker.get("files", {})
+    for rel, size in files.items():
+        p = item_dir / rel
+        if not p.is_file() or p.stat().st_size != size:
+            return None
+    if verify and content_hash(item_dir)[0] != marker.get("content_hash"):
+        return None
+    return marker
+
+
+def _prepare_stage_dir(stage_dir: Path, items: list[Item], key: str, verify: bool, force: bool) -> dict[str, dict]:
+    """Clean a stage folder; return the markers of items already done under ``key``.
+
+    Removes stale ``.tmp-*`` folders, items of another key or without a marker,
+    and items that are no longer part of the stage (e.g. fewer frames).
+    """
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    wanted = {it.name for it in items}
+    done: dict[str, dict] = {}
+    for entry in sorted(stage_dir.iterdir()):
+        name = entry.name
+        if name.startswith(TMP_PREFIX):
+            remove_tree(entry)
+        elif entry.is_dir():
+            marker = None if force or name not in wanted else _item_done(entry, key, verify)
+            if marker is None:
+                remove_tree(entry)
+            else:
+                done[name] = marker
+        elif name.endswith(".error.txt") and name[: -len(".error.txt")] not in wanted:
+            entry.unlink()
+    return done
+
+
+def _make_progress(enabled: bool):
+    if not enabled:
+        return contextlib.nullcontext(None)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn("[bold]{task.description:<18}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+    )
+
+
+def _select(ordered: list[Stage], only: Sequence[str] | None) -> list[Stage]:
+    """Stages named in ``only`` plus every stage they need, in order."""
+    if only is None:
+        return ordered
+    by_name = {s.name: s for s in ordered}
+    unknown = [n for n in only if n not in by_name]
+    if unknown:
+        raise PipelineError(f"unknown stage(s) {unknown}; the stages are {[s.name for s in ordered]}")
+    needed: set[str] = set()
+    todo = list(only)
+    while todo:
+        n = todo.pop()
+        if n not in needed:
+            needed.add(n)
+            todo.extend(by_name[n].upstream)
+    return [s for s in ordered if s.name in needed]
+
+
+def run_pipeline(
+    capture_path: str | os.PathLike,
+    run_dir: str | os.PathLike,
+    stages: Iterable[Stage],
+    *,
+    executor=None,
+    only: Sequence[str] | None = None,
+    force: bool = False,
+    progress: bool = True,
+    verify: bool = False,
+) -> RunSummary:
+    """Run stages over a capture, resuming from what ``run_dir`` already holds.
+
+    Parameters
+    ----------
+    capture_path : path
+        Capture folder (``dynhair-capture/1``) or its ``capture.json``.
+    run_dir : path
+        Run folder ``RUN/``; created if missing.
+    stages : iterable of Stage
+        In any order; they are sorted by their inputs.
+    executor : LocalExecutor or DaskExecutor, optional
+        Default: a :class:`LocalExecutor` with one thread per CPU (closed at the
+        end; an executor passed in is left open for reuse).
+    only : sequence of str, optional
+        Run only these stages and the upstream stages they need (whose finished
+        items are reused).
+    force : bool
+        Recompute every item of the stages in ``only`` (all stages if ``only``
+        is ``None``), even those already done.
+    progress : bool
+        Show a rich progress bar per stage on stderr.
+    verify : bool
+        Re-hash the files of finished items instead of checking sizes only.
+
+    Returns
+    -------
+    RunSummary
+
+    Raises
+    ------
+    StageFailed
+        When items of a stage fail (after the stage's other items finished;
+        later stages are not run).
+    PipelineError
+        On unknown stage names or a run folder in use by another run.
+    ValueError
+        On a missing or malformed ``capture.json``.
+    """
+    ordered = topological_order(stages)
+    selected = _select(ordered, only)
+    forced = {s.name for s in selected} if only is None else set(only)
+    index = read_capture_index(capture_path)
+    fingerprint = capture_fingerprint(index.root)
+    run_dir = Path(run_dir).expanduser().resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    summary = RunSummary(run_dir=run_dir, capture=index.root)
+
+    keys: dict[str, str] = {}
+    for s in ordered:
+        keys[s.name] = stage_key(s, {u: keys[u] for u in s.upstream}, fingerprint)
+    by_name = {s.name: s for s in ordered}
+
+    own_executor = executor is None
+    if own_executor:
+        executor = LocalExecutor()
+    try:
+        with _run_lock(run_dir), _make_progress(progress) as bars:
+            _write_json_atomic(
+                run_dir / RUN_FILE,
+                {
+                    "capture": str(index.root),
+                    "capture_fingerprint": fingerprint,
+                    "stages": [{"name": s.name, "key": keys[s.name], "inputs": list(s.inputs)} for s in ordered],
+                    "updated_at": time.time(),
+                },
+            )
+            for s in selected:
+                summary.stages.append(
+                    _run_stage(s, keys, by_name, index, fingerprint, run_dir, executor, bars, s.name in forced and force, verify)
+                )
+    finally:
+        if own_executor:
+            executor.close()
+    return summary
+
+
+def _run_stage(stage, keys, by_name, index, fingerprint, run_dir, executor, bars, force, verify) -> StageSummary:
+    t0 = time.perf_counter()
+    key = keys[stage.name]
+    stage_dir = run_dir / stage.name
+    items = enumerate_items(stage.granularity, index.views, index.frames)
+    done = _prepare_stage_dir(stage_dir, items, key, verify, force)
+    todo = [it for it in items if it.name not in done]
+    result = StageSummary(stage.name, key, stage_dir, len(items), skipped=len(done))
+
+    upstream = {
+        u: UpstreamInfo(u, run_dir / u, by_name[u].granularity, keys[u]) for u in stage.upstream
+    }
+    base_ctx = dict(
+        stage=stage.name,
+        run_dir=run_dir,
+        capture_path=index.root,
+        capture_fingerprint=fingerprint,
+        views=index.views,
+        frames=index.frames,
+        upstream=upstream,
+    )
+    func_ref = stage.func_ref
+    tasks = [
+        ItemTask(func_ref, stage.name, key, it, stage.config, stage.outputs, stage_dir, StageContext(**base_ctx, item=it))
+        for it in todo
+    ]
+    bar = bars.add_task(stage.name, total=len(items), completed=len(done)) if bars is not None else None
+    results: dict[str, ItemResult] = {}
+    failures: list[tuple[str, str]] = []
+    if tasks:
+        for r in executor.run(execute_item, tasks):
+            results[r.item.name] = r
+            if r.ok:
+                result.computed += 1
+            else:
+                failures.append((r.item.name, r.error or "unknown error"))
+            if bar is not None:
+                bars.advance(bar)
+    result.failed = len(failures)
+    result.seconds = time.perf_counter() - t0
+    _write_manifest(stage, key, keys, stage_dir, items, done, results)
+    if failures:
+        failures.sort()
+        raise StageFailed(stage.name, stage_dir, len(items), failures)
+    return result
+
+
+def _write_manifest(stage, key, keys, stage_dir, items, done, results) -> None:
+    """``RUN/<stage>/manifest.json``: key, config, and per-item files and timings."""
+    entries = {}
+    for it in items:
+        marker = done.get(it.name)
+        computed = False
+        if marker is None and it.name in results and results[it.name].ok:
+            marker, computed = read_marker(stage_dir / it.name), True
+        if marker is None:
+            r = results.get(it.name)
+            entries[it.name] = {"status": "failed" if r is not None else "missing",
+                                **({"error": r.error} if r is not None else {})}
+            continue
+        entries[it.name] = {
+            "status": "computed" if computed else "cached",
+            "seconds": marker.get("seconds"),
+            "cpu_seconds": marker.get("cpu_seconds"),
+            "peak_rss_mb": marker.get("peak_rss_mb"),
+            "files": marker.get("files"),
+            "content_hash": marker.get("content_hash"),
+        }
+    ok = [e for e in entries.values() if e["status"] in ("computed", "cached")]
+    seconds = [e["seconds"] for e in ok if e["seconds"] is not None]
+    _write_json_atomic(
+        stage_dir / MANIFEST_NAME,
+        {
+            "stage": stage.name,
+            "version": stage.version,
+            "function": stage.func_ref,
+            "granularity": stage.granularity.value,
+            "key": key,
+            "config": json.loads(canonical_config_json(stage.config)),
+            "inputs": list(stage.inputs),
+            "upstream_keys": {u: keys[u] for u in stage.upstream},
+            "outputs": list(stage.outputs),
+            "complete": len(ok) == len(items),
+            "n_items": len(items),
+            "totals": {
+                "item_seconds": round(sum(seconds), 6),
+                "mean_item_seconds": round(sum(seconds) / len(seconds), 6) if seconds else None,
+                "peak_rss_mb": max((e["peak_rss_mb"] or 0 for e in ok), default=None),
+                "bytes": sum(sum((e["files"] or {}).values()) for e in ok),
+            },
+            "items": entries,
+        },
+    )

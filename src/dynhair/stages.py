@@ -1,0 +1,26 @@
+"""The registry of reconstruction stages that ``dynhair run`` executes.
+
+:func:`default_stages` returns the pipeline's :class:`dynhair.pipeline.Stage`
+objects with their default configs, in any order (the runner sorts them by
+their inputs). Each module that implements a step of the reconstruction adds
+its stage here; see :mod:`dynhair.pipeline.stage` for what a stage function
+receives and writes.
+"""
+
+from __future__ import annotations
+
+from dynhair.pipeline.stage import Stage
+
+__all__ = ["default_stages"]
+
+
+def default_stages() -> list[Stage]:
+    """Stages run by ``dynhair run``, with default configs.
+
+    Returns
+    -------
+    list of Stage
+        Empty until the reconstruction steps register their stages here.
+    """
+    stages: list[Stage] = []
+    return stages

@@ -1,0 +1,574 @@
+"""Hair dynamics for synthetic captures: rest strands + head motion → strands over time.
+
+Ground truth for a dynamic capture needs moving hair whose identity is exact: strand
+``i`` at one output time is the same hair at the next. :func:`simulate_hair` makes it
+with a small, stable strand simulator:
+
+* **Inextensible segments** — dynamic follow-the-leader with velocity correction
+  (Müller et al. 2012, "Fast simulation of inextensible hair and fur"): each point is
+  put back at its rest distance from its (already placed) parent, root to tip, and the
+  parent's velocity takes a share of the child's correction.
+* **Bending toward the rest shape** — each segment is pulled toward its rest direction
+  expressed in a frame carried along the strand from the head (the minimal rotation of
+  the parent segment from rest to now), so curls, waves and the lift at the crown
+  persist and long hair does not collapse. Stiffness is given as a frequency (Hz) that
+  falls off geometrically from root to tip.
+* **Gravity, air drag and damping** — drag acts on the velocity relative to the air
+  (wind, :mod:`dynhair.synth.wind`, or still air) *normal* to the strand (hair is pushed
+  broadside, not along its length), integrated implicitly; a small global damping and a
+  smoothing of velocity along each strand remove jitter.
+* **Collisions with head, neck and shoulders** — from the head's signed distance grid
+  (head coordinates): points are pushed out to a clearance (a couple of millimetres, or
+  their rest distance if the groom sits closer), lose their velocity along the surface
+  normal relative to the moving head, and their sliding velocity is reduced by Coulomb
+  friction.
+* **Roots ride on the head** — the root point and the first segment are rigid with it.
+
+There are no hair–hair collisions: strands are independent, so the kernel runs in
+parallel over strands and the result does not depend on the number of threads.
+Randomness (the wind's modes, a small per-strand variation of stiffness and drag) comes
+from ``seed`` only.
+
+The head pose is given at the output times; between them it is interpolated with a C²
+rotation spline and a cubic translation spline. Pass the motion-blur sub-sample times
+as output times (they are dense) and the interpolation error is negligible.
+
+Examples
+--------
+>>> import numpy as np
+>>> from dynhair.synth.sdf import SDFGrid
+>>> from dynhair.synth.motion import head_shake
+>>> sdf = SDFGrid.from_function(lambda p: np.linalg.norm(p, axis=-1) - 0.09,
+...                             lo=[-0.2] * 3, hi=[0.2] * 3, spacing=0.01)
+>>> root, out = np.array([0.0, 0.0, 0.09]), np.array([0.0, 0.0, 1.0])
+>>> rest = (root + np.linspace(0, 0.05, 6)[:, None] * out)[None].astype(np.float32)
+>>> times = np.linspace(0, 0.1, 13)
+>>> R, t = head_shake(times)
+>>> pos = simulate_hair(rest, times, R, t, sdf)
+>>> pos.shape, pos.dtype.name
+((13, 1, 6, 3), 'float32')
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numba
+import numpy as np
+
+from .sdf import SDFGrid, sample_sdf
+from .wind import Wind, WindField, wind_at, wind_field, wind_gain
+
+_WINDOW_BYTES = 256 * 2**20  # output frames are produced in windows of at most this size
+
+
+@dataclass(frozen=True)
+class HairSimParams:
+    """Physical and numerical parameters of :func:`simulate_hair` (SI units).
+
+    Attributes
+    ----------
+    max_dt : float, longest internal time step (s); each interval between output
+        times is split into equal steps no longer than this.
+    gravity : (3,) float, m/s², world coordinates (z up).
+    bend_stiffness_root, bend_stiffness_tip : float, m²/s², bending stiffness S at the
+        root and at the tip (geometric interpolation in between). A strand accelerated
+        by ``a`` across itself (gravity on a horizontal strand) bends with curvature
+        about ``a · ℓ_below / S`` (1/m), ℓ_below the length beyond the point: a
+        horizontal 20 cm strand with S = 1 sags about 0.2 rad in all. Independent of the
+        number of points.
+    iterations : int, constraint sweeps per step (more = stiffer, closer to the nominal
+        stiffness; 1 is usually enough at the default step).
+    air_drag : float, 1/s, drag rate on velocity relative to the air, normal to the strand.
+    damping : float, 1/s, global velocity damping.
+    strand_smoothing : float, 1/s, rate at which each point's velocity relaxes toward
+        its neighbours' (internal friction of the strand).
+    ftl_damping : float in [0, 1], share of a child's length correction fed back to its
+        parent's velocity (Müller 2012's s_damping).
+    clearance : float, metres kept between hair and head surface.
+    friction : float, Coulomb friction coefficient against the head.
+    strand_variation : float, log-normal spread of per-strand stiffness and drag
+        (0 = all strands alike).
+    settle_s : float, seconds of heavily damped pre-roll with the head held at its first
+        pose and no wind, so that the first output frame is already at equilibrium
+        under gravity (0 = first frame is exactly the rest shape).
+    settle_damping : float, 1/s, global damping during the pre-roll.
+    wind_update_hz : float, how often the wind is re-evaluated at each point.
+    """
+
+    max_dt: float = 1.0 / 1440.0
+    gravity: tuple = (0.0, 0.0, -9.81)
+    bend_stiffness_root: float = 1.5
+    bend_stiffness_tip: float = 0.5
+    iterations: int = 1
+    air_drag: float = 2.5
+    damping: float = 0.5
+    strand_smoothing: float = 30.0
+    ftl_damping: float = 0.9
+    clearance: float = 0.002
+    friction: float = 0.3
+    strand_variation: float = 0.15
+    settle_s: float = 0.2
+    settle_damping: float = 30.0
+    wind_update_hz: float = 480.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name == "gravity":
+                g = np.asarray(self.gravity, np.float64)
+                if g.shape != (3,) or not np.all(np.isfinite(g)):
+                    raise ValueError(f"HairSimParams.gravity must be a 3-vector, got {self.gravity}")
+            elif not (np.isfinite(getattr(self, f.name)) and getattr(self, f.name) >= 0):
+                raise ValueError(f"HairSimParams.{f.name} must be finite and >= 0, "
+                                 f"got {getattr(self, f.name)}")
+        if not self.max_dt > 0:
+            raise ValueError("HairSimParams.max_dt must be > 0 seconds")
+        if not 0 <= self.ftl_damping <= 1:
+            raise ValueError("HairSimParams.ftl_damping must lie in [0, 1]")
+        if not (self.bend_stiffness_root > 0 and self.bend_stiffness_tip > 0):
+            raise ValueError("HairSimParams bending stiffnesses must be > 0 (m²/s²)")
+        if int(self.iterations) != self.iterations or self.iterations < 1:
+            raise ValueError(f"HairSimParams.iterations must be an integer >= 1, "
+                             f"got {self.iterations}")
+
+
+# --------------------------------------------------------------------------- schedule
+def _step_schedule(times: np.ndarray, params: HairSimParams):
+    """Internal steps: per-step (dt, time), and after how many steps each output is due."""
+    n_settle = int(math.ceil(params.settle_s / params.max_dt - 1e-9))
+    gaps = np.diff(times)
+    n_sub = np.ceil(gaps / params.max_dt - 1e-9).astype(np.int64).clip(min=1)
+    step_dt = np.concatenate([np.full(n_settle, params.settle_s / max(n_settle, 1)),
+                              np.repeat(gaps / n_sub, n_sub)])
+    # Interval j's steps end at times[j] + (m + 1) * gap / n_sub.
+    interval = np.repeat(np.arange(len(gaps)), n_sub)
+    within = np.arange(n_sub.sum()) - np.repeat(np.cumsum(n_sub) - n_sub, n_sub)
+    end_times = times[interval] + (within + 1) * (gaps / n_sub)[interval]
+    step_end_time = np.concatenate([np.full(n_settle, times[0]), end_times])
+    out_step = n_settle + np.concatenate([[0], np.cumsum(n_sub)]).astype(np.int64)
+    return step_dt, step_end_time, out_step, n_settle
+
+
+def _interpolate_pose(times, head_R, head_t, query):
+    """Head pose at ``query`` times from samples at ``times`` (C² splines)."""
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, RotationSpline
+
+    if len(times) < 2:
+        return (np.repeat(head_R[:1].astype(np.float64), len(query), 0),
+                np.repeat(head_t[:1].astype(np.float64), len(query), 0))
+    query = np.clip(query, times[0], times[-1])
+    rot = RotationSpline(times, Rotation.from_matrix(head_R.astype(np.float64)))(query)
+    trans = CubicSpline(times, head_t.astype(np.float64), axis=0)(query)
+    # Exact at the samples: the roots must follow the given pose to the last bit.
+    idx = np.searchsorted(times, query)
+    exact = (idx < len(times)) & (times[np.minimum(idx, len(times) - 1)] == query)
+    R = rot.as_matrix()
+    R[exact] = head_R[idx[exact]]
+    trans[exact] = head_t[idx[exact]]
+    return np.ascontiguousarray(R), np.ascontiguousarray(trans)
+
+
+# --------------------------------------------------------------------------- kernel
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _mv(M, x, y, z):
+    """M @ (x, y, z) for a (3, 3) array, as a tuple (no allocation)."""
+    return (M[0, 0] * x + M[0, 1] * y + M[0, 2] * z,
+            M[1, 0] * x + M[1, 1] * y + M[1, 2] * z,
+            M[2, 0] * x + M[2, 1] * y + M[2, 2] * z)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _mtv(M, x, y, z):
+    """M.T @ (x, y, z), as a tuple."""
+    return (M[0, 0] * x + M[1, 0] * y + M[2, 0] * z,
+            M[0, 1] * x + M[1, 1] * y + M[2, 1] * z,
+            M[0, 2] * x + M[1, 2] * y + M[2, 2] * z)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _rotate_frame(Q, ax, ay, az, bx, by, bz):
+    """Q ← Rmin(a → b) @ Q, Rmin the minimal rotation taking unit a onto unit b."""
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    cs = ax * bx + ay * by + az * bz
+    if cs <= -0.999:  # folded back on itself: no unique minimal rotation, keep the frame
+        return
+    h = 1.0 / (1.0 + cs)
+    # Rmin = I + [c]x + [c]x² / (1 + cos), written out.
+    r00 = 1.0 - h * (cy * cy + cz * cz)
+    r11 = 1.0 - h * (cx * cx + cz * cz)
+    r22 = 1.0 - h * (cx * cx + cy * cy)
+    r01, r10 = -cz + h * cx * cy, cz + h * cx * cy
+    r02, r20 = cy + h * cx * cz, -cy + h * cx * cz
+    r12, r21 = -cx + h * cy * cz, cx + h * cy * cz
+    for col in range(3):
+        q0, q1, q2 = Q[0, col], Q[1, col], Q[2, col]
+        Q[0, col] = r00 * q0 + r01 * q1 + r02 * q2
+        Q[1, col] = r10 * q0 + r11 * q1 + r12 * q2
+        Q[2, col] = r20 * q0 + r21 * q1 + r22 * q2
+
+
+@numba.njit(cache=True, parallel=True, fastmath=True)
+def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
+             step_R, step_t, step_dt, step_time, step_gain, step_damp, s0, s1,
+             out_step, j0, buf, wind_mean, wind_modes, has_wind, wind_stride,
+             gravity, smoothing, ftl_damping, friction, iterations, sdf_values, sdf_origin,
+             sdf_spacing):
+    """Advance every strand from step s0 to s1, writing due outputs into ``buf``.
+
+    State ``x, v, w`` (positions, velocities, last wind sample; (N, K, 3) float64) is
+    updated in place. Output ``j`` is due after ``out_step[j]`` steps; ``buf[j - j0]``.
+    """
+    n_strands, k_pts = x.shape[0], x.shape[1]
+    gx_, gy_, gz_ = gravity[0], gravity[1], gravity[2]
+    for n in numba.prange(n_strands):
+        xs = x[n].copy()
+        vs = v[n].copy()
+        ws = w[n].copy()
+        p = np.empty((k_pts, 3))
+        corr = np.zeros((k_pts, 3))
+        push = np.zeros(k_pts)
+        nrm = np.zeros((k_pts, 3))
+        Q = np.empty((3, 3))
+        tau = np.zeros((k_pts, 3))
+        j = j0
+        while j < out_step.shape[0] and out_step[j] == s0:
+            buf[j - j0, n] = xs
+            j += 1
+        for s in range(s0, s1):
+            dt = step_dt[s]
+            R0, t0, R1, t1 = step_R[s], step_t[s], step_R[s + 1], step_t[s + 1]
+            if has_wind and s % wind_stride == 0:
+                for i in range(2, k_pts):
+                    ws[i, 0], ws[i, 1], ws[i, 2] = wind_at(
+                        wind_mean, wind_modes, step_gain[s], xs[i, 0], xs[i, 1], xs[i, 2],
+                        step_time[s])
+            # Forces: gravity, implicit broadside drag against the air, global damping.
+            cd = drag[n] * dt / (1.0 + drag[n] * dt)
+            keep = 1.0 / (1.0 + step_damp[s] * dt)
+            for i in range(2, k_pts):
+                ia = i + 1 if i + 1 < k_pts else i
+                tx = xs[ia, 0] - xs[i - 1, 0]
+                ty = xs[ia, 1] - xs[i - 1, 1]
+                tz = xs[ia, 2] - xs[i - 1, 2]
+                tl = math.sqrt(tx * tx + ty * ty + tz * tz) + 1e-12
+                tx, ty, tz = tx / tl, ty / tl, tz / tl
+                rx, ry, rz = ws[i, 0] - vs[i, 0], ws[i, 1] - vs[i, 1], ws[i, 2] - vs[i, 2]
+                ra = rx * tx + ry * ty + rz * tz
+                vx = (vs[i, 0] + cd * (rx - ra * tx) + dt * gx_) * keep
+                vy = (vs[i, 1] + cd * (ry - ra * ty) + dt * gy_) * keep
+                vz = (vs[i, 2] + cd * (rz - ra * tz) + dt * gz_) * keep
+                p[i, 0] = xs[i, 0] + dt * vx
+                p[i, 1] = xs[i, 1] + dt * vy
+                p[i, 2] = xs[i, 2] + dt * vz
+            # Kinematic root point and first segment.
+            for i in range(2):
+                a, b, c = _mv(R1, rest01[n, i, 0], rest01[n, i, 1], rest01[n, i, 2])
+                p[i, 0], p[i, 1], p[i, 2] = a + t1[0], b + t1[1], c + t1[2]
+            for _ in range(iterations):
+                # Rest direction of every segment, carried in its parent's current frame
+                # (the frame rides the minimal rotation of each segment from rest to now).
+                Q[:] = R1
+                for i in range(1, k_pts - 1):
+                    ux, uy, uz = _mv(Q, rest_dir[n, i, 0], rest_dir[n, i, 1], rest_dir[n, i, 2])
+                    tau[i, 0], tau[i, 1], tau[i, 2] = ux, uy, uz
+                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
+                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
+                    _rotate_frame(Q, ux, uy, uz, dx / dl, dy / dl, dz / dl)
+                # XPBD sweep, tip to root so a load reaches the root within one sweep:
+                # compliant "segment = L · rest direction" and rigid length constraints.
+                for i in range(k_pts - 2, 0, -1):
+                    L = rest_len[n, i]
+                    wa = 1.0 if i >= 2 else 0.0  # points 0 and 1 ride on the head
+                    den = wa + 1.0 + alpha[n, i + 1] / (dt * dt)
+                    for c in range(3):
+                        cc = (p[i + 1, c] - p[i, c] - L * tau[i, c]) / den
+                        p[i + 1, c] -= cc
+                        p[i, c] += wa * cc
+                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
+                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
+                    f = (dl - L) / (dl * (wa + 1.0))
+                    p[i + 1, 0] -= f * dx
+                    p[i + 1, 1] -= f * dy
+                    p[i + 1, 2] -= f * dz
+                    p[i, 0] += wa * f * dx
+                    p[i, 1] += wa * f * dy
+                    p[i, 2] += wa * f * dz
+            # Exact lengths (follow the leader, root to tip) and collisions with the head.
+            for i in range(1, k_pts - 1):
+                L = rest_len[n, i]
+                qx, qy, qz = p[i + 1, 0], p[i + 1, 1], p[i + 1, 2]
+                dx, dy, dz = qx - p[i, 0], qy - p[i, 1], qz - p[i, 2]
+                f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
+                ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
+                corr[i + 1, 0], corr[i + 1, 1], corr[i + 1, 2] = ex - qx, ey - qy, ez - qz
+                hx, hy, hz = _mtv(R1, ex - t1[0], ey - t1[1], ez - t1[2])
+                dist, nx, ny, nz = sample_sdf(sdf_values, sdf_origin, sdf_spacing, hx, hy, hz)
+                push[i + 1] = 0.0
+                if dist < clear[n, i + 1]:
+                    depth = clear[n, i + 1] - dist
+                    nx, ny, nz = _mv(R1, nx, ny, nz)
+                    dx = ex + depth * nx - p[i, 0]
+                    dy = ey + depth * ny - p[i, 1]
+                    dz = ez + depth * nz - p[i, 2]
+                    f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
+                    ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
+                    push[i + 1] = depth
+                    nrm[i + 1, 0], nrm[i + 1, 1], nrm[i + 1, 2] = nx, ny, nz
+                p[i + 1, 0], p[i + 1, 1], p[i + 1, 2] = ex, ey, ez
+            # Velocities from positions, with the follow-the-leader correction.
+            for i in range(k_pts):
+                for c in range(3):
+                    vc = (p[i, c] - xs[i, c]) / dt
+                    if i >= 2 and i + 1 < k_pts:
+                        vc -= ftl_damping * corr[i + 1, c] / dt
+                    vs[i, c] = vc
+            # Contacts: no velocity along the normal relative to the moving head; friction.
+            for i in range(2, k_pts):
+                if push[i] > 0.0:
+                    hx, hy, hz = _mtv(R1, p[i, 0] - t1[0], p[i, 1] - t1[1], p[i, 2] - t1[2])
+                    ax, ay, az = _mv(R0, hx, hy, hz)
+                    vhx = (p[i, 0] - ax - t0[0]) / dt
+                    vhy = (p[i, 1] - ay - t0[1]) / dt
+                    vhz = (p[i, 2] - az - t0[2]) / dt
+                    rx, ry, rz = vs[i, 0] - vhx, vs[i, 1] - vhy, vs[i, 2] - vhz
+                    rn = rx * nrm[i, 0] + ry * nrm[i, 1] + rz * nrm[i, 2]
+                    rx, ry, rz = rx - rn * nrm[i, 0], ry - rn * nrm[i, 1], rz - rn * nrm[i, 2]
+                    speed = math.sqrt(rx * rx + ry * ry + rz * rz)
+                    slow = friction * push[i] / dt
+                    scale = 0.0 if speed <= slow else 1.0 - slow / speed
+                    vs[i, 0], vs[i, 1], vs[i, 2] = vhx + scale * rx, vhy + scale * ry, vhz + scale * rz
+            # Internal friction: relax each velocity toward its neighbours' (Jacobi sweep).
+            beta = 1.0 - math.exp(-smoothing * dt)
+            px, py, pz = vs[1, 0], vs[1, 1], vs[1, 2]
+            for i in range(2, k_pts):
+                cx, cy, cz = vs[i, 0], vs[i, 1], vs[i, 2]
+                if i + 1 < k_pts:
+                    vs[i, 0] = cx + beta * (0.5 * (px + vs[i + 1, 0]) - cx)
+                    vs[i, 1] = cy + beta * (0.5 * (py + vs[i + 1, 1]) - cy)
+                    vs[i, 2] = cz + beta * (0.5 * (pz + vs[i + 1, 2]) - cz)
+                else:
+                    vs[i, 0] = cx + 0.5 * beta * (px - cx)
+                    vs[i, 1] = cy + 0.5 * beta * (py - cy)
+                    vs[i, 2] = cz + 0.5 * beta * (pz - cz)
+                px, py, pz = cx, cy, cz
+            xs[:] = p
+            while j < out_step.shape[0] and out_step[j] == s + 1:
+                buf[j - j0, n] = xs
+                j += 1
+        x[n] = xs
+        v[n] = vs
+        w[n] = ws
+
+
+# --------------------------------------------------------------------------- public API
+def _check_inputs(rest, times, head_R, head_t, sdf):
+    rest = np.asarray(rest)
+    if rest.ndim != 3 or rest.shape[2] != 3 or rest.shape[1] < 3:
+        raise ValueError(f"rest strands must be (N, K, 3) with K >= 3 points, got {rest.shape}")
+    if not np.all(np.isfinite(rest)):
+        raise ValueError("rest strands contain NaN or infinite coordinates")
+    seg = np.linalg.norm(np.diff(rest.astype(np.float64), axis=1), axis=2)
+    if rest.shape[0] and seg.min() < 1e-6:
+        bad = int(np.argmin(seg.min(1)))
+        raise ValueError(f"rest strand {bad} has a zero-length segment; resample the strands "
+                         "(StrandSet.resample) so points are distinct")
+    times = np.asarray(times, np.float64)
+    if times.ndim != 1 or len(times) < 1 or not np.all(np.isfinite(times)):
+        raise ValueError(f"times must be a non-empty 1-D array of seconds, got shape {times.shape}")
+    if np.any(np.diff(times) <= 0):
+        raise ValueError("times must be strictly increasing")
+    head_R = np.asarray(head_R, np.float64)
+    head_t = np.asarray(head_t, np.float64)
+    if head_R.shape != (len(times), 3, 3) or head_t.shape != (len(times), 3):
+        raise ValueError(f"head_R must be ({len(times)}, 3, 3) and head_t ({len(times)}, 3), one "
+                         f"pose per output time; got {head_R.shape} and {head_t.shape}")
+    ortho = np.abs(head_R @ np.swapaxes(head_R, 1, 2) - np.eye(3)).max()
+    if ortho > 1e-3 or np.any(np.linalg.det(head_R) < 0):
+        raise ValueError(f"head_R are not rotations (|R Rᵀ − I| up to {ortho:.2g}); pass proper "
+                         "rotation matrices, head → world")
+    if not isinstance(sdf, SDFGrid):
+        raise TypeError(f"sdf must be a dynhair.synth.sdf.SDFGrid, got {type(sdf).__name__}")
+    return rest, times, head_R, head_t, seg
+
+
+def _strand_constants(rest, seg, sdf, params, rng):
+    """Per-strand arrays the kernel needs (float64, head coordinates)."""
+    n, k = rest.shape[:2]
+    r = rest.astype(np.float64)
+    rest_dir = np.diff(r, axis=1) / seg[..., None]
+    d_rest, _ = sdf.query(r.reshape(-1, 3))
+    # Keep the groom's own distance where it sits closer than the clearance.
+    clear = np.clip(d_rest.reshape(n, k), 0.0, params.clearance)
+    u = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, 1)], 1)
+    u /= np.maximum(u[:, -1:], 1e-12)
+    stiff = params.bend_stiffness_root ** (1 - u) * params.bend_stiffness_tip ** u
+    vary = np.exp(params.strand_variation * rng.standard_normal((2, n)))
+    stiff = stiff * vary[0][:, None]
+    # Compliance of the joint ending at point k (unit point masses): α = L³ / S makes
+    # the bend per unit length independent of the number of points.
+    seg_in = np.concatenate([seg[:, :1], seg], axis=1)
+    alpha = seg_in**3 / stiff
+    drag = params.air_drag * vary[1]
+    return (np.ascontiguousarray(r[:, :2]), np.ascontiguousarray(rest_dir),
+            np.ascontiguousarray(seg), clear, np.ascontiguousarray(alpha), drag)
+
+
+def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
+                  params: HairSimParams = HairSimParams(), wind: Wind | WindField | None = None,
+                  seed: int = 0, progress=None, out=None):
+    """Simulate hair on a moving head and return world positions at the output times.
+
+    Parameters
+    ----------
+    rest : (N, K, 3) float, rest strands in head coordinates (metres), root first, K ≥ 3.
+    times : (F,) float, strictly increasing output times (seconds); frame times or
+        motion-blur sub-sample times. The simulation starts at ``times[0]`` with the hair
+        at rest (after ``params.settle_s`` of pre-roll) and zero velocity.
+    head_R : (F, 3, 3) float, head → world rotations at ``times``.
+    head_t : (F, 3) float, head → world translations (metres) at ``times``.
+    sdf : SDFGrid, head + neck + shoulders, head coordinates.
+    params : HairSimParams.
+    wind : Wind (drawn with ``seed``), a drawn WindField, or None for still air.
+        World coordinates; wind time is the same clock as ``times``.
+    seed : int, seeds the wind's modes and the per-strand variation.
+    progress : callable(done_frames, total_frames), optional, called after each window.
+    out : (F, N, K, 3) array-like, optional (numpy, np.memmap, zarr array) to write into,
+        by blocks of whole frames; returned. Otherwise a new float32 array is returned.
+
+    Returns
+    -------
+    (F, N, K, 3) float32, world metres; ``[f, i]`` is strand ``i`` at ``times[f]``.
+    """
+    rest, times, head_R, head_t, seg = _check_inputs(rest, times, head_R, head_t, sdf)
+    n, k = rest.shape[:2]
+    n_out = len(times)
+    if out is None:
+        out = np.empty((n_out, n, k, 3), np.float32)
+    elif tuple(out.shape) != (n_out, n, k, 3):
+        raise ValueError(f"out must have shape {(n_out, n, k, 3)}, got {tuple(out.shape)}")
+    strand_seed, wind_seed = np.random.SeedSequence(seed).spawn(2)
+    consts = _strand_constants(rest, seg, sdf, params, np.random.default_rng(strand_seed))
+
+    step_dt, step_time, out_step, n_settle = _step_schedule(times, params)
+    n_steps = len(step_dt)
+    pose_times = np.concatenate([np.full(n_settle + 1, times[0]), step_time[n_settle:]])
+    step_R, step_t = _interpolate_pose(times, head_R, head_t, pose_times)
+    step_damp = np.where(np.arange(n_steps) < n_settle, params.settle_damping, params.damping)
+
+    if isinstance(wind, Wind):
+        wind = wind_field(wind, int(np.random.default_rng(wind_seed).integers(2**31)))
+    has_wind = wind is not None
+    if has_wind and not isinstance(wind, WindField):
+        raise TypeError(f"wind must be a Wind, a WindField or None, got {type(wind).__name__}")
+    mean = wind.mean if has_wind else np.zeros(3)
+    modes = wind.modes if has_wind else np.zeros((0, 10))
+    step_gain = np.zeros(n_steps)
+    if has_wind:
+        step_gain[n_settle:] = [wind_gain(wind.gusts, wind.ramp_s, t) for t in step_time[n_settle:]]
+    wind_stride = max(1, int(round(1.0 / (params.wind_update_hz * params.max_dt))))
+
+    x = np.einsum("fij,nkj->nki", step_R[:1], rest.astype(np.float64)) + step_t[0]
+    x = np.ascontiguousarray(x)
+    v = np.zeros_like(x)
+    w = np.zeros_like(x)
+    window = max(1, int(_WINDOW_BYTES // max(1, n * k * 12)))
+    chunks = getattr(out, "chunks", None)
+    if chunks and window >= chunks[0]:
+        window -= window % chunks[0]  # whole output chunks per write (zarr)
+    for f0 in range(0, n_out, window):
+        f1 = min(n_out, f0 + window)
+        s0 = 0 if f0 == 0 else int(out_step[f0 - 1])
+        buf = np.empty((f1 - f0, n, k, 3), np.float32)
+        _advance(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
+                 s0, int(out_step[f1 - 1]), out_step[:f1], f0, buf, mean, modes, has_wind,
+                 wind_stride, np.asarray(params.gravity, np.float64), params.strand_smoothing,
+                 params.ftl_damping, params.friction, int(params.iterations), sdf.values,
+                 sdf.origin, sdf.spacing)
+        if not np.all(np.isfinite(buf)):
+            raise FloatingPointError(
+                f"hair simulation diverged before t = {times[f1 - 1]:.3f} s; lower "
+                "HairSimParams.max_dt or raise the damping")
+        out[f0:f1] = buf
+        if progress is not None:
+            progress(f1, n_out)
+    return out
+
+
+# --------------------------------------------------------------------------- checks
+def turning_angles(strands) -> np.ndarray:
+    """Angle between consecutive segments at every interior point.
+
+    Parameters
+    ----------
+    strands : (..., K, 3) float, polylines.
+
+    Returns
+    -------
+    (..., K-2) float64, radians.
+    """
+    s = np.asarray(strands, np.float64)
+    d = np.diff(s, axis=-2)
+    d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-30)
+    return np.arccos(np.clip(np.sum(d[..., 1:, :] * d[..., :-1, :], axis=-1), -1.0, 1.0))
+
+
+def mean_turning_angle(strands) -> float:
+    """Mean turning angle per segment joint (radians) of ``(..., K, 3)`` strands.
+
+    A kinked or crumpled simulation has a much larger value than its rest shape.
+
+    >>> s = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 1, 0]], float)
+    >>> round(mean_turning_angle(s), 4)  # joints of 0 and 90 degrees
+    0.7854
+    """
+    return float(np.mean(turning_angles(strands)))
+
+
+def simulation_report(rest, positions, times=None, head_R=None, head_t=None, sdf=None) -> dict:
+    """Health figures of a simulation, frame by frame (streams ``positions`` by frame).
+
+    Parameters
+    ----------
+    rest : (N, K, 3) float, rest strands, head coordinates.
+    positions : (F, N, K, 3) float array-like (numpy, memmap, zarr), world metres.
+    times : (F,) float, seconds; needed for ``max_speed``.
+    head_R, head_t : (F, 3, 3), (F, 3), head → world; needed with ``sdf`` for the
+        penetration and root figures.
+    sdf : SDFGrid, optional.
+
+    Returns
+    -------
+    dict with
+        ``turning_angle_rest`` (rad), ``turning_angle_ratio`` ((F,) mean turning angle of
+        each frame over the rest's), ``max_length_error`` (largest relative segment-length
+        error), ``max_speed`` (m/s between outputs, or None), ``max_penetration`` (metres
+        below the head surface over simulated points, index ≥ 2, or None) and
+        ``max_root_error`` (metres between roots and the moved rest roots, or None).
+    """
+    rest = np.asarray(rest, np.float64)
+    rest_len = np.linalg.norm(np.diff(rest, axis=1), axis=2)
+    base = mean_turning_angle(rest)
+    ratio, len_err, speed, pen, root_err = [], 0.0, None, None, None
+    prev = None
+    for f in range(positions.shape[0]):
+        pf = np.asarray(positions[f], np.float64)
+        ratio.append(mean_turning_angle(pf) / max(base, 1e-12))
+        seg = np.linalg.norm(np.diff(pf, axis=1), axis=2)
+        len_err = max(len_err, float(np.max(np.abs(seg / rest_len - 1))))
+        if times is not None and prev is not None:
+            v = np.linalg.norm(pf - prev, axis=-1).max() / (times[f] - times[f - 1])
+            speed = max(speed or 0.0, float(v))
+        prev = pf
+        if head_R is not None and head_t is not None:
+            R, t = np.asarray(head_R[f], np.float64), np.asarray(head_t[f], np.float64)
+            e = np.linalg.norm(pf[:, 0] - (rest[:, 0] @ R.T + t), axis=-1).max()
+            root_err = max(root_err or 0.0, float(e))
+            if sdf is not None:
+                local = (pf[:, 2:].reshape(-1, 3) - t) @ R
+                d, _ = sdf.query(local)
+                pen = max(pen or 0.0, float(max(0.0, -d.min())))
+    return {"turning_angle_rest": base, "turning_angle_ratio": np.array(ratio),
+            "max_length_error": len_err, "max_speed": speed, "max_penetration": pen,
+            "max_root_error": root_err}

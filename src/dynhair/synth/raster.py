@@ -1,0 +1,370 @@
+"""Numba rasterisation kernels for the synthetic renderer: points, triangles, hair segments.
+
+Pixel convention (as :mod:`dynhair.capture.camera`): the centre of pixel ``(x, y)`` is at
+``(x, y)``; a sample belongs to a triangle or a hair segment when its centre does.
+
+* :func:`project_points` — world points to pixels and camera depth, with the camera's
+  Brown–Conrady distortion (the same model as ``Camera.project``).
+* :func:`rasterize_triangles` — opaque triangles into a z-buffer with perspective-correct
+  barycentrics (one sample per pixel; the renderer anti-aliases by jittering sub-frame
+  samples).
+* :func:`composite_segments` — hair segments as anti-aliased lines, composited front to
+  back (``C += T·α·c``, ``T *= 1 − α``) in near-to-far order, skipping fragments behind the
+  opaque z-buffer. Tiles of the image are independent, so they run in parallel and the
+  result does not depend on the thread count.
+
+Line coverage: a hair ``w`` pixels wide covers a footprint ``f = max(w, 1)`` pixels wide
+with amplitude ``α₀ = opacity · w / f``, so a hair thinner than a pixel is drawn one pixel
+wide but faint, and the coverage integrated across the line is ``opacity · w`` either way
+(thin hair looks faint, as it does in a real image). Across the line the coverage falls
+linearly from ``α₀`` to 0 between distances ``f/2 − 1/2`` and ``f/2 + 1/2`` (a box pixel
+filter). Segments have no end caps (``0 ≤ t < 1`` along the segment), so the joints of a
+polyline are not drawn twice.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+_NEAR = 1e-3  # metres: geometry closer to the camera plane than this is dropped
+
+
+@numba.njit(parallel=True, cache=True)
+def project_points(points, R, t, K, dist, offset_u, offset_v):
+    """World points → pixels, like ``Camera.project`` but in float32 and with a pixel offset.
+
+    Parameters
+    ----------
+    points : (P, 3) float32, world metres.
+    R : (3, 3) float64; t : (3,) float64; K : (3, 3) float64; dist : (5,) float64.
+    offset_u, offset_v : float, added to the pixel coordinates (sub-pixel jitter).
+
+    Returns
+    -------
+    uv : (P, 2) float32 pixels; depth : (P,) float32 camera z in metres (≤ 0 behind).
+    """
+    n = points.shape[0]
+    uv = np.empty((n, 2), np.float32)
+    depth = np.empty(n, np.float32)
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    distorted = (k1 != 0) or (k2 != 0) or (p1 != 0) or (p2 != 0) or (k3 != 0)
+    for i in prange(n):
+        X, Y, Z = points[i, 0], points[i, 1], points[i, 2]
+        xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
+        yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
+        zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+        zs = zc if abs(zc) > 1e-12 else 1e-12
+        x = xc / zs
+        y = yc / zs
+        if distorted:
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+            x, y = xd, yd
+        uv[i, 0] = K[0, 0] * x + K[0, 1] * y + K[0, 2] + offset_u
+        uv[i, 1] = K[1, 1] * y + K[1, 2] + offset_v
+        depth[i] = zc
+    return uv, depth
+
+
+@numba.njit(cache=True)
+def rasterize_triangles(uv, depth, faces, width, height):
+    """Opaque triangles into a z-buffer.
+
+    Parameters
+    ----------
+    uv : (V, 2) float32 pixels; depth : (V,) float32 camera z (metres) of the vertices.
+    faces : (F, 3) int32/int64 vertex indices.
+    width, height : int.
+
+    Returns
+    -------
+    zbuf : (H, W) float32, nearest depth (``inf`` where no triangle).
+    face_id : (H, W) int32, index of the nearest face (−1 where none).
+    bary : (H, W, 2) float32, perspective-correct barycentric weights of the face's
+        second and third vertex (the first is ``1 − b1 − b2``).
+    """
+    zbuf = np.full((height, width), np.inf, np.float32)
+    face_id = np.full((height, width), -1, np.int32)
+    bary = np.zeros((height, width, 2), np.float32)
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        za, zb, zc = depth[a], depth[b], depth[c]
+        if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):  # also drops NaN
+            continue
+        x0, y0 = uv[a, 0], uv[a, 1]
+        x1, y1 = uv[b, 0], uv[b, 1]
+        x2, y2 = uv[c, 0], uv[c, 1]
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        if abs(area) < 1e-10:
+            continue
+        xmin = max(0, int(math.ceil(min(x0, x1, x2))))
+        xmax = min(width - 1, int(math.floor(max(x0, x1, x2))))
+        ymin = max(0, int(math.ceil(min(y0, y1, y2))))
+        ymax = min(height - 1, int(math.floor(max(y0, y1, y2))))
+        if xmin > xmax or ymin > ymax:
+            continue
+        inv_area = 1.0 / area
+        iza, izb, izc = 1.0 / za, 1.0 / zb, 1.0 / zc
+        for py in range(ymin, ymax + 1):
+            for px in range(xmin, xmax + 1):
+                w0 = ((x1 - px) * (y2 - py) - (x2 - px) * (y1 - py)) * inv_area
+                w1 = ((x2 - px) * (y0 - py) - (x0 - px) * (y2 - py)) * inv_area
+                w2 = 1.0 - w0 - w1
+                if w0 < -1e-6 or w1 < -1e-6 or w2 < -1e-6:
+                    continue
+                inv_z = w0 * iza + w1 * izb + w2 * izc
+                z = 1.0 / inv_z
+                if z < zbuf[py, px]:
+                    zbuf[py, px] = z
+                    face_id[py, px] = f
+                    bary[py, px, 0] = w1 * izb * z
+                    bary[py, px, 1] = w2 * izc * z
+    return zbuf, face_id, bary
+
+
+@numba.njit(parallel=True, cache=True)
+def _segment_setup(uv, depth, num_strands, k, width_px_m, opacity, width, height):
+    """Per segment: mid depth and whether any of it can land in the image."""
+    nseg = num_strands * (k - 1)
+    zmid = np.zeros(nseg, np.float32)
+    valid = np.zeros(nseg, np.bool_)
+    for s in prange(nseg):
+        i0 = (s // (k - 1)) * k + s % (k - 1)
+        i1 = i0 + 1
+        z0, z1 = depth[i0], depth[i1]
+        if not (z0 >= _NEAR and z1 >= _NEAR):  # also drops NaN
+            continue
+        zm = 0.5 * (z0 + z1)
+        r = 0.5 * max(width_px_m / zm, 1.0) + 0.5
+        x0, y0, x1, y1 = uv[i0, 0], uv[i0, 1], uv[i1, 0], uv[i1, 1]
+        if (max(x0, x1) + r < 0 or min(x0, x1) - r > width - 1
+                or max(y0, y1) + r < 0 or min(y0, y1) - r > height - 1):
+            continue
+        zmid[s] = zm
+        valid[s] = True
+    return zmid, valid
+
+
+@numba.njit(cache=True)
+def _counting_sort(keys, valid, nbins):
+    """Indices of the valid entries sorted by ascending key (stable, O(n))."""
+    n = keys.shape[0]
+    lo = np.inf
+    hi = -np.inf
+    count = 0
+    for i in range(n):
+        if valid[i]:
+            lo = min(lo, keys[i])
+            hi = max(hi, keys[i])
+            count += 1
+    order = np.empty(count, np.int64)
+    if count == 0:
+        return order
+    scale = (nbins - 1) / max(hi - lo, 1e-12)
+    bins = np.empty(n, np.int64)
+    hist = np.zeros(nbins + 1, np.int64)
+    for i in range(n):
+        if valid[i]:
+            b = int((keys[i] - lo) * scale)
+            bins[i] = b
+            hist[b + 1] += 1
+    for b in range(nbins):
+        hist[b + 1] += hist[b]
+    for i in range(n):
+        if valid[i]:
+            b = bins[i]
+            order[hist[b]] = i
+            hist[b] += 1
+    return order
+
+
+@numba.njit(parallel=True, cache=True)
+def _gather_sorted(order, uv, depth, colors, k, width_px_m, opacity, tile, width, height):
+    """Segment records in draw order, so that later passes read memory sequentially.
+
+    geom : (M, 8) float32 ``x0, y0, x1, y1, z0, z1, radius, amplitude``;
+    col : (M, 6) float32 end colours; tiles : (M, 4) int32 ``tx0, tx1, ty0, ty1``.
+    """
+    m = order.shape[0]
+    geom = np.empty((m, 8), np.float32)
+    col = np.empty((m, 6), np.float32)
+    tiles = np.empty((m, 4), np.int32)
+    for j in prange(m):
+        s = order[j]
+        i0 = (s // (k - 1)) * k + s % (k - 1)
+        i1 = i0 + 1
+        x0, y0, x1, y1 = uv[i0, 0], uv[i0, 1], uv[i1, 0], uv[i1, 1]
+        z0, z1 = depth[i0], depth[i1]
+        w = width_px_m / (0.5 * (z0 + z1))
+        foot = max(w, 1.0)
+        r = 0.5 * foot + 0.5
+        geom[j, 0] = x0
+        geom[j, 1] = y0
+        geom[j, 2] = x1
+        geom[j, 3] = y1
+        geom[j, 4] = z0
+        geom[j, 5] = z1
+        geom[j, 6] = r
+        geom[j, 7] = min(opacity * w / foot, 1.0)
+        for ch in range(3):
+            col[j, ch] = colors[i0, ch]
+            col[j, 3 + ch] = colors[i1, ch]
+        tiles[j, 0] = int(max(0.0, min(x0, x1) - r)) // tile
+        tiles[j, 1] = int(min(width - 1.0, max(x0, x1) + r)) // tile
+        tiles[j, 2] = int(max(0.0, min(y0, y1) - r)) // tile
+        tiles[j, 3] = int(min(height - 1.0, max(y0, y1) + r)) // tile
+    return geom, col, tiles
+
+
+@numba.njit(cache=True)
+def _bin_to_tiles(tiles, ntx, nty):
+    """CSR lists of segment records per tile, each list in draw order."""
+    ntiles = ntx * nty
+    start = np.zeros(ntiles + 1, np.int64)
+    for j in range(tiles.shape[0]):
+        for ty in range(tiles[j, 2], tiles[j, 3] + 1):
+            for tx in range(tiles[j, 0], tiles[j, 1] + 1):
+                start[ty * ntx + tx + 1] += 1
+    for i in range(ntiles):
+        start[i + 1] += start[i]
+    items = np.empty(start[ntiles], np.int32)
+    cursor = start[:-1].copy()
+    for j in range(tiles.shape[0]):
+        for ty in range(tiles[j, 2], tiles[j, 3] + 1):
+            for tx in range(tiles[j, 0], tiles[j, 1] + 1):
+                t_i = ty * ntx + tx
+                items[cursor[t_i]] = j
+                cursor[t_i] += 1
+    return start, items
+
+
+# Fast-math without the no-NaN/no-inf assumptions: the z-buffer holds inf.
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record_depth,
+                     out_c, out_t, out_depth):
+    height, width = out_t.shape
+    for ti in prange(start.shape[0] - 1):
+        tx0 = (ti % ntx) * tile
+        ty0 = (ti // ntx) * tile
+        tx1 = min(width, tx0 + tile) - 1
+        ty1 = min(height, ty0 + tile) - 1
+        for e in range(start[ti], start[ti + 1]):
+            j = items[e]
+            x0, y0, x1, y1 = geom[j, 0], geom[j, 1], geom[j, 2], geom[j, 3]
+            z0, z1, r, a0 = geom[j, 4], geom[j, 5], geom[j, 6], geom[j, 7]
+            dz = z1 - z0
+            c0, c1, c2 = col[j, 0], col[j, 1], col[j, 2]
+            e0, e1, e2 = col[j, 3] - c0, col[j, 4] - c1, col[j, 5] - c2
+            dx = x1 - x0
+            dy = y1 - y0
+            l2 = dx * dx + dy * dy
+            bx0 = max(tx0, int(math.ceil(min(x0, x1) - r)))
+            bx1 = min(tx1, int(math.floor(max(x0, x1) + r)))
+            by0 = max(ty0, int(math.ceil(min(y0, y1) - r)))
+            by1 = min(ty1, int(math.floor(max(y0, y1) + r)))
+            if bx0 > bx1 or by0 > by1:
+                continue
+            dot = l2 < 1e-8  # a segment seen end-on: draw a round dot
+            seg_len = math.sqrt(l2)
+            inv_len = 1.0 / seg_len if not dot else 0.0
+            inv_l2 = 1.0 / l2 if not dot else 0.0
+            steep = (not dot) and abs(dy) > 1e-6
+            slope = dx / dy if steep else 0.0
+            half = r * seg_len / abs(dy) if steep else 0.0
+            # along a row, t grows by dx/l2 and the signed distance by dy/len per pixel
+            dt_px = dx * inv_l2
+            dd_px = dy * inv_len
+            for py in range(by0, by1 + 1):
+                xa, xb = bx0, bx1
+                ry = py - y0
+                if steep:
+                    xc = x0 + ry * slope
+                    xa = max(bx0, int(math.ceil(xc - half)))
+                    xb = min(bx1, int(math.floor(xc + half)))
+                rx = xa - x0
+                tt = (rx * dx + ry * dy) * inv_l2
+                sd = (rx * dy - ry * dx) * inv_len
+                for px in range(xa, xb + 1):
+                    if dot:
+                        tt = 0.0
+                        d = math.sqrt((px - x0) ** 2 + ry * ry)
+                    else:
+                        d = abs(sd)
+                    ok = dot or (tt >= 0.0 and tt < 1.0)
+                    cover = r - d
+                    t_here = tt
+                    tt += dt_px
+                    sd += dd_px
+                    if not ok or cover <= 0.0:
+                        continue
+                    tr = out_t[py, px]
+                    if tr < 1e-4:
+                        continue
+                    zf = z0 + t_here * dz
+                    if zf > zbuf[py, px] + depth_eps:
+                        continue
+                    w = tr * a0 * min(cover, 1.0)
+                    out_c[py, px, 0] += w * (c0 + t_here * e0)
+                    out_c[py, px, 1] += w * (c1 + t_here * e1)
+                    out_c[py, px, 2] += w * (c2 + t_here * e2)
+                    tn = tr - w
+                    out_t[py, px] = tn
+                    if record_depth and tr >= 0.5 and tn < 0.5:
+                        out_depth[py, px] = zf
+
+
+def composite_segments(uv, depth, colors, num_strands: int, points_per_strand: int, zbuf,
+                       width_px_m: float, opacity: float = 0.9, depth_eps: float = 5e-4,
+                       record_depth: bool = False, tile: int = 32):
+    """Composite hair polylines front to back over an opaque z-buffer.
+
+    Parameters
+    ----------
+    uv : (N*K, 2) float32 pixels of the strand points (strand-major, root first).
+    depth : (N*K,) float32 camera z (metres).
+    colors : (N*K, 3) float32 linear RGB radiance of each point (interpolated along segments).
+    num_strands, points_per_strand : N, K.
+    zbuf : (H, W) float32 opaque depth (``inf`` where empty); hair fragments deeper than
+        ``zbuf + depth_eps`` are hidden.
+    width_px_m : float, hair width in pixels times depth in metres (``width_m · f``), so a
+        segment at depth z is ``width_px_m / z`` pixels wide.
+    opacity : float in [0, 1], opacity of a hair fibre.
+    depth_eps : float, metres; slack of the z-test so hair lying on the scalp is not
+        z-fighting the (faceted) head mesh.
+    record_depth : bool, also return the depth at which each pixel becomes half opaque.
+    tile : int, tile size in pixels (the unit of parallel work).
+
+    Returns
+    -------
+    radiance : (H, W, 3) float32, premultiplied hair colour.
+    transmittance : (H, W) float32 in [0, 1], the share of what lies behind the hair
+        (head or background) that shows through; hair coverage is ``1 − transmittance``.
+    hair_depth : (H, W) float32, camera z where the accumulated hair opacity first reaches
+        0.5 (``inf`` where it never does, or when ``record_depth`` is False).
+    """
+    height, width = zbuf.shape
+    out_c = np.zeros((height, width, 3), np.float32)
+    out_t = np.ones((height, width), np.float32)
+    out_depth = np.full((height, width), np.inf, np.float32)
+    n, k = int(num_strands), int(points_per_strand)
+    if n == 0 or k < 2:
+        return out_c, out_t, out_depth
+    wpm, op = np.float32(width_px_m), np.float32(opacity)
+    zmid, valid = _segment_setup(uv, depth, n, k, wpm, op, width, height)
+    order = _counting_sort(zmid, valid, 1 << 16)
+    geom, col, tiles = _gather_sorted(order, uv, depth, colors, k, wpm, op, tile, width, height)
+    ntx = (width + tile - 1) // tile
+    nty = (height + tile - 1) // tile
+    start, items = _bin_to_tiles(tiles, ntx, nty)
+    _composite_tiles(start, items, ntx, tile, geom, col, zbuf, np.float32(depth_eps),
+                     bool(record_depth), out_c, out_t, out_depth)
+    return out_c, out_t, out_depth
