@@ -132,6 +132,7 @@ def synth(
     strands: Optional[int] = typer.Option(None, help="Number of hair strands."),
     size: Optional[str] = typer.Option(None, help="Image size WIDTHxHEIGHT, e.g. 640x480."),
     set_: list[str] = typer.Option([], "--set", help="Any other preset field, KEY=VALUE (repeatable)."),
+    overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ):
     """Write a synthetic capture with ground-truth strands and motion."""
     from dynhair.synth import make_capture
@@ -141,8 +142,8 @@ def synth(
     if size is not None:
         overrides["width"], overrides["height"] = _parse_size(size)
     try:
-        result = make_capture(out, preset=preset, seed=seed, **overrides)
-    except ValueError as exc:
+        result = make_capture(out, preset=preset, seed=seed, overwrite=overwrite, **overrides)
+    except (ValueError, FileExistsError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"wrote synthetic capture {result if result is not None else out}")
 
@@ -175,3 +176,76 @@ def export(
 
 if __name__ == "__main__":
     app()
+
+
+@app.command()
+def evaluate(
+    capture: Path = typer.Argument(..., help="Capture folder with ground truth."),
+    run_dir: Path = typer.Argument(..., help="Run folder written by `dynhair run`."),
+    report: Optional[Path] = typer.Option(None, help="Also write a Markdown report with pictures here."),
+):
+    """Score a run's stages against the capture's ground truth (prints JSON)."""
+    from dynhair.capture import CaptureError, load_capture
+    from dynhair.evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
+                                             evaluate_hair_masks, evaluate_head_tracking)
+
+    try:
+        cap = load_capture(capture)
+    except CaptureError as exc:
+        raise _fail(str(exc)) from None
+    missing = [s for s in ("chessboard", "head_tracking", "hair_masks") if not (run_dir / s).is_dir()]
+    if missing:
+        raise _fail(f"{run_dir}: no output of stage(s) {missing}; run `dynhair run {capture} -o {run_dir}` first")
+    scores = {"head_tracking": evaluate_head_tracking(cap, run_dir),
+              "chessboard": evaluate_chessboard(cap, run_dir),
+              "hair_masks": evaluate_hair_masks(cap, run_dir),
+              "gt_projection": evaluate_gt_projection(cap)}
+    typer.echo(json.dumps(scores, indent=1))
+    if report is not None:
+        from dynhair.report import write_report
+
+        typer.echo(f"report: {write_report(capture, run_dir, report)}")
+
+
+@app.command()
+def demo(
+    folder: Path = typer.Argument(Path("demo"), help="Where to put the capture, the run and the report."),
+    preset: str = typer.Option("demo", help="Synthetic preset to capture."),
+    seed: int = typer.Option(0),
+):
+    """Synthesise a capture, run every stage, export, and write a report (`make demo`)."""
+    import numpy as np
+
+    from dynhair.capture import load_capture
+    from dynhair.pipeline import make_executor, run_pipeline
+    from dynhair.report import write_report
+    from dynhair.stages import default_stages
+    from dynhair.synth import make_capture
+
+    capture = folder / "capture"
+    if (capture / "capture.json").exists():
+        typer.echo(f"reusing the capture in {capture} (delete it to synthesise a new one)")
+    else:
+        typer.echo(f"synthesising a capture (preset {preset!r}) into {capture} ...")
+        make_capture(capture, preset=preset, seed=seed)
+    run_dir = folder / "run"
+    executor = make_executor(None, None, processes=False)
+    try:
+        run_pipeline(capture, run_dir, default_stages(), executor=executor)
+    finally:
+        executor.close()
+    from dynhair.export import export_strands
+
+    cap = load_capture(capture)
+    gt_usd = folder / "ground_truth.usdc"
+    from dynhair.strands import DynamicStrands
+
+    gt = cap.load_ground_truth()
+    rest_file = capture / "gt" / "rest_strands.npz"
+    roots = np.load(rest_file)["roots"] if rest_file.exists() else gt[0, :, 0]
+    export_strands(gt_usd, DynamicStrands(gt, roots, fps=cap.fps))
+    report = write_report(capture, run_dir, folder)
+    typer.echo(f"capture:  {capture}  (contact sheet: {capture / 'contact_sheet.png'}, videos: {capture / 'previews'})")
+    typer.echo(f"run:      {run_dir}")
+    typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
+    typer.echo(f"report:   {report}")

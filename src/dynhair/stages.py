@@ -20,7 +20,10 @@ def default_stages() -> list[Stage]:
     Returns
     -------
     list of Stage
-        Empty until the reconstruction steps register their stages here.
+        §3 preprocessing (chessboard corners, head tracking, hair masks, scalp roots);
+        later steps of the paper add theirs here as they land.
     """
-    stages: list[Stage] = []
+    from dynhair.preprocess.stages import preprocess_stages
+
+    stages: list[Stage] = [*preprocess_stages()]
     return stages

@@ -57,19 +57,22 @@ def wavy_strands(n=3000, k=25, length=0.28, radius=HEAD_RADIUS, seed=0):
     rng = np.random.default_rng(seed)
     d = rng.standard_normal((4 * n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    keep = (d[:, 2] > 0.05) & ~((d[:, 1] < -0.55) & (d[:, 2] < 0.5))
+    keep = (d[:, 2] > 0.1) & ((d[:, 1] > -0.35) | (d[:, 2] > 0.8))  # keep the face clear
     d = d[keep][:n]
     roots = radius * d
     s = np.linspace(0.0, 1.0, k)[None, :, None] * length * rng.uniform(0.8, 1.1, (len(d), 1, 1))
     blend = 1 - np.exp(-s / 0.025)
     down = np.array([0.0, 0.0, -1.0])
-    direction = (1 - blend) * d[:, None] + blend * (down + 0.25 * d[:, None] * [1, 1, 0])
+    # combed back and down: front roots lean toward +y so the face and card stay visible
+    target = down + 0.25 * d * [1, 1, 0] + [0, 0.6, 0] * np.clip(-d[:, 1:2] + 0.2, 0, None)
+    direction = (1 - blend) * d[:, None] + blend * target[:, None]
     direction /= np.linalg.norm(direction, axis=2, keepdims=True)
     ds = np.diff(s, axis=1, prepend=0.0)
     pts = roots[:, None] + np.cumsum(direction * ds, axis=1)
     side = np.cross(np.broadcast_to(down, d.shape), d)
     side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
-    phase = rng.uniform(0, 2 * np.pi, (len(d), 1, 1))
+    # wave phase varies smoothly over the scalp, so neighbours wave together (locks)
+    phase = (9.0 * d[:, 0] + 7.0 * d[:, 1] + rng.normal(0, 0.4, len(d)))[:, None, None]
     pts += 0.006 * np.sin(2 * np.pi * s / 0.05 + phase) * np.minimum(s / 0.05, 1) * side[:, None]
     r = np.linalg.norm(pts, axis=2, keepdims=True)
     pts = np.where(r < radius + 0.003, pts * (radius + 0.003) / r, pts)
@@ -133,7 +136,7 @@ def test_strand_behind_head_is_hidden():
     hidden = np.stack([np.zeros(10), np.full(10, -0.12), z], 1)
     shown = np.stack([np.full(10, 0.16), np.zeros(10), z], 1)
     strands = np.stack([hidden, shown]).astype(np.float32)
-    params = RenderParams(width_scale=30)  # ~1.5 px wide, fully covering its pixels
+    params = RenderParams(width_scale=150)  # ~2.5 px wide: fully covers its pixels
     colors = np.full((2, 3), 0.5, np.float32)
     res = render_frame(cam, strands[None], verts[None], faces, albedo, colors, params)
     uv_h, _ = cam.project(hidden)

@@ -139,8 +139,8 @@ class VideoFile:
 
     @property
     def header_num_frames(self) -> int:
-        """Frame count stored in the container header (0 when the container has none);
-        cheap, used by validation before falling back to :attr:`num_frames`."""
+        """Frame count stored in the container header: cheap (no demuxing) but 0 when the
+        container has none (Matroska) and not guaranteed exact; :attr:`num_frames` is."""
         self._open()
         return self._header[2]
 

@@ -220,3 +220,13 @@ def open_frames(location, num_frames: int | None = None) -> FrameSource:
     if "%" not in s and Path(s).suffix.lower() in VIDEO_SUFFIXES:
         return VideoFile(s)
     return ImageSequence(s, num_frames)
+
+
+def __getattr__(name):
+    # VideoFile and write_video live in .video (which imports this module); keep
+    # ``from dynhair.capture.views import write_video`` working without an import cycle.
+    if name in ("VideoFile", "write_video"):
+        from . import video
+
+        return getattr(video, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -28,7 +28,6 @@ from scipy.ndimage import map_coordinates
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from dynhair.capture.camera import Camera
 
 
 def board_frame(corners_head, inner_corners=(6, 4)):
@@ -96,7 +95,7 @@ class BoardFit:
 
     R : (3, 3) float64, t : (3,) float64 head → world; views : indices of the views used;
     correlation : (len(views),) float64 correlation of image and template in each used view
-    (1 = perfect, ~0 = board not there); rms_px : always nan here (no corners).
+    (1 = perfect, ~0 = board not there).
     """
 
     R: np.ndarray

@@ -144,7 +144,7 @@ def _angle_deg(Ra, Rb) -> float:
     return float(np.degrees(np.linalg.norm(Rotation.from_matrix(Ra @ Rb.T).as_rotvec())))
 
 
-def orient_corners(corners, corners_head, camera: Camera, R_prior=None, t_prior=None):
+def orient_corners(corners, corners_head, camera: Camera, R_prior=None):
     """Choose between a detection's order and its 180° reversal.
 
     A board whose pattern is symmetric under a half turn (odd × odd squares, e.g. 7 × 5 for
@@ -158,8 +158,7 @@ def orient_corners(corners, corners_head, camera: Camera, R_prior=None, t_prior=
     corners : (M, 2) float pixels from :func:`detect_chessboard`.
     corners_head : (M, 3) float head metres.
     camera : the view's Camera.
-    R_prior : (3, 3) head → world prior rotation (or None = identity); t_prior unused now,
-        accepted for symmetry.
+    R_prior : (3, 3) head → world prior rotation, or None for the identity.
 
     Returns
     -------
@@ -292,13 +291,13 @@ def track_head(detections, cameras, corners_head, init=None, smooth_sigma: float
     P = np.asarray(corners_head, dtype=np.float64)
     R_all, t_all = np.tile(np.eye(3), (T, 1, 1)), np.zeros((T, 3))
     rms, nviews, ok = np.full(T, np.nan), np.zeros(T, int), np.zeros(T, bool)
-    R_prior, t_prior = _init_pose(init)
+    R_prior, _ = _init_pose(init)
     for f in range(T):
         obs, cands = {}, []
         for v, det in enumerate(detections):
             if det is None or not np.all(np.isfinite(det[f])):
                 continue
-            c, R, t, r = orient_corners(det[f], P, cameras[v], R_prior, t_prior)
+            c, R, t, r = orient_corners(det[f], P, cameras[v], R_prior)
             obs[v] = c
             cands.append((r, R, t))
         if not obs:
@@ -312,7 +311,7 @@ def track_head(detections, cameras, corners_head, init=None, smooth_sigma: float
         if not good:
             continue
         R_all[f], t_all[f], rms[f], nviews[f], ok[f] = R, t, r, len(good), True
-        R_prior, t_prior = R, t
+        R_prior = R
     if not ok.any():
         raise ValueError(f"no chessboard detection reprojects within {max_rms_px} px in any "
                          "frame: check corners_head and the camera calibration")
@@ -412,6 +411,13 @@ def head_pose_error(R_est, t_est, R_gt, t_gt):
     -------
     rot_err_deg : (T,) float64 angle of ``R_est @ R_gtᵀ``; trans_err_mm : (T,) float64
     distance between the head origins, millimetres.
+
+    Examples
+    --------
+    >>> R = np.eye(3)[None]
+    >>> rot, mm = head_pose_error(R, np.zeros((1, 3)), R, np.full((1, 3), 0.001))
+    >>> float(rot[0]), round(float(mm[0]), 3)
+    (0.0, 1.732)
     """
     R_est, R_gt = np.asarray(R_est, np.float64), np.asarray(R_gt, np.float64)
     rel = Rotation.from_matrix(np.einsum("tij,tkj->tik", R_est, R_gt))

@@ -72,20 +72,19 @@ class HairSimParams:
     max_dt : float, longest internal time step (s); each interval between output
         times is split into equal steps no longer than this.
     gravity : (3,) float, m/s², world coordinates (z up).
-    bend_stiffness_root, bend_stiffness_tip : float, m²/s², bending stiffness S at the
-        root and at the tip (geometric interpolation in between). A strand accelerated
-        by ``a`` across itself (gravity on a horizontal strand) bends with curvature
-        about ``a · ℓ_below / S`` (1/m), ℓ_below the length beyond the point: a
-        horizontal 20 cm strand with S = 1 sags about 0.2 rad in all. Independent of the
-        number of points.
+    bend_stiffness_root, bend_stiffness_tip : float, m⁴/s², bending stiffness over
+        linear density B = EI/ρ at the root and at the tip (geometric interpolation in
+        between). A strand accelerated by ``a`` across itself bends with curvature
+        ``a ℓ² / (2B)`` (1/m) at a point with ℓ of strand beyond it; a horizontal
+        strand of length ℓ sags about ``g ℓ³ / (6B)`` rad in all (20 cm, B = 0.05:
+        0.26 rad). A single real hair has B ≈ 1e-3; wisps of a groom act stiffer.
+        Independent of the number of points.
     iterations : int, constraint sweeps per step (more = stiffer, closer to the nominal
         stiffness; 1 is usually enough at the default step).
     air_drag : float, 1/s, drag rate on velocity relative to the air, normal to the strand.
     damping : float, 1/s, global velocity damping.
     strand_smoothing : float, 1/s, rate at which each point's velocity relaxes toward
         its neighbours' (internal friction of the strand).
-    ftl_damping : float in [0, 1], share of a child's length correction fed back to its
-        parent's velocity (Müller 2012's s_damping).
     clearance : float, metres kept between hair and head surface.
     friction : float, Coulomb friction coefficient against the head.
     strand_variation : float, log-normal spread of per-strand stiffness and drag
@@ -105,7 +104,6 @@ class HairSimParams:
     air_drag: float = 2.5
     damping: float = 0.5
     strand_smoothing: float = 30.0
-    ftl_damping: float = 0.9
     clearance: float = 0.002
     friction: float = 0.3
     strand_variation: float = 0.15
@@ -124,8 +122,6 @@ class HairSimParams:
                                  f"got {getattr(self, f.name)}")
         if not self.max_dt > 0:
             raise ValueError("HairSimParams.max_dt must be > 0 seconds")
-        if not 0 <= self.ftl_damping <= 1:
-            raise ValueError("HairSimParams.ftl_damping must lie in [0, 1]")
         if not (self.bend_stiffness_root > 0 and self.bend_stiffness_tip > 0):
             raise ValueError("HairSimParams bending stiffnesses must be > 0 (m²/s²)")
         if int(self.iterations) != self.iterations or self.iterations < 1:
@@ -213,7 +209,7 @@ def _rotate_frame(Q, ax, ay, az, bx, by, bz):
 def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
              step_R, step_t, step_dt, step_time, step_gain, step_damp, s0, s1,
              out_step, j0, buf, wind_mean, wind_modes, has_wind, wind_stride,
-             gravity, smoothing, ftl_damping, friction, iterations, sdf_values, sdf_origin,
+             gravity, smoothing, friction, iterations, sdf_values, sdf_origin,
              sdf_spacing):
     """Advance every strand from step s0 to s1, writing due outputs into ``buf``.
 
@@ -227,7 +223,6 @@ def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
         vs = v[n].copy()
         ws = w[n].copy()
         p = np.empty((k_pts, 3))
-        corr = np.zeros((k_pts, 3))
         push = np.zeros(k_pts)
         nrm = np.zeros((k_pts, 3))
         Q = np.empty((3, 3))
@@ -267,25 +262,26 @@ def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                 a, b, c = _mv(R1, rest01[n, i, 0], rest01[n, i, 1], rest01[n, i, 2])
                 p[i, 0], p[i, 1], p[i, 2] = a + t1[0], b + t1[1], c + t1[2]
             for _ in range(iterations):
-                # Rest direction of every segment, carried in its parent's current frame
-                # (the frame rides the minimal rotation of each segment from rest to now).
+                # One Gauss-Seidel sweep, root to tip, of two constraints per segment:
+                # bending, "segment = L × its rest direction carried in the parent's
+                # current frame" (compliant), and length (rigid). The frame rides the
+                # minimal rotation of each segment from its target to where it ends up,
+                # so it is always the parent's current frame.
                 Q[:] = R1
                 for i in range(1, k_pts - 1):
-                    ux, uy, uz = _mv(Q, rest_dir[n, i, 0], rest_dir[n, i, 1], rest_dir[n, i, 2])
-                    tau[i, 0], tau[i, 1], tau[i, 2] = ux, uy, uz
-                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
-                    _rotate_frame(Q, ux, uy, uz, dx / dl, dy / dl, dz / dl)
-                # XPBD sweep, tip to root so a load reaches the root within one sweep:
-                # compliant "segment = L · rest direction" and rigid length constraints.
-                for i in range(k_pts - 2, 0, -1):
                     L = rest_len[n, i]
+                    ux, uy, uz = _mv(Q, rest_dir[n, i, 0], rest_dir[n, i, 1], rest_dir[n, i, 2])
                     wa = 1.0 if i >= 2 else 0.0  # points 0 and 1 ride on the head
                     den = wa + 1.0 + alpha[n, i + 1] / (dt * dt)
-                    for c in range(3):
-                        cc = (p[i + 1, c] - p[i, c] - L * tau[i, c]) / den
-                        p[i + 1, c] -= cc
-                        p[i, c] += wa * cc
+                    cx = (p[i + 1, 0] - p[i, 0] - L * ux) / den
+                    cy = (p[i + 1, 1] - p[i, 1] - L * uy) / den
+                    cz = (p[i + 1, 2] - p[i, 2] - L * uz) / den
+                    p[i + 1, 0] -= cx
+                    p[i + 1, 1] -= cy
+                    p[i + 1, 2] -= cz
+                    p[i, 0] += wa * cx
+                    p[i, 1] += wa * cy
+                    p[i, 2] += wa * cz
                     dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
                     dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
                     f = (dl - L) / (dl * (wa + 1.0))
@@ -295,6 +291,9 @@ def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                     p[i, 0] += wa * f * dx
                     p[i, 1] += wa * f * dy
                     p[i, 2] += wa * f * dz
+                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
+                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
+                    _rotate_frame(Q, ux, uy, uz, dx / dl, dy / dl, dz / dl)
             # Exact lengths (follow the leader, root to tip) and collisions with the head.
             for i in range(1, k_pts - 1):
                 L = rest_len[n, i]
@@ -302,7 +301,6 @@ def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                 dx, dy, dz = qx - p[i, 0], qy - p[i, 1], qz - p[i, 2]
                 f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
                 ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
-                corr[i + 1, 0], corr[i + 1, 1], corr[i + 1, 2] = ex - qx, ey - qy, ez - qz
                 hx, hy, hz = _mtv(R1, ex - t1[0], ey - t1[1], ez - t1[2])
                 dist, nx, ny, nz = sample_sdf(sdf_values, sdf_origin, sdf_spacing, hx, hy, hz)
                 push[i + 1] = 0.0
@@ -317,13 +315,10 @@ def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                     push[i + 1] = depth
                     nrm[i + 1, 0], nrm[i + 1, 1], nrm[i + 1, 2] = nx, ny, nz
                 p[i + 1, 0], p[i + 1, 1], p[i + 1, 2] = ex, ey, ez
-            # Velocities from positions, with the follow-the-leader correction.
+            # Velocities from positions (position-based dynamics).
             for i in range(k_pts):
                 for c in range(3):
-                    vc = (p[i, c] - xs[i, c]) / dt
-                    if i >= 2 and i + 1 < k_pts:
-                        vc -= ftl_damping * corr[i + 1, c] / dt
-                    vs[i, c] = vc
+                    vs[i, c] = (p[i, c] - xs[i, c]) / dt
             # Contacts: no velocity along the normal relative to the moving head; friction.
             for i in range(2, k_pts):
                 if push[i] > 0.0:
@@ -406,8 +401,8 @@ def _strand_constants(rest, seg, sdf, params, rng):
     stiff = params.bend_stiffness_root ** (1 - u) * params.bend_stiffness_tip ** u
     vary = np.exp(params.strand_variation * rng.standard_normal((2, n)))
     stiff = stiff * vary[0][:, None]
-    # Compliance of the joint ending at point k (unit point masses): α = L³ / S makes
-    # the bend per unit length independent of the number of points.
+    # Compliance of the joint ending at point k (unit point masses): α = L³ / B makes
+    # the bending moment per curvature independent of the number of points.
     seg_in = np.concatenate([seg[:, :1], seg], axis=1)
     alpha = seg_in**3 / stiff
     drag = params.air_drag * vary[1]
@@ -484,7 +479,7 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
         _advance(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
                  s0, int(out_step[f1 - 1]), out_step[:f1], f0, buf, mean, modes, has_wind,
                  wind_stride, np.asarray(params.gravity, np.float64), params.strand_smoothing,
-                 params.ftl_damping, params.friction, int(params.iterations), sdf.values,
+                 params.friction, int(params.iterations), sdf.values,
                  sdf.origin, sdf.spacing)
         if not np.all(np.isfinite(buf)):
             raise FloatingPointError(

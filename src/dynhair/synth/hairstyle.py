@@ -39,13 +39,14 @@ from dynhair.preprocess.scalp import sample_scalp_roots
 from dynhair.synth.sdf import sample_sdf
 
 STYLES = ("straight", "wavy", "curly")
+_HUG_RATE = 14.0  # 1/m: the curvature of the scalp (radius ~7 cm) the root region follows
 
 #: Named hairstyles → keyword arguments of :func:`make_hairstyle`. Procedural styles
 #: are :func:`grow_hairstyle` arguments; ``{"groom": name}`` entries are artist grooms
 #: (:mod:`dynhair.synth.grooms`). ``points_per_strand`` is the recommended K (curls need
 #: at least ~6 points per coil).
 HAIRSTYLES = {
-    "straight_short": dict(style="straight", length=0.08, stiffness=2.0e-4, tilt_deg=60.0,
+    "straight_short": dict(style="straight", length=0.08, stiffness=0.6e-4, tilt_deg=75.0,
                            clump=0.1, points_per_strand=16),
     "straight_long": dict(style="straight", length=0.28, tilt_deg=75.0, clump=0.2,
                           points_per_strand=32),
@@ -93,7 +94,7 @@ def make_hairstyle(head, name: str, num_strands: int = 10000, points_per_strand=
 def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
                    num_strands: int = 10000, points_per_strand: int = 25, seed: int = 0,
                    length_variation: float = 0.1, amplitude=None, period=None,
-                   stiffness: float = 1.2e-4, tilt_deg: float = 70.0, comb: float = 0.6,
+                   stiffness: float = 1.2e-4, tilt_deg: float = 70.0, comb: float = 1.0,
                    clump: float = 0.2,
                    strands_per_clump: int = 40, clearance: float = 0.003,
                    layer_growth: float = 0.04, roots=None) -> np.ndarray:
@@ -113,7 +114,7 @@ def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
     stiffness : float, bending stiffness over weight per length, ``EI / (ρ g A)`` (m³);
         larger stands out more.
     tilt_deg : float, mean root tilt from the scalp normal toward away-from-the-parting.
-    comb : float ≥ 0, weight of a backward (+y, slightly down) bias added to the
+    comb : float ≥ 0, weight of a backward (+y, in the tangent plane) bias added to the
         away-from-the-parting root direction; 0 lets the front hair fall over the face.
     clump : float in [0, 1], how far tips are pulled toward their clump's leader.
     strands_per_clump : int, mean clump size.
@@ -150,7 +151,7 @@ def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
     tilt = np.radians(np.clip(tilt_deg + rng.normal(0, 8, n), 0, 89))
     away = away_from_parting(root_p, root_n, head.parting_line)
     # Combed back: away-from-the-part plus a backward bias keeps hair off the face.
-    back = np.array([0.0, 1.0, -0.5]) - (root_n @ [0.0, 1.0, -0.5])[:, None] * root_n
+    back = np.array([0.0, 1.0, 0.0]) - root_n[:, 1:2] * root_n
     away = away + comb * back
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-12)
     dirs = np.cos(tilt)[:, None] * root_n + np.sin(tilt)[:, None] * away
@@ -180,7 +181,10 @@ def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
     sdf = head.sdf
     values, origin, spacing = sdf.values, np.asarray(sdf.origin, np.float64), float(sdf.spacing)
     centre = np.empty((n, nsteps, 3), np.float32)
-    _grow(root_p, dirs, axis_len, extra, step, stiffness, clearance, layer_growth,
+    # Forward-facing roots (the front hairline) keep their direction longer, over the
+    # forehead's curve to the sides; elsewhere ~1.5 cm.
+    root_len = 0.015 + 0.045 * np.clip(-root_n[:, 1], 0, 1) ** 2
+    _grow(root_p, dirs, axis_len, root_len, extra, step, stiffness, clearance, layer_growth,
           values, origin, spacing, centre)
     kind = {"straight": 1, "wavy": 1, "curly": 2}[style]
     ramp = np.minimum(0.03, 0.3 * lengths)
@@ -191,8 +195,7 @@ def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
     clumped = np.empty_like(styled)
     _clump(styled, leader, strength, lengths, step, clumped)
     del styled
-    _push_out(clumped, step, clearance, values, origin, spacing)
-    return resample_equal_segments(clumped, lengths, k)
+    return resample_equal_segments(push_out(clumped, head.sdf, clearance), lengths, k)
 
 
 def away_from_parting(points, normals, parting_line) -> np.ndarray:
@@ -233,6 +236,29 @@ def away_from_parting(points, normals, parting_line) -> np.ndarray:
     return away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-12)
 
 
+def push_out(strands, sdf, clearance: float = 0.003, ramp: float = 0.012) -> np.ndarray:
+    """Move strands out of a head, keeping the root and every segment's length.
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float, root first (metres).
+    sdf : SDFGrid of the head.
+    clearance : float, distance kept from the surface (metres), reached ``ramp`` metres
+        along the strand (the root itself stays where it is, on the scalp).
+
+    Returns
+    -------
+    (N, K, 3) float32, a new array.
+    """
+    p = np.ascontiguousarray(np.asarray(strands, np.float32))
+    if p.ndim != 3 or p.shape[2] != 3:
+        raise ValueError(f"strands must be (N, K, 3), got {p.shape}")
+    out = np.empty_like(p)
+    _push_out(p, float(clearance), float(ramp), sdf.values, np.asarray(sdf.origin, np.float64),
+              float(sdf.spacing), out)
+    return out
+
+
 def resample_equal_segments(polylines, lengths, k: int) -> np.ndarray:
     """Walk each polyline in ``k - 1`` straight chords of exactly ``length / (k - 1)``.
 
@@ -267,8 +293,8 @@ def _smoothstep(x):
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _grow(roots, dirs, lengths, extra, step, stiffness, clear0, growth, values, origin,
-          spacing, out):
+def _grow(roots, dirs, lengths, root_len, extra, step, stiffness, clear0, growth, values,
+          origin, spacing, out):
     """Grow centrelines of ``out.shape[1]`` points spaced ``step`` under gravity (−z)."""
     for i in numba.prange(roots.shape[0]):
         px, py, pz = roots[i, 0], roots[i, 1], roots[i, 2]
@@ -277,13 +303,20 @@ def _grow(roots, dirs, lengths, extra, step, stiffness, clear0, growth, values, 
         for k in range(1, out.shape[1]):
             s = k * step
             rest = max(lengths[i] - s + step, 0.0)
-            # floor: tips lying on a surface still drape (a cantilever's tip would not bend);
-            # the first ~1.5 cm keep the follicle's direction (gives volume at the roots and
-            # keeps hair combed back from the forehead instead of sliding onto the face)
-            turn = min(max(rest * rest / (2.0 * stiffness), 10.0) * step, 0.3)
-            turn *= _smoothstep(s / 0.015)
+            # Floor: tips lying on a surface still drape (a cantilever's tip would not bend).
+            # Over the root region the strand keeps the follicle's direction, bent only to
+            # hug the scalp: volume at the roots, and front hair swept to the sides instead
+            # of sliding down the forehead onto the face.
+            free = _smoothstep(s / root_len[i])
+            turn = min(max(rest * rest / (2.0 * stiffness), 10.0) * step, 0.3) * free
             # rotate toward gravity g = (0, 0, -1) by ~turn·sin(angle): d += turn·(g - (g·d) d)
             dx, dy, dz = dx + turn * dz * dx, dy + turn * dz * dy, dz + turn * (dz * dz - 1.0)
+            if free < 1.0:
+                _, nx, ny, nz = sample_sdf(values, origin, spacing, px, py, pz)
+                out_n = dx * nx + dy * ny + dz * nz
+                if out_n > 0.0:
+                    hug = min(_HUG_RATE * step * (1.0 - free), 1.0) * out_n
+                    dx, dy, dz = dx - hug * nx, dy - hug * ny, dz - hug * nz
             nd = np.sqrt(dx * dx + dy * dy + dz * dz)
             dx, dy, dz = dx / nd, dy / nd, dz / nd
             qx, qy, qz = px + step * dx, py + step * dy, pz + step * dz
@@ -350,19 +383,33 @@ def _clump(p, leader, strength, lengths, step, out):
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _push_out(p, step, clear0, values, origin, spacing):
-    """In place: move points (beyond the root) out to a clearance ramping up from 0."""
+def _push_out(p, clear0, ramp, values, origin, spacing, out):
+    """Follow the strand from the root, keeping every segment's length: each point is
+    pushed out of the SDF to a clearance ramping up from 0 and put back at its segment
+    length from the (already moved) previous point, so a deflection bends the strand
+    instead of stretching it."""
     for i in numba.prange(p.shape[0]):
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = p[i, 0, 0], p[i, 0, 1], p[i, 0, 2]
+        s = 0.0
         for k in range(1, p.shape[1]):
-            c = clear0 * _smoothstep(k * step / 0.012)
-            for _ in range(3):
-                d, nx, ny, nz = sample_sdf(values, origin, spacing, p[i, k, 0], p[i, k, 1],
-                                           p[i, k, 2])
-                if d >= c:
+            ex = p[i, k, 0] - p[i, k - 1, 0]
+            ey = p[i, k, 1] - p[i, k - 1, 1]
+            ez = p[i, k, 2] - p[i, k - 1, 2]
+            seg = np.sqrt(ex * ex + ey * ey + ez * ez)
+            s += seg
+            c = clear0 * _smoothstep(s / ramp)
+            ax, ay, az = out[i, k - 1, 0], out[i, k - 1, 1], out[i, k - 1, 2]
+            qx, qy, qz = p[i, k, 0], p[i, k, 1], p[i, k, 2]
+            for it in range(12):  # creases (behind the ears) may need a few steps
+                vx, vy, vz = qx - ax, qy - ay, qz - az
+                nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+                if nv > 1e-12:
+                    qx, qy, qz = ax + seg * vx / nv, ay + seg * vy / nv, az + seg * vz / nv
+                d, nx, ny, nz = sample_sdf(values, origin, spacing, qx, qy, qz)
+                if d >= c - 1e-5 or it == 11:
                     break
-                p[i, k, 0] += (c - d) * nx
-                p[i, k, 1] += (c - d) * ny
-                p[i, k, 2] += (c - d) * nz
+                qx, qy, qz = qx + (c - d) * nx, qy + (c - d) * ny, qz + (c - d) * nz
+            out[i, k, 0], out[i, k, 1], out[i, k, 2] = qx, qy, qz
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)

@@ -248,6 +248,23 @@ def _bin_to_tiles(tiles, ntx, nty):
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
+@numba.njit(inline="always", fastmath=_FAST)
+def _blend(py, px, cover, zf, a0, r, g, b, zbuf, depth_eps, record_depth, out_c, out_t,
+           out_depth):
+    """Composite one hair fragment under what is already in front of it."""
+    tr = out_t[py, px]
+    if tr < 1e-4 or zf > zbuf[py, px] + depth_eps:
+        return
+    w = tr * a0 * min(cover, 1.0)
+    out_c[py, px, 0] += w * r
+    out_c[py, px, 1] += w * g
+    out_c[py, px, 2] += w * b
+    tn = tr - w
+    out_t[py, px] = tn
+    if record_depth and tr >= 0.5 and tn < 0.5:
+        out_depth[py, px] = zf
+
+
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
 def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record_depth,
                      out_c, out_t, out_depth):
@@ -273,58 +290,65 @@ def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record
             by1 = min(ty1, int(math.floor(max(y0, y1) + r)))
             if bx0 > bx1 or by0 > by1:
                 continue
-            dot = l2 < 1e-8  # a segment seen end-on: draw a round dot
+            if l2 < 1e-8:  # seen end-on: a round dot
+                for py in range(by0, by1 + 1):
+                    for px in range(bx0, bx1 + 1):
+                        cover = r - math.sqrt((px - x0) ** 2 + (py - y0) ** 2)
+                        if cover > 0.0:
+                            _blend(py, px, cover, z0, a0, c0, c1, c2, zbuf, depth_eps,
+                                   record_depth, out_c, out_t, out_depth)
+                continue
             seg_len = math.sqrt(l2)
-            inv_len = 1.0 / seg_len if not dot else 0.0
-            inv_l2 = 1.0 / l2 if not dot else 0.0
-            steep = (not dot) and abs(dy) > 1e-6
+            inv_len = 1.0 / seg_len
+            inv_l2 = 1.0 / l2
+            steep = abs(dy) > 1e-6
             slope = dx / dy if steep else 0.0
             half = r * seg_len / abs(dy) if steep else 0.0
             # along a row, t grows by dx/l2 and the signed distance by dy/len per pixel
             dt_px = dx * inv_l2
             dd_px = dy * inv_len
+            has_dx = abs(dx) > 1e-9
+            inv_dx = 1.0 / dx if has_dx else 0.0
             for py in range(by0, by1 + 1):
-                xa, xb = bx0, bx1
                 ry = py - y0
+                xa, xb = bx0, bx1
                 if steep:
                     xc = x0 + ry * slope
-                    xa = max(bx0, int(math.ceil(xc - half)))
-                    xb = min(bx1, int(math.floor(xc + half)))
+                    xa = max(xa, int(math.ceil(xc - half)))
+                    xb = min(xb, int(math.floor(xc + half)))
+                # pixels with 0 <= t < 1 (no end caps: joints are not drawn twice)
+                if has_dx:
+                    ta = min(max(x0 - ry * dy * inv_dx, -1e9), 1e9)
+                    tb = min(max(x0 + (l2 - ry * dy) * inv_dx, -1e9), 1e9)
+                    if dx > 0:
+                        xa = max(xa, int(math.ceil(ta)))
+                        xb = min(xb, int(math.ceil(tb)) - 1)
+                    else:
+                        xa = max(xa, int(math.floor(tb)) + 1)
+                        xb = min(xb, int(math.floor(ta)))
+                else:
+                    t_row = ry * dy * inv_l2
+                    if t_row < 0.0 or t_row >= 1.0:
+                        continue
+                if xa > xb:
+                    continue
                 rx = xa - x0
                 tt = (rx * dx + ry * dy) * inv_l2
                 sd = (rx * dy - ry * dx) * inv_len
                 for px in range(xa, xb + 1):
-                    if dot:
-                        tt = 0.0
-                        d = math.sqrt((px - x0) ** 2 + ry * ry)
-                    else:
-                        d = abs(sd)
-                    ok = dot or (tt >= 0.0 and tt < 1.0)
-                    cover = r - d
-                    t_here = tt
+                    cover = r - abs(sd)
+                    if cover > 0.0:
+                        tc = min(max(tt, 0.0), 1.0)
+                        _blend(py, px, cover, z0 + tc * dz, a0, c0 + tc * e0, c1 + tc * e1,
+                               c2 + tc * e2, zbuf, depth_eps, record_depth, out_c, out_t,
+                               out_depth)
                     tt += dt_px
                     sd += dd_px
-                    if not ok or cover <= 0.0:
-                        continue
-                    tr = out_t[py, px]
-                    if tr < 1e-4:
-                        continue
-                    zf = z0 + t_here * dz
-                    if zf > zbuf[py, px] + depth_eps:
-                        continue
-                    w = tr * a0 * min(cover, 1.0)
-                    out_c[py, px, 0] += w * (c0 + t_here * e0)
-                    out_c[py, px, 1] += w * (c1 + t_here * e1)
-                    out_c[py, px, 2] += w * (c2 + t_here * e2)
-                    tn = tr - w
-                    out_t[py, px] = tn
-                    if record_depth and tr >= 0.5 and tn < 0.5:
-                        out_depth[py, px] = zf
 
 
 def composite_segments(uv, depth, colors, num_strands: int, points_per_strand: int, zbuf,
                        width_px_m: float, opacity: float = 0.9, depth_eps: float = 5e-4,
-                       record_depth: bool = False, tile: int = 32):
+                       record_depth: bool = False, tile: int = 64):
     """Composite hair polylines front to back over an opaque z-buffer.
 
     Parameters
@@ -368,3 +392,19 @@ def composite_segments(uv, depth, colors, num_strands: int, points_per_strand: i
     _composite_tiles(start, items, ntx, tile, geom, col, zbuf, np.float32(depth_eps),
                      bool(record_depth), out_c, out_t, out_depth)
     return out_c, out_t, out_depth
+
+
+@numba.njit(parallel=True, cache=True)
+def accumulate_sample(accum, coverage, radiance, transmittance, base):
+    """``accum += radiance + transmittance · base``; ``coverage += 1 − transmittance``.
+
+    accum, radiance, base : (H, W, 3) float32; coverage, transmittance : (H, W) float32.
+    ``accum`` and ``coverage`` are modified in place (one sub-frame sample of motion blur).
+    """
+    height, width = transmittance.shape
+    for py in prange(height):
+        for px in range(width):
+            tr = transmittance[py, px]
+            coverage[py, px] += 1.0 - tr
+            for ch in range(3):
+                accum[py, px, ch] += radiance[py, px, ch] + tr * base[py, px, ch]

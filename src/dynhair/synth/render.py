@@ -32,14 +32,14 @@ Examples
 >>> strand = np.stack([np.zeros(8), np.zeros(8), z], axis=1).astype(np.float32)
 >>> res = render_frame(cam, strand[None, None], np.zeros((1, 0, 3), np.float32),
 ...                    np.zeros((0, 3), np.int32), np.zeros((0, 3), np.float32),
-...                    np.full((1, 3), 0.3, np.float32), RenderParams(width_scale=20))
->>> res.image.shape, res.image.dtype, bool(res.hair_coverage[24, 32] > 0.5)
-((48, 64, 3), dtype('uint8'), True)
+...                    np.full((1, 3), 0.3, np.float32), RenderParams(width_scale=100))
+>>> res.image.shape, res.image.dtype, round(float(res.hair_coverage[24, 31:33].sum()), 1)
+((48, 64, 3), dtype('uint8'), 0.7)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -85,8 +85,11 @@ class RenderParams:
     lights : tuple of :class:`Light`.
     ambient : (3,) linear RGB ambient radiance (occluded by the shadow grid).
     hair_width_m : float, fibre width in metres (human hair ≈ 50–100 µm).
-    width_scale : float, draw fibres this many times wider (and shadow them accordingly);
-        1 draws them at true width, which is what a camera sees.
+    width_scale : float, draw fibres this many times wider (and shadow them accordingly).
+        A synthetic groom has fewer strands than a head has hairs (10k–50k against ~100k),
+        so the default 3 gives a 10k-strand groom the coverage of ~30k real fibres; the
+        drawn fibres stay far thinner than a pixel (0.2 mm ≈ 0.2 px at 0.8 m, f = 800 px)
+        and look like hair, not rope. Use 1 for true width with ~100k strands.
     hair_opacity : float in [0, 1], opacity of one fibre.
     diffuse, spec_r, spec_trt, transmit_tt : float, weights of the hair lobes.
     cuticle_shift_deg : float, highlight shift α (R at −α, TRT at +1.5α, TT at +α/2).
@@ -111,19 +114,19 @@ class RenderParams:
     lights: tuple = DEFAULT_LIGHTS
     ambient: tuple = (0.16, 0.17, 0.19)
     hair_width_m: float = 7e-5
-    width_scale: float = 1.0
+    width_scale: float = 3.0
     hair_opacity: float = 0.9
-    diffuse: float = 0.45
-    spec_r: float = 0.45
-    spec_trt: float = 0.35
-    transmit_tt: float = 0.6
+    diffuse: float = 0.7
+    spec_r: float = 0.2
+    spec_trt: float = 0.25
+    transmit_tt: float = 0.5
     cuticle_shift_deg: float = 5.0
-    lobe_width_deg: float = 7.0
+    lobe_width_deg: float = 6.0
     tt_azimuth_width: float = 0.5
     hair_ambient: float = 1.0
-    hair_extinction: float = 0.5
+    hair_extinction: float = 0.3
     head_shadow_tau: float = 4.0
-    shadow_voxel_m: float = 0.012
+    shadow_voxel_m: float = 0.008
     crease_deg: float = 40.0
     backdrop_top: tuple = (0.20, 0.25, 0.23)
     backdrop_bottom: tuple = (0.06, 0.09, 0.08)
@@ -133,7 +136,7 @@ class RenderParams:
     noise_sigma: float = 0.004
     shot_noise: float = 0.002
     subpixel_jitter: bool = True
-    tile: int = 32
+    tile: int = 64
 
 
 @dataclass(frozen=True)
@@ -158,7 +161,7 @@ class RenderResult:
     head_depth: np.ndarray
 
 
-def strand_colors(n: int, base_rgb=(0.23, 0.13, 0.07), variation: float = 0.15,
+def strand_colors(n: int, base_rgb=(0.26, 0.13, 0.055), variation: float = 0.2,
                   seed: int = 0) -> np.ndarray:
     """Per-strand hair colours around a base colour.
 
@@ -338,8 +341,7 @@ def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_fa
         rad, trans, hair_depth = raster.composite_segments(
             uv_h, z_h, hair_rgb, n, k, zbuf, fiber_width * focal, params.hair_opacity,
             record_depth=(s == center), tile=params.tile)
-        accum += rad + trans[..., None] * base
-        coverage += 1.0 - trans
+        raster.accumulate_sample(accum, coverage, rad, trans, base)
         if s == center:
             head_depth = zbuf
             depth = np.minimum(hair_depth, zbuf)

@@ -1,0 +1,166 @@
+"""Pipeline stages of §3's preprocessing: chessboard corners, head tracking, hair masks,
+scalp roots. Thin wrappers: each reads its inputs from the capture or upstream folders,
+calls the array functions of :mod:`.head_tracking`, :mod:`.background`, :mod:`.scalp`,
+and writes plain files a user can open without dynhair.
+
+Outputs under ``RUN/``::
+
+    chessboard/<view>_f<frame>/corners.npy     (M, 2) float32 px, NaN when not found
+    head_tracking/capture/head_track.npz       R (T,3,3), t (T,3) head→world, rms_px, num_views, ok
+    hair_classifier/capture/classifier.pkl     the trained GMM pair (pickle)
+    hair_masks/<view>_f<frame>/mask.png        8-bit hair mask (255 = hair)
+    scalp_roots/capture/roots.npz              roots (N,3), normals (N,3) head coords, face_index (N,)
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..pipeline.stage import Item, Stage
+
+
+@dataclass(frozen=True)
+class ChessboardConfig:
+    """``scales``: image upsampling factors tried by the detector (small boards need ×2)."""
+
+    scales: tuple = (1.0,)
+
+
+@dataclass(frozen=True)
+class HeadTrackingConfig:
+    """``source``: ``"auto"`` uses the chessboard when the capture has one, else the given
+    ``head_motion.json``; ``"chessboard"`` or ``"given"`` force one. ``smooth_sigma`` in frames."""
+
+    source: str = "auto"
+    min_corner_views: int = 2
+    smooth_sigma: float = 0.0
+
+
+@dataclass(frozen=True)
+class HairClassifierConfig:
+    n_components: int = 5
+    texture: bool = True
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class HairMaskConfig:
+    threshold: float = 0.5
+    cleanup: bool = True
+
+
+@dataclass(frozen=True)
+class ScalpRootsConfig:
+    """The paper's 30k–50k roots, uniform over the scalp."""
+
+    num_roots: int = 30000
+    seed: int = 0
+
+
+def detect_corners(item: Item, config: ChessboardConfig, ctx, out: Path) -> None:
+    from .head_tracking import detect_chessboard
+
+    cap = ctx.capture()
+    board = cap.chessboard
+    m = int(np.prod(board["inner_corners"])) if board else 0
+    corners = np.full((m, 2), np.nan, np.float32)
+    if board:
+        found = detect_chessboard(cap.view(item.view).source.read(item.frame),
+                                  tuple(board["inner_corners"]), scales=tuple(config.scales))
+        if found is not None and len(found) == m:
+            corners = found.astype(np.float32)
+    np.save(out / "corners.npy", corners)
+
+
+def track_head_stage(item: Item, config: HeadTrackingConfig, ctx, out: Path) -> None:
+    from .head_tracking import check_head_inputs, track_head_images
+
+    cap = ctx.capture()
+    source = check_head_inputs(cap.chessboard, cap.head_motion)  # raises if neither
+    if config.source == "given" or (config.source == "auto" and cap.chessboard is None):
+        if cap.head_motion is None:
+            raise ValueError(f"{cap.root / 'capture.json'}: head_tracking source='given' but "
+                             "the capture has no head_motion; use source='chessboard'")
+        R, t = cap.head_motion.R, cap.head_motion.t
+        T = len(R)
+        np.savez(out / "head_track.npz", R=R, t=t, rms_px=np.full(T, np.nan),
+                 num_views=np.zeros(T, int), ok=np.ones(T, bool), source="given")
+        return
+    if cap.chessboard is None:
+        raise ValueError(f"{cap.root / 'capture.json'}: head_tracking source='chessboard' but "
+                         f"the capture has no chessboard (found: {source})")
+    views = cap.view_names
+    detections = [np.stack([np.load(ctx.input("chessboard", Item(view=v, frame=f)) / "corners.npy")
+                            for f in range(cap.num_frames)]) for v in views]
+
+    class _Frames:  # lazy: only the frames the model fit asks for are decoded
+        def __len__(self):
+            return cap.num_frames
+
+        def __getitem__(self, f):
+            return [cap.view(v).source.read(f) for v in views]
+
+    board = cap.chessboard
+    track = track_head_images(_Frames(), [cap.view(v).camera for v in views],
+                              np.asarray(board["corners_head"], np.float64),
+                              tuple(board["inner_corners"]), detections=detections,
+                              min_corner_views=config.min_corner_views,
+                              smooth_sigma=config.smooth_sigma)
+    np.savez(out / "head_track.npz", R=track.R, t=track.t, rms_px=track.rms_px,
+             num_views=track.num_views, ok=track.ok, source="chessboard")
+
+
+def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: Path) -> None:
+    from .background import check_painted_masks, train_hair_classifier
+
+    cap = ctx.capture()
+    painted = check_painted_masks(cap.masks)
+    images = [cap.view(v).source.read(f) for v, f, _ in painted]
+    masks = [cap.load_mask(v, f) for v, f, _ in painted]
+    clf = train_hair_classifier(images, masks, n_components=config.n_components,
+                                seed=config.seed, texture=config.texture)
+    with open(out / "classifier.pkl", "wb") as fh:
+        pickle.dump(clf, fh)
+    (out / "trained_on.json").write_text(json.dumps([[v, f] for v, f, _ in painted]))
+
+
+def segment_stage(item: Item, config: HairMaskConfig, ctx, out: Path) -> None:
+    import cv2
+
+    from .background import segment_hair
+
+    with open(ctx.input("hair_classifier") / "classifier.pkl", "rb") as fh:
+        clf = pickle.load(fh)
+    image = ctx.capture().view(item.view).source.read(item.frame)
+    mask = segment_hair(image, clf, threshold=config.threshold, cleanup=config.cleanup)
+    cv2.imwrite(str(out / "mask.png"), mask.astype(np.uint8) * 255)
+
+
+def scalp_roots_stage(item: Item, config: ScalpRootsConfig, ctx, out: Path) -> None:
+    from .scalp import sample_scalp_roots
+
+    head = ctx.capture().head
+    roots, normals, face = sample_scalp_roots(head.vertices, head.faces, head.scalp_vertices,
+                                              config.num_roots, seed=config.seed)
+    np.savez(out / "roots.npz", roots=roots, normals=normals, face_index=face)
+
+
+def preprocess_stages() -> list[Stage]:
+    """The §3 preprocessing stages with default configs."""
+    return [
+        Stage("chessboard", detect_corners, ChessboardConfig(), outputs=("corners.npy",),
+              granularity="view_frame"),
+        Stage("head_tracking", track_head_stage, HeadTrackingConfig(), inputs=("chessboard",),
+              outputs=("head_track.npz",), granularity="capture"),
+        Stage("hair_classifier", train_classifier_stage, HairClassifierConfig(),
+              outputs=("classifier.pkl",), granularity="capture"),
+        Stage("hair_masks", segment_stage, HairMaskConfig(), inputs=("hair_classifier",),
+              outputs=("mask.png",), granularity="view_frame"),
+        Stage("scalp_roots", scalp_roots_stage, ScalpRootsConfig(), outputs=("roots.npz",),
+              granularity="capture"),
+    ]

@@ -1,0 +1,148 @@
+"""A Markdown report with pictures of a capture and a run (what ``make demo`` writes).
+
+``write_report(capture_path, run_dir, out_dir)`` scores every stage that has ground truth
+(:mod:`dynhair.evaluate.preprocess`), draws overlays a person can check at a glance, and
+writes ``out_dir/report.md`` next to the images it references (``out_dir/figures/``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def _fmt(x, nd=2) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def _overlay_masks(capture, run_dir: Path, view: str, frame: int, path: Path) -> None:
+    """Image with the predicted hair mask outlined in green and GT hair (if any) in red."""
+    import cv2
+
+    from .pipeline.stage import Item
+
+    img = capture.view(view).source.read(frame)[:, :, ::-1].copy()
+    pred = cv2.imread(str(run_dir / "hair_masks" / Item(view=view, frame=frame).name /
+                          "mask.png"), cv2.IMREAD_GRAYSCALE)
+    gt_path = capture.root / "gt" / "masks" / view / f"{frame:04d}.png"
+    if gt_path.exists():
+        gt = (cv2.imread(str(gt_path), cv2.IMREAD_GRAYSCALE) > 127).astype(np.uint8)
+        cs, _ = cv2.findContours(gt, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(img, cs, -1, (0, 0, 255), 1)
+    cs, _ = cv2.findContours((pred > 127).astype(np.uint8), cv2.RETR_EXTERNAL,
+                             cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(img, cs, -1, (0, 255, 0), 1)
+    cv2.imwrite(str(path), img)
+
+
+def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: Path) -> None:
+    """Detected chessboard corners (yellow), the tracked head's board (magenta crosses) and,
+    on synthetic captures, visible GT strand points (cyan dots)."""
+    import cv2
+
+    from .pipeline.stage import Item
+
+    v = capture.view(view)
+    img = v.source.read(frame)[:, :, ::-1].copy()
+    scale = max(1, 640 // v.camera.width)
+    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    if (capture.root / "gt" / "visibility").is_dir():
+        from .synth.capture import load_visibility
+
+        gt = capture.load_ground_truth(frame, frame + 1)[0].reshape(-1, 3)
+        vis = load_visibility(capture.root, view)[frame].ravel()
+        uv, _ = v.camera.project(gt[vis])
+        for x, y in (uv[:: max(1, len(uv) // 1500)] * scale).astype(int):
+            cv2.circle(img, (int(x), int(y)), 1, (255, 255, 0), -1)
+    corners = np.load(run_dir / "chessboard" / Item(view=view, frame=frame).name / "corners.npy")
+    for x, y in corners[np.isfinite(corners).all(1)] * scale:
+        cv2.circle(img, (int(x), int(y)), 3, (0, 255, 255), 1)
+    track = run_dir / "head_tracking" / "capture" / "head_track.npz"
+    if track.exists() and capture.chessboard:
+        with np.load(track) as z:
+            R, t = z["R"][frame], z["t"][frame]
+        P = np.asarray(capture.chessboard["corners_head"]) @ R.T + t
+        uv, depth = v.camera.project(P)
+        for x, y in uv[depth > 0] * scale:
+            cv2.drawMarker(img, (int(x), int(y)), (255, 0, 255), cv2.MARKER_CROSS, 6, 1)
+    cv2.imwrite(str(path), img)
+
+
+def write_report(capture_path, run_dir, out_dir) -> Path:
+    """Score the run against ground truth and write ``out_dir/report.md`` with figures.
+
+    Returns the report's path; the figures dict is also written as ``report.json``.
+    """
+    from .capture import load_capture
+    from .evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
+                                      evaluate_hair_masks, evaluate_head_tracking)
+
+    cap = load_capture(capture_path)
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    figs = out_dir / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    scores = {"head_tracking": evaluate_head_tracking(cap, run_dir),
+              "chessboard": evaluate_chessboard(cap, run_dir),
+              "hair_masks": evaluate_hair_masks(cap, run_dir),
+              "gt_projection": evaluate_gt_projection(cap)}
+    synth_info = cap.root / "synth.json"
+    synth = json.loads(synth_info.read_text()) if synth_info.exists() else None
+    (out_dir / "report.json").write_text(json.dumps({"scores": scores, "synth": synth}, indent=1))
+
+    mid = cap.num_frames // 2
+    facing = scores["chessboard"].get("facing_views") or cap.view_names[:1]
+    back = cap.view_names[len(cap.view_names) // 2]
+    _overlay_masks(cap, run_dir, back, mid, figs / "hair_mask.png")
+    _overlay_board_and_gt(cap, run_dir, facing[0], mid, figs / "board_and_gt.png")
+    lines = [f"# dynhair report — `{cap.root}`", ""]
+    lines += [f"{len(cap.views)} views × {cap.num_frames} frames at {cap.fps:g} fps, "
+              f"{cap.views[0].camera.width}×{cap.views[0].camera.height}; run folder `{run_dir}`.",
+              ""]
+    if (cap.root / "contact_sheet.png").exists():
+        lines += ["## The capture", "", f"![contact sheet]({(cap.root / 'contact_sheet.png').resolve()})", ""]
+    if synth:
+        sim, rend, cfg = synth["simulation"], synth["render"], synth["config"]
+        ratio = np.asarray(sim["turning_angle_ratio"])
+        lines += [f"Synthetic: preset `{synth['preset']}`, seed {synth['seed']}, "
+                  f"{cfg['strands']} strands, hairstyle `{cfg['hairstyle']}`, motion `{cfg['motion']}`"
+                  f", wind {cfg['wind']} m/s. Simulation: turning angle per joint "
+                  f"{_fmt(ratio.min())}–{_fmt(ratio.max())}× rest, segment-length error "
+                  f"{sim['max_length_error']:.2e}, max penetration {sim['max_penetration'] * 1e3:.2f} mm. "
+                  f"Render {rend['seconds_per_view_frame']:.2f} s per view·frame "
+                  f"(timings: {synth['timings']}).", ""]
+    ht = scores["head_tracking"]
+    if ht:
+        lines += ["## Head tracking (chessboard + multi-view PnP)", "",
+                  "| | median | p90 | max |", "|---|---|---|---|",
+                  f"| rotation error (deg) | {_fmt(ht['rotation_deg']['median'])} | "
+                  f"{_fmt(ht['rotation_deg']['p90'])} | {_fmt(ht['rotation_deg']['max'])} |",
+                  f"| translation error (mm) | {_fmt(ht['translation_mm']['median'])} | "
+                  f"{_fmt(ht['translation_mm']['p90'])} | {_fmt(ht['translation_mm']['max'])} |",
+                  "", f"Source `{ht['source']}`; {ht['frames_ok']}/{ht['frames']} frames measured "
+                  "(the rest interpolated).", ""]
+    cb = scores["chessboard"]
+    if cb:
+        lines += [f"OpenCV found the board in {cb['detection_rate'] * 100:.0f} % of the frames of "
+                  f"the views facing it ({', '.join(cb['facing_views']) or 'none'}).", ""]
+    lines += ["![board and GT](figures/board_and_gt.png)", "",
+              "Yellow circles: OpenCV corners; magenta crosses: the tracked head's board; "
+              "cyan dots: GT strand points marked visible.", ""]
+    hm = scores["hair_masks"]
+    lines += ["## Hair masks (GMM background removal)", "",
+              f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
+              f"{_fmt(hm['iou']['min'], 3)} over "
+              f"{hm['iou']['n']} masks (trained on {hm['trained_on']}).", "",
+              "![hair mask](figures/hair_mask.png)", "",
+              "Green: predicted hair mask; red: ground truth.", ""]
+    gp = scores["gt_projection"]
+    if gp:
+        lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
+                  "flagged visible fall on rendered hair.", ""]
+    lines += ["## What is not built yet", "",
+              "Orientation fields and motion paths (§4.1), strand prediction (§4.2), directed "
+              "ribbons (§3), spacetime optimization (§5): see the project's open issues.", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path
