@@ -120,6 +120,14 @@ def test_deterministic_by_seed(scene):
     assert np.array_equal(a.hair_coverage, c.hair_coverage)
 
 
+def test_single_sample_shorthand(scene):
+    verts, faces, albedo, strands, colors = scene
+    cam = small_camera(60)
+    a = render_frame(cam, strands, verts, faces, albedo, colors, seed=2)
+    b = render_frame(cam, strands[None], verts[None], faces, albedo, colors, seed=2)
+    assert np.array_equal(a.image, b.image)
+
+
 def test_inputs_not_modified(scene):
     verts, faces, albedo, strands, colors = scene
     copies = [x.copy() for x in (verts, faces, albedo, strands, colors)]

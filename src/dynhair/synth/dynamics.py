@@ -2,21 +2,23 @@
 
 Ground truth for a dynamic capture needs moving hair whose identity is exact: strand
 ``i`` at one output time is the same hair at the next. :func:`simulate_hair` makes it
-with a small, stable strand simulator:
+with a small position-based strand simulator (world coordinates, fixed internal step):
 
-* **Inextensible segments** — dynamic follow-the-leader with velocity correction
-  (Müller et al. 2012, "Fast simulation of inextensible hair and fur"): each point is
-  put back at its rest distance from its (already placed) parent, root to tip, and the
-  parent's velocity takes a share of the child's correction.
 * **Bending toward the rest shape** — each segment is pulled toward its rest direction
-  expressed in a frame carried along the strand from the head (the minimal rotation of
-  the parent segment from rest to now), so curls, waves and the lift at the crown
-  persist and long hair does not collapse. Stiffness is given as a frequency (Hz) that
-  falls off geometrically from root to tip.
+  carried in its parent's current frame (a frame that starts as the head's rotation at
+  the root and rides the minimal rotation of each segment along the strand), so curls,
+  waves and the lift at the crown persist. A compliant XPBD constraint, two-sided (the
+  parent feels the reaction, so a load is carried toward the root), one Gauss–Seidel
+  sweep root to tip per step; updating the frame during the sweep keeps it stable at
+  any step size. Stiffness falls off geometrically from root to tip.
+* **Inextensible segments** — a rigid length constraint in the same sweep, then an
+  exact follow-the-leader pass (each point put back at its rest distance from its
+  parent, root to tip; Müller et al. 2012), so lengths hold to float precision. (Their
+  velocity correction is left out: with two-sided constraints it pumps energy into tips.)
 * **Gravity, air drag and damping** — drag acts on the velocity relative to the air
-  (wind, :mod:`dynhair.synth.wind`, or still air) *normal* to the strand (hair is pushed
+  (wind, :mod:`dynhair.synth.wind`, or still air) *across* the strand (hair is pushed
   broadside, not along its length), integrated implicitly; a small global damping and a
-  smoothing of velocity along each strand remove jitter.
+  relaxation of each point's velocity toward its neighbours' remove jitter.
 * **Collisions with head, neck and shoulders** — from the head's signed distance grid
   (head coordinates): points are pushed out to a clearance (a couple of millimetres, or
   their rest distance if the groom sits closer), lose their velocity along the surface
@@ -27,7 +29,7 @@ with a small, stable strand simulator:
 There are no hair–hair collisions: strands are independent, so the kernel runs in
 parallel over strands and the result does not depend on the number of threads.
 Randomness (the wind's modes, a small per-strand variation of stiffness and drag) comes
-from ``seed`` only.
+from ``seed`` only. Segments are assumed near-uniform (unit point masses).
 
 The head pose is given at the output times; between them it is interpolated with a C²
 rotation spline and a cubic translation spline. Pass the motion-blur sub-sample times
@@ -54,11 +56,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-import numba
 import numpy as np
 
-from .sdf import SDFGrid, sample_sdf
-from .wind import Wind, WindField, wind_at, wind_field, wind_gain
+from ._strand_step import advance_strands
+from .sdf import SDFGrid
+from .wind import Wind, WindField, wind_field, wind_gain
 
 _WINDOW_BYTES = 256 * 2**20  # output frames are produced in windows of at most this size
 
@@ -72,13 +74,12 @@ class HairSimParams:
     max_dt : float, longest internal time step (s); each interval between output
         times is split into equal steps no longer than this.
     gravity : (3,) float, m/s², world coordinates (z up).
-    bend_stiffness_root, bend_stiffness_tip : float, m⁴/s², bending stiffness over
-        linear density B = EI/ρ at the root and at the tip (geometric interpolation in
-        between). A strand accelerated by ``a`` across itself bends with curvature
-        ``a ℓ² / (2B)`` (1/m) at a point with ℓ of strand beyond it; a horizontal
-        strand of length ℓ sags about ``g ℓ³ / (6B)`` rad in all (20 cm, B = 0.05:
-        0.26 rad). A single real hair has B ≈ 1e-3; wisps of a groom act stiffer.
-        Independent of the number of points.
+    bend_stiffness_root, bend_stiffness_tip : float, m³/s², bending stiffness S at the
+        root and at the tip (geometric interpolation in between). At equilibrium, a
+        strand accelerated by ``a`` across itself bends with curvature ``a ℓ / S``
+        (1/m) at a point with ℓ of strand beyond it, so a horizontal strand of length
+        ℓ sags about ``g ℓ² / (2S)`` rad in all (20 cm, S = 1: 0.2 rad), whatever the
+        number of points.
     iterations : int, constraint sweeps per step (more = stiffer, closer to the nominal
         stiffness; 1 is usually enough at the default step).
     air_drag : float, 1/s, drag rate on velocity relative to the air, normal to the strand.
@@ -96,7 +97,7 @@ class HairSimParams:
     wind_update_hz : float, how often the wind is re-evaluated at each point.
     """
 
-    max_dt: float = 1.0 / 1440.0
+    max_dt: float = 1.0 / 960.0
     gravity: tuple = (0.0, 0.0, -9.81)
     bend_stiffness_root: float = 1.5
     bend_stiffness_tip: float = 0.5
@@ -109,7 +110,7 @@ class HairSimParams:
     strand_variation: float = 0.15
     settle_s: float = 0.2
     settle_damping: float = 30.0
-    wind_update_hz: float = 480.0
+    wind_update_hz: float = 240.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -123,7 +124,7 @@ class HairSimParams:
         if not self.max_dt > 0:
             raise ValueError("HairSimParams.max_dt must be > 0 seconds")
         if not (self.bend_stiffness_root > 0 and self.bend_stiffness_tip > 0):
-            raise ValueError("HairSimParams bending stiffnesses must be > 0 (m²/s²)")
+            raise ValueError("HairSimParams bending stiffnesses must be > 0 (m³/s²)")
         if int(self.iterations) != self.iterations or self.iterations < 1:
             raise ValueError(f"HairSimParams.iterations must be an integer >= 1, "
                              f"got {self.iterations}")
@@ -141,6 +142,7 @@ def _step_schedule(times: np.ndarray, params: HairSimParams):
     interval = np.repeat(np.arange(len(gaps)), n_sub)
     within = np.arange(n_sub.sum()) - np.repeat(np.cumsum(n_sub) - n_sub, n_sub)
     end_times = times[interval] + (within + 1) * (gaps / n_sub)[interval]
+    end_times[np.cumsum(n_sub) - 1] = times[1:]  # exactly the output times
     step_end_time = np.concatenate([np.full(n_settle, times[0]), end_times])
     out_step = n_settle + np.concatenate([[0], np.cumsum(n_sub)]).astype(np.int64)
     return step_dt, step_end_time, out_step, n_settle
@@ -164,197 +166,6 @@ def _interpolate_pose(times, head_R, head_t, query):
     R[exact] = head_R[idx[exact]]
     trans[exact] = head_t[idx[exact]]
     return np.ascontiguousarray(R), np.ascontiguousarray(trans)
-
-
-# --------------------------------------------------------------------------- kernel
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _mv(M, x, y, z):
-    """M @ (x, y, z) for a (3, 3) array, as a tuple (no allocation)."""
-    return (M[0, 0] * x + M[0, 1] * y + M[0, 2] * z,
-            M[1, 0] * x + M[1, 1] * y + M[1, 2] * z,
-            M[2, 0] * x + M[2, 1] * y + M[2, 2] * z)
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _mtv(M, x, y, z):
-    """M.T @ (x, y, z), as a tuple."""
-    return (M[0, 0] * x + M[1, 0] * y + M[2, 0] * z,
-            M[0, 1] * x + M[1, 1] * y + M[2, 1] * z,
-            M[0, 2] * x + M[1, 2] * y + M[2, 2] * z)
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _rotate_frame(Q, ax, ay, az, bx, by, bz):
-    """Q ← Rmin(a → b) @ Q, Rmin the minimal rotation taking unit a onto unit b."""
-    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-    cs = ax * bx + ay * by + az * bz
-    if cs <= -0.999:  # folded back on itself: no unique minimal rotation, keep the frame
-        return
-    h = 1.0 / (1.0 + cs)
-    # Rmin = I + [c]x + [c]x² / (1 + cos), written out.
-    r00 = 1.0 - h * (cy * cy + cz * cz)
-    r11 = 1.0 - h * (cx * cx + cz * cz)
-    r22 = 1.0 - h * (cx * cx + cy * cy)
-    r01, r10 = -cz + h * cx * cy, cz + h * cx * cy
-    r02, r20 = cy + h * cx * cz, -cy + h * cx * cz
-    r12, r21 = -cx + h * cy * cz, cx + h * cy * cz
-    for col in range(3):
-        q0, q1, q2 = Q[0, col], Q[1, col], Q[2, col]
-        Q[0, col] = r00 * q0 + r01 * q1 + r02 * q2
-        Q[1, col] = r10 * q0 + r11 * q1 + r12 * q2
-        Q[2, col] = r20 * q0 + r21 * q1 + r22 * q2
-
-
-@numba.njit(cache=True, parallel=True, fastmath=True)
-def _advance(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
-             step_R, step_t, step_dt, step_time, step_gain, step_damp, s0, s1,
-             out_step, j0, buf, wind_mean, wind_modes, has_wind, wind_stride,
-             gravity, smoothing, friction, iterations, sdf_values, sdf_origin,
-             sdf_spacing):
-    """Advance every strand from step s0 to s1, writing due outputs into ``buf``.
-
-    State ``x, v, w`` (positions, velocities, last wind sample; (N, K, 3) float64) is
-    updated in place. Output ``j`` is due after ``out_step[j]`` steps; ``buf[j - j0]``.
-    """
-    n_strands, k_pts = x.shape[0], x.shape[1]
-    gx_, gy_, gz_ = gravity[0], gravity[1], gravity[2]
-    for n in numba.prange(n_strands):
-        xs = x[n].copy()
-        vs = v[n].copy()
-        ws = w[n].copy()
-        p = np.empty((k_pts, 3))
-        push = np.zeros(k_pts)
-        nrm = np.zeros((k_pts, 3))
-        Q = np.empty((3, 3))
-        tau = np.zeros((k_pts, 3))
-        j = j0
-        while j < out_step.shape[0] and out_step[j] == s0:
-            buf[j - j0, n] = xs
-            j += 1
-        for s in range(s0, s1):
-            dt = step_dt[s]
-            R0, t0, R1, t1 = step_R[s], step_t[s], step_R[s + 1], step_t[s + 1]
-            if has_wind and s % wind_stride == 0:
-                for i in range(2, k_pts):
-                    ws[i, 0], ws[i, 1], ws[i, 2] = wind_at(
-                        wind_mean, wind_modes, step_gain[s], xs[i, 0], xs[i, 1], xs[i, 2],
-                        step_time[s])
-            # Forces: gravity, implicit broadside drag against the air, global damping.
-            cd = drag[n] * dt / (1.0 + drag[n] * dt)
-            keep = 1.0 / (1.0 + step_damp[s] * dt)
-            for i in range(2, k_pts):
-                ia = i + 1 if i + 1 < k_pts else i
-                tx = xs[ia, 0] - xs[i - 1, 0]
-                ty = xs[ia, 1] - xs[i - 1, 1]
-                tz = xs[ia, 2] - xs[i - 1, 2]
-                tl = math.sqrt(tx * tx + ty * ty + tz * tz) + 1e-12
-                tx, ty, tz = tx / tl, ty / tl, tz / tl
-                rx, ry, rz = ws[i, 0] - vs[i, 0], ws[i, 1] - vs[i, 1], ws[i, 2] - vs[i, 2]
-                ra = rx * tx + ry * ty + rz * tz
-                vx = (vs[i, 0] + cd * (rx - ra * tx) + dt * gx_) * keep
-                vy = (vs[i, 1] + cd * (ry - ra * ty) + dt * gy_) * keep
-                vz = (vs[i, 2] + cd * (rz - ra * tz) + dt * gz_) * keep
-                p[i, 0] = xs[i, 0] + dt * vx
-                p[i, 1] = xs[i, 1] + dt * vy
-                p[i, 2] = xs[i, 2] + dt * vz
-            # Kinematic root point and first segment.
-            for i in range(2):
-                a, b, c = _mv(R1, rest01[n, i, 0], rest01[n, i, 1], rest01[n, i, 2])
-                p[i, 0], p[i, 1], p[i, 2] = a + t1[0], b + t1[1], c + t1[2]
-            for _ in range(iterations):
-                # One Gauss-Seidel sweep, root to tip, of two constraints per segment:
-                # bending, "segment = L × its rest direction carried in the parent's
-                # current frame" (compliant), and length (rigid). The frame rides the
-                # minimal rotation of each segment from its target to where it ends up,
-                # so it is always the parent's current frame.
-                Q[:] = R1
-                for i in range(1, k_pts - 1):
-                    L = rest_len[n, i]
-                    ux, uy, uz = _mv(Q, rest_dir[n, i, 0], rest_dir[n, i, 1], rest_dir[n, i, 2])
-                    wa = 1.0 if i >= 2 else 0.0  # points 0 and 1 ride on the head
-                    den = wa + 1.0 + alpha[n, i + 1] / (dt * dt)
-                    cx = (p[i + 1, 0] - p[i, 0] - L * ux) / den
-                    cy = (p[i + 1, 1] - p[i, 1] - L * uy) / den
-                    cz = (p[i + 1, 2] - p[i, 2] - L * uz) / den
-                    p[i + 1, 0] -= cx
-                    p[i + 1, 1] -= cy
-                    p[i + 1, 2] -= cz
-                    p[i, 0] += wa * cx
-                    p[i, 1] += wa * cy
-                    p[i, 2] += wa * cz
-                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
-                    f = (dl - L) / (dl * (wa + 1.0))
-                    p[i + 1, 0] -= f * dx
-                    p[i + 1, 1] -= f * dy
-                    p[i + 1, 2] -= f * dz
-                    p[i, 0] += wa * f * dx
-                    p[i, 1] += wa * f * dy
-                    p[i, 2] += wa * f * dz
-                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
-                    _rotate_frame(Q, ux, uy, uz, dx / dl, dy / dl, dz / dl)
-            # Exact lengths (follow the leader, root to tip) and collisions with the head.
-            for i in range(1, k_pts - 1):
-                L = rest_len[n, i]
-                qx, qy, qz = p[i + 1, 0], p[i + 1, 1], p[i + 1, 2]
-                dx, dy, dz = qx - p[i, 0], qy - p[i, 1], qz - p[i, 2]
-                f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
-                ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
-                hx, hy, hz = _mtv(R1, ex - t1[0], ey - t1[1], ez - t1[2])
-                dist, nx, ny, nz = sample_sdf(sdf_values, sdf_origin, sdf_spacing, hx, hy, hz)
-                push[i + 1] = 0.0
-                if dist < clear[n, i + 1]:
-                    depth = clear[n, i + 1] - dist
-                    nx, ny, nz = _mv(R1, nx, ny, nz)
-                    dx = ex + depth * nx - p[i, 0]
-                    dy = ey + depth * ny - p[i, 1]
-                    dz = ez + depth * nz - p[i, 2]
-                    f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
-                    ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
-                    push[i + 1] = depth
-                    nrm[i + 1, 0], nrm[i + 1, 1], nrm[i + 1, 2] = nx, ny, nz
-                p[i + 1, 0], p[i + 1, 1], p[i + 1, 2] = ex, ey, ez
-            # Velocities from positions (position-based dynamics).
-            for i in range(k_pts):
-                for c in range(3):
-                    vs[i, c] = (p[i, c] - xs[i, c]) / dt
-            # Contacts: no velocity along the normal relative to the moving head; friction.
-            for i in range(2, k_pts):
-                if push[i] > 0.0:
-                    hx, hy, hz = _mtv(R1, p[i, 0] - t1[0], p[i, 1] - t1[1], p[i, 2] - t1[2])
-                    ax, ay, az = _mv(R0, hx, hy, hz)
-                    vhx = (p[i, 0] - ax - t0[0]) / dt
-                    vhy = (p[i, 1] - ay - t0[1]) / dt
-                    vhz = (p[i, 2] - az - t0[2]) / dt
-                    rx, ry, rz = vs[i, 0] - vhx, vs[i, 1] - vhy, vs[i, 2] - vhz
-                    rn = rx * nrm[i, 0] + ry * nrm[i, 1] + rz * nrm[i, 2]
-                    rx, ry, rz = rx - rn * nrm[i, 0], ry - rn * nrm[i, 1], rz - rn * nrm[i, 2]
-                    speed = math.sqrt(rx * rx + ry * ry + rz * rz)
-                    slow = friction * push[i] / dt
-                    scale = 0.0 if speed <= slow else 1.0 - slow / speed
-                    vs[i, 0], vs[i, 1], vs[i, 2] = vhx + scale * rx, vhy + scale * ry, vhz + scale * rz
-            # Internal friction: relax each velocity toward its neighbours' (Jacobi sweep).
-            beta = 1.0 - math.exp(-smoothing * dt)
-            px, py, pz = vs[1, 0], vs[1, 1], vs[1, 2]
-            for i in range(2, k_pts):
-                cx, cy, cz = vs[i, 0], vs[i, 1], vs[i, 2]
-                if i + 1 < k_pts:
-                    vs[i, 0] = cx + beta * (0.5 * (px + vs[i + 1, 0]) - cx)
-                    vs[i, 1] = cy + beta * (0.5 * (py + vs[i + 1, 1]) - cy)
-                    vs[i, 2] = cz + beta * (0.5 * (pz + vs[i + 1, 2]) - cz)
-                else:
-                    vs[i, 0] = cx + 0.5 * beta * (px - cx)
-                    vs[i, 1] = cy + 0.5 * beta * (py - cy)
-                    vs[i, 2] = cz + 0.5 * beta * (pz - cz)
-                px, py, pz = cx, cy, cz
-            xs[:] = p
-            while j < out_step.shape[0] and out_step[j] == s + 1:
-                buf[j - j0, n] = xs
-                j += 1
-        x[n] = xs
-        v[n] = vs
-        w[n] = ws
 
 
 # --------------------------------------------------------------------------- public API
@@ -476,7 +287,7 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
         f1 = min(n_out, f0 + window)
         s0 = 0 if f0 == 0 else int(out_step[f0 - 1])
         buf = np.empty((f1 - f0, n, k, 3), np.float32)
-        _advance(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
+        advance_strands(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
                  s0, int(out_step[f1 - 1]), out_step[:f1], f0, buf, mean, modes, has_wind,
                  wind_stride, np.asarray(params.gravity, np.float64), params.strand_smoothing,
                  params.friction, int(params.iterations), sdf.values,

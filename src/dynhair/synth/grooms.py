@@ -87,7 +87,7 @@ def _similarity_fit(source, target, iterations: int = 20):
     for _ in range(iterations):
         moved = s * source + t
         tree_s = cKDTree(moved)
-        p = np.concatenate([source, (target[tree_s.query(target)[1]] - t) / s])
+        p = np.concatenate([source, source[tree_s.query(target)[1]]])
         q = np.concatenate([target[tree_t.query(moved)[1]], target])
         pc, qc = p - p.mean(0), q - q.mean(0)
         s = float((pc * qc).sum() / max((pc * pc).sum(), 1e-20))
@@ -204,4 +204,4 @@ def densify_groom(guides, head, num_strands: int, seed: int = 0, points_per_stra
     child = roots[:, None] + shape + jitter * ramp * rng.normal(0, 1 / np.sqrt(3), (len(roots), 1, 3))
     child = push_out(child, head.sdf, clearance)
     lengths = np.linalg.norm(np.diff(child.astype(np.float64), axis=1), axis=2).sum(1)
-    return resample_equal_segments(child, lengths, k)
+    return push_out(resample_equal_segments(child, lengths, k), head.sdf, clearance)

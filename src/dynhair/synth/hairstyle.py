@@ -195,7 +195,10 @@ def grow_hairstyle(head, style: str = "straight", length: float = 0.15,
     clumped = np.empty_like(styled)
     _clump(styled, leader, strength, lengths, step, clumped)
     del styled
-    return resample_equal_segments(push_out(clumped, head.sdf, clearance), lengths, k)
+    strands = resample_equal_segments(push_out(clumped, head.sdf, clearance), lengths, k)
+    # Chords can cut a corner of the dense polyline: a last pass on the result (which
+    # keeps the equal segment lengths) settles any point left inside.
+    return push_out(strands, head.sdf, clearance)
 
 
 def away_from_parting(points, normals, parting_line) -> np.ndarray:
@@ -292,6 +295,34 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+@numba.njit(cache=True, fastmath=True)
+def _step_outside(px, py, pz, vx, vy, vz, seg, c, values, origin, spacing):
+    """The point ``seg`` from ``p`` along direction ``v``, turned until it keeps clearance
+    ``c`` from the surface: the inward part of ``v`` is removed, then an outward part
+    added, so even a step straight into the head slides along it (down if it can)."""
+    nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, vz = vx / max(nv, 1e-12), vy / max(nv, 1e-12), vz / max(nv, 1e-12)
+    qx, qy, qz = px + seg * vx, py + seg * vy, pz + seg * vz
+    for _ in range(8):
+        d, nx, ny, nz = sample_sdf(values, origin, spacing, qx, qy, qz)
+        if d >= c - 1e-5:
+            break
+        # First turn the step tangent; only if that is not enough, climb by the deficit
+        # (doing both at once overshoots and makes the strand zig-zag along the surface).
+        inward = vx * nx + vy * ny + vz * nz
+        lift = -inward if inward < -1e-3 else min((c - d) / seg, 1.0)
+        vx, vy, vz = vx + lift * nx, vy + lift * ny, vz + lift * nz
+        nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+        if nv < 1e-3:  # head-on: slide downhill along the surface, g - (g·n) n
+            vx, vy, vz = nz * nx, nz * ny, nz * nz - 1.0
+            nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+            if nv < 1e-6:
+                vx, vy, vz, nv = 1.0, 0.0, 0.0, 1.0
+        vx, vy, vz = vx / nv, vy / nv, vz / nv
+        qx, qy, qz = px + seg * vx, py + seg * vy, pz + seg * vz
+    return qx, qy, qz
+
+
 @numba.njit(cache=True, parallel=True, fastmath=True)
 def _grow(roots, dirs, lengths, root_len, extra, step, stiffness, clear0, growth, values,
           origin, spacing, out):
@@ -319,16 +350,8 @@ def _grow(roots, dirs, lengths, root_len, extra, step, stiffness, clear0, growth
                     dx, dy, dz = dx - hug * nx, dy - hug * ny, dz - hug * nz
             nd = np.sqrt(dx * dx + dy * dy + dz * dz)
             dx, dy, dz = dx / nd, dy / nd, dz / nd
-            qx, qy, qz = px + step * dx, py + step * dy, pz + step * dz
             c = (clear0 + extra[i] + growth * s) * _smoothstep(s / 0.012)
-            for _ in range(4):
-                d, nx, ny, nz = sample_sdf(values, origin, spacing, qx, qy, qz)
-                if d >= c:
-                    break
-                qx, qy, qz = qx + (c - d) * nx, qy + (c - d) * ny, qz + (c - d) * nz
-                vx, vy, vz = qx - px, qy - py, qz - pz
-                nv = max(np.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
-                qx, qy, qz = px + step * vx / nv, py + step * vy / nv, pz + step * vz / nv
+            qx, qy, qz = _step_outside(px, py, pz, dx, dy, dz, step, c, values, origin, spacing)
             dx, dy, dz = (qx - px) / step, (qy - py) / step, (qz - pz) / step
             nd = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
             dx, dy, dz = dx / nd, dy / nd, dz / nd
@@ -399,16 +422,13 @@ def _push_out(p, clear0, ramp, values, origin, spacing, out):
             s += seg
             c = clear0 * _smoothstep(s / ramp)
             ax, ay, az = out[i, k - 1, 0], out[i, k - 1, 1], out[i, k - 1, 2]
-            qx, qy, qz = p[i, k, 0], p[i, k, 1], p[i, k, 2]
-            for it in range(12):  # creases (behind the ears) may need a few steps
-                vx, vy, vz = qx - ax, qy - ay, qz - az
-                nv = np.sqrt(vx * vx + vy * vy + vz * vz)
-                if nv > 1e-12:
-                    qx, qy, qz = ax + seg * vx / nv, ay + seg * vy / nv, az + seg * vz / nv
-                d, nx, ny, nz = sample_sdf(values, origin, spacing, qx, qy, qz)
-                if d >= c - 1e-5 or it == 11:
-                    break
-                qx, qy, qz = qx + (c - d) * nx, qy + (c - d) * ny, qz + (c - d) * nz
+            vx, vy, vz = p[i, k, 0] - ax, p[i, k, 1] - ay, p[i, k, 2] - az
+            if vx * vx + vy * vy + vz * vz < 1e-24:  # coincident: keep the source direction
+                vx, vy, vz = ex, ey, ez
+            if seg <= 0.0:
+                out[i, k, 0], out[i, k, 1], out[i, k, 2] = ax, ay, az
+                continue
+            qx, qy, qz = _step_outside(ax, ay, az, vx, vy, vz, seg, c, values, origin, spacing)
             out[i, k, 0], out[i, k, 1], out[i, k, 2] = qx, qy, qz
 
 

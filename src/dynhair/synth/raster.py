@@ -184,17 +184,27 @@ def _counting_sort(keys, valid, nbins):
     return order
 
 
-@numba.njit(parallel=True, cache=True)
-def _gather_sorted(order, uv, depth, colors, k, width_px_m, opacity, tile, width, height):
-    """Segment records in draw order, so that later passes read memory sequentially.
+# Columns of the per-segment record built by _gather_sorted (float32).
+_X0, _Y0, _Z0, _DZ, _R, _A0, _DX, _DY, _INV_L2, _INV_LEN, _SLOPE, _HALF, _INV_DX = range(13)
+_NREC = 13
 
-    geom : (M, 8) float32 ``x0, y0, x1, y1, z0, z1, radius, amplitude``;
-    col : (M, 6) float32 end colours; tiles : (M, 4) int32 ``tx0, tx1, ty0, ty1``.
+
+@numba.njit(parallel=True, cache=True)
+def _gather_sorted(order, uv, depth, colors, k, width_px_m, opacity, width, height):
+    """Segment records in draw order, with everything the rasteriser derives per segment.
+
+    Returns
+    -------
+    rec : (M, 13) float32, columns ``_X0 .. _INV_DX`` (start point, depth and its change,
+        support radius, amplitude, direction, 1/len², 1/len, dx/dy, row half-width, 1/dx;
+        the last three are 0 where undefined).
+    col : (M, 6) float32, start colour then colour change along the segment.
+    box : (M, 4) int32 pixel bounding box ``x0, x1, y0, y1`` clipped to the image.
     """
     m = order.shape[0]
-    geom = np.empty((m, 8), np.float32)
+    rec = np.zeros((m, _NREC), np.float32)
     col = np.empty((m, 6), np.float32)
-    tiles = np.empty((m, 4), np.int32)
+    box = np.empty((m, 4), np.int32)
     for j in prange(m):
         s = order[j]
         i0 = (s // (k - 1)) * k + s % (k - 1)
@@ -204,40 +214,56 @@ def _gather_sorted(order, uv, depth, colors, k, width_px_m, opacity, tile, width
         w = width_px_m / (0.5 * (z0 + z1))
         foot = max(w, 1.0)
         r = 0.5 * foot + 0.5
-        geom[j, 0] = x0
-        geom[j, 1] = y0
-        geom[j, 2] = x1
-        geom[j, 3] = y1
-        geom[j, 4] = z0
-        geom[j, 5] = z1
-        geom[j, 6] = r
-        geom[j, 7] = min(opacity * w / foot, 1.0)
+        dx = x1 - x0
+        dy = y1 - y0
+        l2 = dx * dx + dy * dy
+        rec[j, _X0] = x0
+        rec[j, _Y0] = y0
+        rec[j, _Z0] = z0
+        rec[j, _DZ] = z1 - z0
+        rec[j, _R] = r
+        rec[j, _A0] = min(opacity * w / foot, 1.0)
+        rec[j, _DX] = dx
+        rec[j, _DY] = dy
+        if l2 >= 1e-8:
+            seg_len = math.sqrt(l2)
+            rec[j, _INV_L2] = 1.0 / l2
+            rec[j, _INV_LEN] = 1.0 / seg_len
+            if abs(dy) > 1e-6:
+                rec[j, _SLOPE] = dx / dy
+                rec[j, _HALF] = r * seg_len / abs(dy)
+            if abs(dx) > 1e-9:
+                rec[j, _INV_DX] = 1.0 / dx
         for ch in range(3):
             col[j, ch] = colors[i0, ch]
-            col[j, 3 + ch] = colors[i1, ch]
-        tiles[j, 0] = int(max(0.0, min(x0, x1) - r)) // tile
-        tiles[j, 1] = int(min(width - 1.0, max(x0, x1) + r)) // tile
-        tiles[j, 2] = int(max(0.0, min(y0, y1) - r)) // tile
-        tiles[j, 3] = int(min(height - 1.0, max(y0, y1) + r)) // tile
-    return geom, col, tiles
+            col[j, 3 + ch] = colors[i1, ch] - colors[i0, ch]
+        box[j, 0] = max(0, int(math.ceil(max(min(x0, x1) - r, -1.0))))
+        box[j, 1] = min(width - 1, int(math.floor(min(max(x0, x1) + r, width + 1.0))))
+        box[j, 2] = max(0, int(math.ceil(max(min(y0, y1) - r, -1.0))))
+        box[j, 3] = min(height - 1, int(math.floor(min(max(y0, y1) + r, height + 1.0))))
+    return rec, col, box
 
 
 @numba.njit(cache=True)
-def _bin_to_tiles(tiles, ntx, nty):
+def _bin_to_tiles(box, tile, ntx, nty):
     """CSR lists of segment records per tile, each list in draw order."""
     ntiles = ntx * nty
     start = np.zeros(ntiles + 1, np.int64)
-    for j in range(tiles.shape[0]):
-        for ty in range(tiles[j, 2], tiles[j, 3] + 1):
-            for tx in range(tiles[j, 0], tiles[j, 1] + 1):
+    for j in range(box.shape[0]):
+        if box[j, 0] > box[j, 1] or box[j, 2] > box[j, 3]:
+            continue
+        for ty in range(box[j, 2] // tile, box[j, 3] // tile + 1):
+            for tx in range(box[j, 0] // tile, box[j, 1] // tile + 1):
                 start[ty * ntx + tx + 1] += 1
     for i in range(ntiles):
         start[i + 1] += start[i]
     items = np.empty(start[ntiles], np.int32)
     cursor = start[:-1].copy()
-    for j in range(tiles.shape[0]):
-        for ty in range(tiles[j, 2], tiles[j, 3] + 1):
-            for tx in range(tiles[j, 0], tiles[j, 1] + 1):
+    for j in range(box.shape[0]):
+        if box[j, 0] > box[j, 1] or box[j, 2] > box[j, 3]:
+            continue
+        for ty in range(box[j, 2] // tile, box[j, 3] // tile + 1):
+            for tx in range(box[j, 0] // tile, box[j, 1] // tile + 1):
                 t_i = ty * ntx + tx
                 items[cursor[t_i]] = j
                 cursor[t_i] += 1
@@ -266,7 +292,7 @@ def _blend(py, px, cover, zf, a0, r, g, b, zbuf, depth_eps, record_depth, out_c,
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record_depth,
+def _composite_tiles(start, items, ntx, tile, rec, col, box, zbuf, depth_eps, record_depth,
                      out_c, out_t, out_depth):
     height, width = out_t.shape
     for ti in prange(start.shape[0] - 1):
@@ -276,21 +302,16 @@ def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record
         ty1 = min(height, ty0 + tile) - 1
         for e in range(start[ti], start[ti + 1]):
             j = items[e]
-            x0, y0, x1, y1 = geom[j, 0], geom[j, 1], geom[j, 2], geom[j, 3]
-            z0, z1, r, a0 = geom[j, 4], geom[j, 5], geom[j, 6], geom[j, 7]
-            dz = z1 - z0
-            c0, c1, c2 = col[j, 0], col[j, 1], col[j, 2]
-            e0, e1, e2 = col[j, 3] - c0, col[j, 4] - c1, col[j, 5] - c2
-            dx = x1 - x0
-            dy = y1 - y0
-            l2 = dx * dx + dy * dy
-            bx0 = max(tx0, int(math.ceil(min(x0, x1) - r)))
-            bx1 = min(tx1, int(math.floor(max(x0, x1) + r)))
-            by0 = max(ty0, int(math.ceil(min(y0, y1) - r)))
-            by1 = min(ty1, int(math.floor(max(y0, y1) + r)))
-            if bx0 > bx1 or by0 > by1:
-                continue
-            if l2 < 1e-8:  # seen end-on: a round dot
+            x0, y0, z0, dz = rec[j, _X0], rec[j, _Y0], rec[j, _Z0], rec[j, _DZ]
+            r, a0, dx, dy = rec[j, _R], rec[j, _A0], rec[j, _DX], rec[j, _DY]
+            inv_l2, inv_len = rec[j, _INV_L2], rec[j, _INV_LEN]
+            slope, half, inv_dx = rec[j, _SLOPE], rec[j, _HALF], rec[j, _INV_DX]
+            c0, c1, c2, e0, e1, e2 = col[j, 0], col[j, 1], col[j, 2], col[j, 3], col[j, 4], col[j, 5]
+            bx0 = max(tx0, box[j, 0])
+            bx1 = min(tx1, box[j, 1])
+            by0 = max(ty0, box[j, 2])
+            by1 = min(ty1, box[j, 3])
+            if inv_len == 0.0:  # seen end-on: a round dot
                 for py in range(by0, by1 + 1):
                     for px in range(bx0, bx1 + 1):
                         cover = r - math.sqrt((px - x0) ** 2 + (py - y0) ** 2)
@@ -298,17 +319,11 @@ def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record
                             _blend(py, px, cover, z0, a0, c0, c1, c2, zbuf, depth_eps,
                                    record_depth, out_c, out_t, out_depth)
                 continue
-            seg_len = math.sqrt(l2)
-            inv_len = 1.0 / seg_len
-            inv_l2 = 1.0 / l2
-            steep = abs(dy) > 1e-6
-            slope = dx / dy if steep else 0.0
-            half = r * seg_len / abs(dy) if steep else 0.0
-            # along a row, t grows by dx/l2 and the signed distance by dy/len per pixel
+            steep = half > 0.0
+            l2 = dx * dx + dy * dy
+            # along a row, t grows by dx/len² and the signed distance by dy/len per pixel
             dt_px = dx * inv_l2
             dd_px = dy * inv_len
-            has_dx = abs(dx) > 1e-9
-            inv_dx = 1.0 / dx if has_dx else 0.0
             for py in range(by0, by1 + 1):
                 ry = py - y0
                 xa, xb = bx0, bx1
@@ -317,7 +332,7 @@ def _composite_tiles(start, items, ntx, tile, geom, col, zbuf, depth_eps, record
                     xa = max(xa, int(math.ceil(xc - half)))
                     xb = min(xb, int(math.floor(xc + half)))
                 # pixels with 0 <= t < 1 (no end caps: joints are not drawn twice)
-                if has_dx:
+                if inv_dx != 0.0:
                     ta = min(max(x0 - ry * dy * inv_dx, -1e9), 1e9)
                     tb = min(max(x0 + (l2 - ry * dy) * inv_dx, -1e9), 1e9)
                     if dx > 0:
@@ -385,11 +400,11 @@ def composite_segments(uv, depth, colors, num_strands: int, points_per_strand: i
     wpm, op = np.float32(width_px_m), np.float32(opacity)
     zmid, valid = _segment_setup(uv, depth, n, k, wpm, op, width, height)
     order = _counting_sort(zmid, valid, 1 << 16)
-    geom, col, tiles = _gather_sorted(order, uv, depth, colors, k, wpm, op, tile, width, height)
+    rec, col, box = _gather_sorted(order, uv, depth, colors, k, wpm, op, width, height)
     ntx = (width + tile - 1) // tile
     nty = (height + tile - 1) // tile
-    start, items = _bin_to_tiles(tiles, ntx, nty)
-    _composite_tiles(start, items, ntx, tile, geom, col, zbuf, np.float32(depth_eps),
+    start, items = _bin_to_tiles(box, tile, ntx, nty)
+    _composite_tiles(start, items, ntx, tile, rec, col, box, zbuf, np.float32(depth_eps),
                      bool(record_depth), out_c, out_t, out_depth)
     return out_c, out_t, out_depth
 

@@ -19,9 +19,11 @@ mask), the nearest visible depth, and the head depth; :func:`project_visible` tu
 into per-point visibility for ground-truth 2D motion.
 
 Parallelism: the kernels use numba threads over image tiles, rows or points, and every
-result is independent of the thread count (no atomics, no shared accumulators). For many
-views and frames it is still most efficient to run one process per core with
-``NUMBA_NUM_THREADS=1`` each, since the per-sample setup (sort, binning) is serial.
+result is independent of the thread count (no atomics, no shared accumulators). A frame
+is cheap enough (≈ 0.2 s per view at 640×480 with 10k strands and S = 1, one core) that
+for a capture the caller should run views (or frames) in parallel processes with
+``NUMBA_NUM_THREADS=1`` each: the depth sort and tile binning are serial, and on a busy
+machine numba's thread barriers cost more than they gain.
 
 Examples
 --------
@@ -124,7 +126,7 @@ class RenderParams:
     lobe_width_deg: float = 6.0
     tt_azimuth_width: float = 0.5
     hair_ambient: float = 1.0
-    hair_extinction: float = 0.3
+    hair_extinction: float = 0.8
     head_shadow_tau: float = 4.0
     shadow_voxel_m: float = 0.008
     crease_deg: float = 40.0
@@ -161,7 +163,7 @@ class RenderResult:
     head_depth: np.ndarray
 
 
-def strand_colors(n: int, base_rgb=(0.26, 0.13, 0.055), variation: float = 0.2,
+def strand_colors(n: int, base_rgb=(0.26, 0.13, 0.055), variation: float = 0.3,
                   seed: int = 0) -> np.ndarray:
     """Per-strand hair colours around a base colour.
 
@@ -232,8 +234,8 @@ def _check_inputs(camera, strands, head_vertices, head_faces, face_albedo, color
     if samples < 1:
         raise ValueError("strands_samples needs at least one motion-blur sample (S >= 1)")
     verts = np.asarray(head_vertices, dtype=np.float32)
-    if verts.ndim == 2:
-        verts = np.broadcast_to(verts, (samples,) + verts.shape)
+    if verts.ndim == 2:  # a still head: the same vertices in every sample
+        verts = np.repeat(verts[None], samples, axis=0)
     if verts.ndim != 3 or verts.shape[-1] != 3 or verts.shape[0] != samples:
         raise ValueError(f"head_vertices_samples must be (S, V, 3) with S = {samples} like the "
                          f"strands, got shape {verts.shape}")
@@ -253,6 +255,37 @@ def _check_inputs(camera, strands, head_vertices, head_faces, face_albedo, color
         raise ValueError("strands_samples and head_vertices_samples must be finite "
                          "(found NaN or inf; check the simulation output)")
     return strands, verts, faces, albedo, colors
+
+
+def _shade_strands(strands, colors, eye, light_dirs, light_rgb, ambient, grid, params):
+    """(N, K, 3) world strands → (N*K, 3) float32 linear radiance of every point."""
+    n, k = strands.shape[:2]
+    if n == 0 or k < 2:
+        return np.zeros((n * k, 3), np.float32)
+    pts = strands.reshape(-1, 3)
+    tangents = np.gradient(strands, axis=1).reshape(-1, 3)  # root → tip
+    tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
+    beta = np.radians(params.lobe_width_deg)
+    coeffs = np.array([params.diffuse, params.spec_r, params.transmit_tt, params.spec_trt,
+                       np.radians(params.cuticle_shift_deg), beta, beta / 2, beta * 2,
+                       params.tt_azimuth_width, params.hair_ambient], np.float64)
+    return shading.shade_hair(pts, tangents.astype(np.float32), np.repeat(colors, k, axis=0),
+                              eye, light_dirs, light_rgb, grid.sample(pts), ambient, coeffs)
+
+
+def _backdrop_image(camera: Camera, params: RenderParams) -> np.ndarray:
+    """(H, W, 3) float32 backdrop: 5 broad and 5 finer random sinusoids over directions."""
+    rng = np.random.default_rng(params.backdrop_seed)
+    m = 10
+    dirs = rng.standard_normal((m, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    freqs = dirs * np.concatenate([rng.uniform(2, 5, m // 2), rng.uniform(8, 16, m - m // 2)])[:, None]
+    amps = (params.backdrop_texture / np.sqrt(m / 2)
+            * np.concatenate([np.full(m // 2, 0.7), np.full(m - m // 2, 0.25)]))
+    return shading.backdrop(np.linalg.inv(camera.K), camera.R, camera.width, camera.height,
+                            np.asarray(params.backdrop_top, np.float64),
+                            np.asarray(params.backdrop_bottom, np.float64),
+                            freqs, rng.uniform(0, 2 * np.pi, m), amps)
 
 
 def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_faces, face_albedo,
@@ -294,28 +327,9 @@ def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_fa
     grid = build_shadow_grid(strands[center], verts[center], faces, light_dirs,
                              hair_width_m=fiber_width, extinction=params.hair_extinction,
                              head_tau=params.head_shadow_tau, voxel_m=params.shadow_voxel_m)
-    hair_rgb = np.zeros((n * k, 3), np.float32)
-    if n and k >= 2:
-        pts = strands[center].reshape(-1, 3)
-        tangents = np.gradient(strands[center], axis=1).reshape(-1, 3)
-        tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
-        coeffs = np.array([params.diffuse, params.spec_r, params.transmit_tt, params.spec_trt,
-                           np.radians(params.cuticle_shift_deg), np.radians(params.lobe_width_deg),
-                           np.radians(params.lobe_width_deg) / 2, np.radians(params.lobe_width_deg) * 2,
-                           params.tt_azimuth_width, params.hair_ambient], np.float64)
-        hair_rgb = shading.shade_hair(pts, tangents.astype(np.float32), np.repeat(colors, k, axis=0),
-                                      eye, light_dirs, light_rgb, grid.sample(pts), ambient, coeffs)
-
-    rng_bg = np.random.default_rng(params.backdrop_seed)
-    m = 10
-    dirs = rng_bg.standard_normal((m, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    freqs = dirs * np.concatenate([rng_bg.uniform(2, 5, m // 2), rng_bg.uniform(8, 16, m - m // 2)])[:, None]
-    amps = params.backdrop_texture * np.concatenate([np.full(m // 2, 0.7), np.full(m - m // 2, 0.25)]) / np.sqrt(m / 2)
-    background = shading.backdrop(np.linalg.inv(camera.K), camera.R, width, height,
-                                  np.asarray(params.backdrop_top, np.float64),
-                                  np.asarray(params.backdrop_bottom, np.float64),
-                                  freqs, rng_bg.uniform(0, 2 * np.pi, m), amps)
+    hair_rgb = _shade_strands(strands[center], colors, eye, light_dirs, light_rgb, ambient,
+                              grid, params)
+    background = _backdrop_image(camera, params)
 
     K = camera.K.astype(np.float64)
     focal = 0.5 * (K[0, 0] + K[1, 1])

@@ -49,7 +49,7 @@ class Wind:
     """
 
     direction: tuple = (0.0, 1.0, 0.15)
-    speed: float = 3.0
+    speed: float = 5.0
     gust: float = 0.35
     gust_frequency_hz: float = 0.8
     turbulence: float = 0.6
