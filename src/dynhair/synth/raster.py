@@ -129,7 +129,7 @@ def rasterize_triangles(uv, depth, faces, width, height):
 
 
 @numba.njit(parallel=True, cache=True)
-def _segment_setup(uv, depth, num_strands, k, width_px_m, opacity, width, height):
+def _segment_setup(uv, depth, num_strands, k, width_px_m, width, height):
     """Per segment: mid depth and whether any of it can land in the image."""
     nseg = num_strands * (k - 1)
     zmid = np.zeros(nseg, np.float32)
@@ -398,7 +398,7 @@ def composite_segments(uv, depth, colors, num_strands: int, points_per_strand: i
     if n == 0 or k < 2:
         return out_c, out_t, out_depth
     wpm, op = np.float32(width_px_m), np.float32(opacity)
-    zmid, valid = _segment_setup(uv, depth, n, k, wpm, op, width, height)
+    zmid, valid = _segment_setup(uv, depth, n, k, wpm, width, height)
     order = _counting_sort(zmid, valid, 1 << 16)
     rec, col, box = _gather_sorted(order, uv, depth, colors, k, wpm, op, width, height)
     ntx = (width + tile - 1) // tile
