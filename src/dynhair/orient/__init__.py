@@ -21,13 +21,14 @@ from dynhair.orient._checks import as_gray_image
 from dynhair.orient.bank import (BankReduction, bank_angles, correlate_reflect, filter_bank,
                                  reduce_bank, reduce_stack, response_at, steerable_responses)
 from dynhair.orient.display import angle_difference, orientation_to_color
-from dynhair.orient.field import normalize_confidence, orientation_field, refine_orientation
+from dynhair.orient.field import (normalize_confidence, orientation_field, refine_orientation,
+                                  smooth_orientation)
 from dynhair.orient.kernels import SteerableBasis, gabor_kernel, steerable_basis, strand_kernel
 
 __all__ = [
     "BankReduction", "SteerableBasis", "angle_difference", "as_gray_image", "bank_angles",
     "correlate_reflect", "filter_bank", "gabor_kernel", "normalize_confidence",
     "orientation_field", "orientation_to_color", "reduce_bank", "reduce_stack",
-    "refine_orientation", "response_at", "steerable_basis", "steerable_responses",
-    "strand_kernel",
+    "refine_orientation", "response_at", "smooth_orientation", "steerable_basis",
+    "steerable_responses", "strand_kernel",
 ]

@@ -49,7 +49,7 @@ def as_angle_field(theta, shape, name: str = "theta_field") -> np.ndarray:
 
 
 def as_mask(mask, shape, name: str = "mask"):
-    """None or an array broadcastable to ``shape`` -> None or (H, W) bool."""
+    """None or an array of exactly ``shape`` -> None or a new (H, W) bool array."""
     if mask is None:
         return None
     m = np.asarray(mask)
