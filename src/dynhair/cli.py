@@ -249,3 +249,17 @@ def demo(
     typer.echo(f"run:      {run_dir}")
     typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
     typer.echo(f"report:   {report}")
+
+
+@app.command()
+def bench(
+    out: Path = typer.Option(Path("BENCHMARKS.md"), help="Markdown file to (re)write."),
+    quick: bool = typer.Option(False, help="Small captures only (a smoke run, minutes less)."),
+    blender_dev: Optional[Path] = typer.Option(None, help="Blender-rendered capture to score too "
+                                               "(default ../shared/data/blender_dev when present)."),
+    workdir: Optional[Path] = typer.Option(None, help="Keep the benchmark captures and runs here."),
+):
+    """Measure accuracy against ground truth and speed; write BENCHMARKS.md."""
+    from dynhair.bench import run_benchmarks
+
+    typer.echo(f"wrote {run_benchmarks(out, quick=quick, blender_dev=blender_dev, workdir=workdir)}")

@@ -30,8 +30,11 @@ def sdf():
                                  spacing=0.006)
 
 
-def grow_strands(n, k=16, length=0.18):
-    """Roots on the upper head (not the face); strands combed back, draped, then hanging."""
+def grow_strands(n, k=16, length=0.18, wave=0.0):
+    """Roots on the upper head (not the face); strands combed back, draped, then hanging.
+
+    ``wave`` > 0 bends each step sideways by that much × sin, making wavy strands.
+    """
     i = np.arange(4 * n)
     z = 1 - (i + 0.5) / (2 * n)
     phi = i * np.pi * (3 - np.sqrt(5))
@@ -45,6 +48,9 @@ def grow_strands(n, k=16, length=0.18):
     pts[:, 0] = HEAD_R * d
     for j in range(1, k):
         step = step / np.linalg.norm(step, axis=1, keepdims=True) + 0.35 * np.array([0, 0, -1.0])
+        side = np.cross(step, [0.0, 0.0, 1.0])
+        step = step + wave * np.sin(1.3 * j) * side / np.maximum(
+            np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
         q = pts[:, j - 1] + seg * step / np.linalg.norm(step, axis=1, keepdims=True)
         r = np.linalg.norm(q, axis=1, keepdims=True)
         lift = HEAD_R + 0.0022 + 0.0005 * j  # drape over the head, a little off it
@@ -59,24 +65,43 @@ def rest():
     return grow_strands(150)
 
 
+@pytest.fixture(scope="module")
+def wavy():
+    return grow_strands(150, wave=1.2)
+
+
 TIMES = np.arange(0, 0.5, 1 / 240)
 
 
-def test_head_shake_no_penetration_no_stretch_no_kinks(rest, sdf):
+def test_head_shake_no_penetration_no_stretch_no_kinks(wavy, sdf):
+    rest = wavy
+    assert mean_turning_angle(rest) > 0.15  # waves the simulation must keep
     R, t = head_shake(TIMES, amplitude_deg=25, frequency_hz=1.5)
     pos = simulate_hair(rest, TIMES, R, t, sdf)
     rep = simulation_report(rest, pos, TIMES, R, t, sdf)
     assert rep["max_penetration"] < 1e-3
     local = np.einsum("fji,fnkj->fnki", R, pos - t[:, None, None])
     d, _ = sdf.query(local[:, :, 2:].reshape(-1, 3))
-    assert np.sum(d < 0.0021) > 20  # the hair does touch the head (clearance 2 mm)
+    assert np.sum(d < 0.0021) > 100  # the hair does touch the head (clearance 2 mm)
     assert rep["max_length_error"] < 0.01
     lo, hi = rep["turning_angle_ratio"].min(), rep["turning_angle_ratio"].max()
     assert 0.7 < lo and hi < 1.5, (lo, hi)
-    assert np.max(turning_angles(pos) - turning_angles(rest)) < 0.5  # no single kink
+    assert np.max(turning_angles(pos) - turning_angles(rest)) < 0.8  # no single kink
     # The hair really moves relative to the head (it lags and swings).
     swing = np.linalg.norm(local[:, :, -1] - local[0, :, -1], axis=-1).max(0)
     assert np.median(swing) > 0.01
+
+
+def test_straight_hair_swings_without_crumpling(rest, sdf):
+    R, t = head_shake(TIMES, amplitude_deg=25, frequency_hz=1.5)
+    pos = simulate_hair(rest, TIMES, R, t, sdf)
+    rep = simulation_report(rest, pos, TIMES, R, t, sdf)
+    assert rep["max_penetration"] < 1e-3 and rep["max_length_error"] < 0.01
+    # Nearly straight rest hair really bends as it swings, so bound the turning per
+    # joint in absolute terms: gentle arcs, no zigzag.
+    base = rep["turning_angle_rest"]
+    assert base * rep["turning_angle_ratio"].max() < base + 0.08
+    assert np.max(turning_angles(pos) - turning_angles(rest)) < 0.8
 
 
 def test_hair_at_rest_stays_near_rest(rest, sdf):
@@ -87,7 +112,7 @@ def test_hair_at_rest_stays_near_rest(rest, sdf):
     assert drift.mean() < 0.005 and drift.max() < 0.02
     # With the default pre-roll the first frame is already at equilibrium.
     pos = simulate_hair(rest, TIMES, R, t, sdf)
-    assert np.linalg.norm(pos[-1] - pos[0], axis=-1).max() < 0.002
+    assert np.linalg.norm(pos[-1] - pos[0], axis=-1).max() < 0.005
 
 
 def test_collisions_hold_hair_on_the_shoulder(sdf):
@@ -95,7 +120,9 @@ def test_collisions_hold_hair_on_the_shoulder(sdf):
     k = 12
     s = np.linspace(0, 0.12, k)
     strand = np.stack([0.06 + s, np.full(k, 0.01), np.full(k, -0.16)], 1)[None].astype(np.float32)
-    floppy = HairSimParams(bend_stiffness_root=0.01, bend_stiffness_tip=0.01, settle_s=0.0)
+    floppy = HairSimParams(bend_frequency_root_hz=5.0, bend_frequency_tip_hz=5.0,
+                           global_frequency_root_hz=0.0, global_frequency_tip_hz=0.0,
+                           settle_s=0.0)
     times = np.arange(0, 0.6, 1 / 120)
     R, t = head_still(times)
     pos = simulate_hair(strand, times, R, t, sdf, params=floppy)

@@ -166,13 +166,13 @@ def _chain(flows, pts):
             x1 = min(x0 + 1, w - 1)
             y1 = min(y0 + 1, h - 1)
             fx, fy = xc - x0, yc - y0
-            for c in range(2):
-                v = ((1 - fy) * ((1 - fx) * flows[d, y0, x0, c] + fx * flows[d, y0, x1, c])
-                     + fy * ((1 - fx) * flows[d, y1, x0, c] + fx * flows[d, y1, x1, c]))
-                if c == 0:
-                    x = x + v
-                else:
-                    y = y + v
+            w00, w01 = (1 - fy) * (1 - fx), (1 - fy) * fx
+            w10, w11 = fy * (1 - fx), fy * fx
+            vx = (w00 * flows[d, y0, x0, 0] + w01 * flows[d, y0, x1, 0]
+                  + w10 * flows[d, y1, x0, 0] + w11 * flows[d, y1, x1, 0])
+            vy = (w00 * flows[d, y0, x0, 1] + w01 * flows[d, y0, x1, 1]
+                  + w10 * flows[d, y1, x0, 1] + w11 * flows[d, y1, x1, 1])
+            x, y = x + vx, y + vy
             if not (x >= -0.5 and x < w - 0.5 and y >= -0.5 and y < h - 0.5):
                 break
             out[i, d, 0] = x

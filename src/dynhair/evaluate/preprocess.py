@@ -99,7 +99,8 @@ def evaluate_hair_masks(capture, run_dir) -> dict:
                 cov = cv2.imread(str(gt_dir / v / f"{f:04d}.png"), cv2.IMREAD_GRAYSCALE)
                 pred = cv2.imread(str(run_dir / "hair_masks" / Item(view=v, frame=f).name /
                                       "mask.png"), cv2.IMREAD_GRAYSCALE)
-                ious.append(mask_iou(pred > 127, cov > 127))
+                if (cov > 127).any():  # an empty GT mask would score a trivial 1.0
+                    ious.append(mask_iou(pred > 127, cov > 127))
     else:
         for v, frames in capture.masks.items():
             for f in frames:

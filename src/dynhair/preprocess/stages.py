@@ -43,9 +43,13 @@ class HeadTrackingConfig:
 
 @dataclass(frozen=True)
 class HairClassifierConfig:
+    """``holdout_views``: painted masks of these views are not used for training (so they
+    can score the classifier, see :func:`dynhair.evaluate.preprocess.evaluate_hair_masks`)."""
+
     n_components: int = 5
     texture: bool = True
     seed: int = 0
+    holdout_views: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -119,7 +123,8 @@ def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: P
     from .background import check_painted_masks, train_hair_classifier
 
     cap = ctx.capture()
-    painted = check_painted_masks(cap.masks)
+    masks = {v: m for v, m in cap.masks.items() if v not in config.holdout_views}
+    painted = check_painted_masks(masks)
     images = [cap.view(v).source.read(f) for v, f, _ in painted]
     masks = [cap.load_mask(v, f) for v, f, _ in painted]
     clf = train_hair_classifier(images, masks, n_components=config.n_components,
@@ -150,14 +155,14 @@ def scalp_roots_stage(item: Item, config: ScalpRootsConfig, ctx, out: Path) -> N
     np.savez(out / "roots.npz", roots=roots, normals=normals, face_index=face)
 
 
-def preprocess_stages() -> list[Stage]:
-    """The §3 preprocessing stages with default configs."""
+def preprocess_stages(hair_classifier: HairClassifierConfig = HairClassifierConfig()) -> list[Stage]:
+    """The §3 preprocessing stages (default configs unless given)."""
     return [
         Stage("chessboard", detect_corners, ChessboardConfig(), outputs=("corners.npy",),
               granularity="view_frame"),
         Stage("head_tracking", track_head_stage, HeadTrackingConfig(), inputs=("chessboard",),
               outputs=("head_track.npz",), granularity="capture"),
-        Stage("hair_classifier", train_classifier_stage, HairClassifierConfig(),
+        Stage("hair_classifier", train_classifier_stage, hair_classifier,
               outputs=("classifier.pkl",), granularity="capture"),
         Stage("hair_masks", segment_stage, HairMaskConfig(), inputs=("hair_classifier",),
               outputs=("mask.png",), granularity="view_frame"),

@@ -34,38 +34,22 @@ def _mtv(M, x, y, z):
             M[0, 2] * x + M[1, 2] * y + M[2, 2] * z)
 
 
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _rotate_frame(Q, ax, ay, az, bx, by, bz):
-    """Q ← Rmin(a → b) @ Q, Rmin the minimal rotation taking unit a onto unit b."""
-    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-    cs = ax * bx + ay * by + az * bz
-    if cs <= -0.999:  # folded back on itself: no unique minimal rotation, keep the frame
-        return
-    h = 1.0 / (1.0 + cs)
-    # Rmin = I + [c]x + [c]x² / (1 + cos), written out.
-    r00 = 1.0 - h * (cy * cy + cz * cz)
-    r11 = 1.0 - h * (cx * cx + cz * cz)
-    r22 = 1.0 - h * (cx * cx + cy * cy)
-    r01, r10 = -cz + h * cx * cy, cz + h * cx * cy
-    r02, r20 = cy + h * cx * cz, -cy + h * cx * cz
-    r12, r21 = -cx + h * cy * cz, cx + h * cy * cz
-    for col in range(3):
-        q0, q1, q2 = Q[0, col], Q[1, col], Q[2, col]
-        Q[0, col] = r00 * q0 + r01 * q1 + r02 * q2
-        Q[1, col] = r10 * q0 + r11 * q1 + r12 * q2
-        Q[2, col] = r20 * q0 + r21 * q1 + r22 * q2
-
-
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def advance_strands(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
-             step_R, step_t, step_dt, step_time, step_gain, step_damp, s0, s1,
-             out_step, j0, buf, wind_mean, wind_modes, has_wind, wind_stride,
-             gravity, smoothing, friction, iterations, sdf_values, sdf_origin,
-             sdf_spacing):
+def advance_strands(x, v, w, rest, span, rest_len, clear, compliance, glob2, drag,
+                    step_R, step_t, step_dt, step_time, step_gain, step_damp, s0, s1,
+                    out_step, j0, buf, wind_mean, wind_modes, has_wind, wind_stride,
+                    gravity, smoothing, ftl_damping, friction, iterations, sdf_values,
+                    sdf_origin, sdf_spacing):
     """Advance every strand from step s0 to s1, writing due outputs into ``buf``.
 
     State ``x, v, w`` (positions, velocities, last wind sample; (N, K, 3) float64) is
-    updated in place. Output ``j`` is due after ``out_step[j]`` steps; ``buf[j - j0]``.
+    updated in place. Per strand: ``rest`` (N, K, 3) head coords, ``span`` (N, K, 3)
+    rest distances to the next 1..3 points, ``rest_len`` (N, K-1), ``clear`` (N, K)
+    clearance (m), ``compliance`` (N, K) XPBD compliance of the local-shape springs
+    ending at each point, ``glob2`` (N, K) global-shape (2πf)², ``drag`` (N,) 1/s.
+    Per step: head pose ``step_R`` (S+1, 3, 3), ``step_t`` (S+1, 3) at step ends (index
+    0 = start), ``step_dt``, ``step_time``, ``step_gain`` (wind), ``step_damp`` (1/s).
+    Output ``j`` is due after ``out_step[j]`` steps and goes to ``buf[j - j0]``.
     """
     n_strands, k_pts = x.shape[0], x.shape[1]
     gx_, gy_, gz_ = gravity[0], gravity[1], gravity[2]
@@ -75,9 +59,8 @@ def advance_strands(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
         ws = w[n].copy()
         p = np.empty((k_pts, 3))
         push = np.zeros(k_pts)
+        corr = np.zeros((k_pts, 3))
         nrm = np.zeros((k_pts, 3))
-        Q = np.empty((3, 3))
-        tau = np.zeros((k_pts, 3))
         j = j0
         while j < out_step.shape[0] and out_step[j] == s0:
             buf[j - j0, n] = xs
@@ -110,41 +93,40 @@ def advance_strands(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                 p[i, 2] = xs[i, 2] + dt * vz
             # Kinematic root point and first segment.
             for i in range(2):
-                a, b, c = _mv(R1, rest01[n, i, 0], rest01[n, i, 1], rest01[n, i, 2])
+                a, b, c = _mv(R1, rest[n, i, 0], rest[n, i, 1], rest[n, i, 2])
                 p[i, 0], p[i, 1], p[i, 2] = a + t1[0], b + t1[1], c + t1[2]
             for _ in range(iterations):
-                # One Gauss-Seidel sweep, root to tip, of two constraints per segment:
-                # bending, "segment = L × its rest direction carried in the parent's
-                # current frame" (compliant), and length (rigid). The frame rides the
-                # minimal rotation of each segment from its target to where it ends up,
-                # so it is always the parent's current frame.
-                Q[:] = R1
-                for i in range(1, k_pts - 1):
-                    L = rest_len[n, i]
-                    ux, uy, uz = _mv(Q, rest_dir[n, i, 0], rest_dir[n, i, 1], rest_dir[n, i, 2])
-                    wa = 1.0 if i >= 2 else 0.0  # points 0 and 1 ride on the head
-                    den = wa + 1.0 + alpha[n, i + 1] / (dt * dt)
-                    cx = (p[i + 1, 0] - p[i, 0] - L * ux) / den
-                    cy = (p[i + 1, 1] - p[i, 1] - L * uy) / den
-                    cz = (p[i + 1, 2] - p[i, 2] - L * uz) / den
-                    p[i + 1, 0] -= cx
-                    p[i + 1, 1] -= cy
-                    p[i + 1, 2] -= cz
-                    p[i, 0] += wa * cx
-                    p[i, 1] += wa * cy
-                    p[i, 2] += wa * cz
-                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
-                    f = (dl - L) / (dl * (wa + 1.0))
-                    p[i + 1, 0] -= f * dx
-                    p[i + 1, 1] -= f * dy
-                    p[i + 1, 2] -= f * dz
-                    p[i, 0] += wa * f * dx
-                    p[i, 1] += wa * f * dy
-                    p[i, 2] += wa * f * dz
-                    dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                    dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
-                    _rotate_frame(Q, ux, uy, uz, dx / dl, dy / dl, dz / dl)
+                # Global shape: a pull toward the rest shape carried rigidly by the head,
+                # strongest at the root; keeps long hair up and makes it swing back.
+                for i in range(2, k_pts):
+                    a, b, c = _mv(R1, rest[n, i, 0], rest[n, i, 1], rest[n, i, 2])
+                    sg = glob2[n, i] * dt * dt
+                    p[i, 0] += sg * (a + t1[0] - p[i, 0])
+                    p[i, 1] += sg * (b + t1[1] - p[i, 1])
+                    p[i, 2] += sg * (c + t1[2] - p[i, 2])
+                # XPBD distance constraints, root to tip: lengths (rigid), and the rest
+                # distances to the points two and three further on (compliant), which
+                # hold the joint angles and the turn of curls — all conservative, so the
+                # sweep is stable for any shape and step.
+                for i in range(k_pts - 1):
+                    for hop in range(1, 4):
+                        m = i + hop
+                        if m >= k_pts:
+                            break
+                        wi = 1.0 if i >= 2 else 0.0  # points 0 and 1 ride on the head
+                        wj = 1.0 if m >= 2 else 0.0
+                        if wi + wj == 0.0:
+                            continue
+                        dx, dy, dz = p[m, 0] - p[i, 0], p[m, 1] - p[i, 1], p[m, 2] - p[i, 2]
+                        dl = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30
+                        comp = 0.0 if hop == 1 else compliance[n, m] / (dt * dt)
+                        f = (dl - span[n, i, hop - 1]) / (dl * (wi + wj + comp))
+                        p[m, 0] -= wj * f * dx
+                        p[m, 1] -= wj * f * dy
+                        p[m, 2] -= wj * f * dz
+                        p[i, 0] += wi * f * dx
+                        p[i, 1] += wi * f * dy
+                        p[i, 2] += wi * f * dz
             # Exact lengths (follow the leader, root to tip) and collisions with the head.
             for i in range(1, k_pts - 1):
                 L = rest_len[n, i]
@@ -152,6 +134,7 @@ def advance_strands(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                 dx, dy, dz = qx - p[i, 0], qy - p[i, 1], qz - p[i, 2]
                 f = L / (math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-30)
                 ex, ey, ez = p[i, 0] + f * dx, p[i, 1] + f * dy, p[i, 2] + f * dz
+                corr[i + 1, 0], corr[i + 1, 1], corr[i + 1, 2] = ex - qx, ey - qy, ez - qz
                 hx, hy, hz = _mtv(R1, ex - t1[0], ey - t1[1], ez - t1[2])
                 dist, nx, ny, nz = sample_sdf(sdf_values, sdf_origin, sdf_spacing, hx, hy, hz)
                 push[i + 1] = 0.0
@@ -166,10 +149,15 @@ def advance_strands(x, v, w, rest01, rest_dir, rest_len, clear, alpha, drag,
                     push[i + 1] = depth
                     nrm[i + 1, 0], nrm[i + 1, 1], nrm[i + 1, 2] = nx, ny, nz
                 p[i + 1, 0], p[i + 1, 1], p[i + 1, 2] = ex, ey, ez
-            # Velocities from positions (position-based dynamics).
+            # Velocities from positions, with the follow-the-leader correction: each
+            # point's velocity gives back its child's length correction (s = 1 makes the
+            # pass dissipative; without it follow-the-leader pumps energy into strands).
             for i in range(k_pts):
                 for c in range(3):
-                    vs[i, c] = (p[i, c] - xs[i, c]) / dt
+                    vc = (p[i, c] - xs[i, c]) / dt
+                    if i >= 2 and i + 1 < k_pts:
+                        vc -= ftl_damping * corr[i + 1, c] / dt
+                    vs[i, c] = vc
             # Contacts: no velocity along the normal relative to the moving head; friction.
             for i in range(2, k_pts):
                 if push[i] > 0.0:

@@ -221,12 +221,18 @@ def _render_all(jobs, n_workers: int, advance) -> dict:
             per_view[job.name] = _render_view(job, advance)
     else:
         ctx = get_context("spawn")  # numba's threads do not survive fork
-        with ProcessPoolExecutor(n_workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_one_thread) as pool:
             for job, res in zip(jobs, pool.map(_render_view, jobs)):
                 per_view[job.name] = res
                 advance(job.frames)
     secs = [v["seconds_per_frame"] for v in per_view.values()]
     return {"seconds_per_view_frame": float(np.mean(secs)), "views": per_view}
+
+
+def _one_thread() -> None:
+    """Render workers run one numba thread each: views in parallel scale better than
+    threads inside one render on a shared machine (the renderer is deterministic either way)."""
+    os.environ["NUMBA_NUM_THREADS"] = "1"
 
 
 def _render_view(job: _RenderJob, advance=None) -> dict:

@@ -4,17 +4,19 @@ Ground truth for a dynamic capture needs moving hair whose identity is exact: st
 ``i`` at one output time is the same hair at the next. :func:`simulate_hair` makes it
 with a small position-based strand simulator (world coordinates, fixed internal step):
 
-* **Bending toward the rest shape** — each segment is pulled toward its rest direction
-  carried in its parent's current frame (a frame that starts as the head's rotation at
-  the root and rides the minimal rotation of each segment along the strand), so curls,
-  waves and the lift at the crown persist. A compliant XPBD constraint, two-sided (the
-  parent feels the reaction, so a load is carried toward the root), one Gauss–Seidel
-  sweep root to tip per step; updating the frame during the sweep keeps it stable at
-  any step size. Stiffness falls off geometrically from root to tip.
-* **Inextensible segments** — a rigid length constraint in the same sweep, then an
-  exact follow-the-leader pass (each point put back at its rest distance from its
-  parent, root to tip; Müller et al. 2012), so lengths hold to float precision. (Their
-  velocity correction is left out: with two-sided constraints it pumps energy into tips.)
+* **Shape** — two kinds of constraint, both conservative, so the simulation is stable
+  for any rest shape and step size (frame-based "follow the parent" bending targets
+  are not: they act as follower loads and blew up on wavy grooms):
+  a pull of every point toward its rest position carried rigidly by the head
+  (*global shape*, strong at the root, weak at the tip: it keeps long hair up and
+  makes it swing back), and XPBD springs that keep each point at its rest distance
+  from the points two and three further along (*local shape*: joint angles, waves,
+  curls). One Gauss–Seidel sweep per step, root to tip.
+* **Inextensible segments** — dynamic follow-the-leader (Müller et al. 2012, "Fast
+  simulation of inextensible hair and fur"): each point is put back at its rest
+  distance from its parent, root to tip, and gives its correction back to the
+  parent's velocity (s_damping = 1; plain follow-the-leader pumps energy into long
+  strands), so segment lengths hold to float precision.
 * **Gravity, air drag and damping** — drag acts on the velocity relative to the air
   (wind, :mod:`dynhair.synth.wind`, or still air) *across* the strand (hair is pushed
   broadside, not along its length), integrated implicitly; a small global damping and a
@@ -74,18 +76,23 @@ class HairSimParams:
     max_dt : float, longest internal time step (s); each interval between output
         times is split into equal steps no longer than this.
     gravity : (3,) float, m/s², world coordinates (z up).
-    bend_stiffness_root, bend_stiffness_tip : float, m³/s², bending stiffness S at the
-        root and at the tip (geometric interpolation in between). At equilibrium, a
-        strand accelerated by ``a`` across itself bends with curvature ``a ℓ / S``
-        (1/m) at a point with ℓ of strand beyond it, so a horizontal strand of length
-        ℓ sags about ``g ℓ² / (2S)`` rad in all (20 cm, S = 1: 0.2 rad), whatever the
-        number of points.
-    iterations : int, constraint sweeps per step (more = stiffer, closer to the nominal
-        stiffness; 1 is usually enough at the default step).
+    bend_frequency_root_hz, bend_frequency_tip_hz : float, local bending stiffness at
+        the root and at the tip (geometric interpolation in between), as the natural
+        frequency of one of the springs that keep each point at its rest distance from
+        the points two and three further along (they hold joint angles and curls).
+    global_frequency_root_hz, global_frequency_tip_hz : float, stiffness of the pull of
+        every point toward its rest position carried rigidly by the head, as a
+        frequency (geometric in between; 0 = none). Keeps long hair up and straight
+        hair straight, and sets how far hair lags behind the head and how it swings
+        back; too high and the hair moves like jelly.
+    iterations : int, constraint sweeps per step (more = stiffer).
     air_drag : float, 1/s, drag rate on velocity relative to the air, normal to the strand.
     damping : float, 1/s, global velocity damping.
     strand_smoothing : float, 1/s, rate at which each point's velocity relaxes toward
         its neighbours' (internal friction of the strand).
+    ftl_damping : float in [0.9, 1], share of each length correction given back to the
+        parent's velocity (Müller 2012's s_damping); below ~0.9 follow-the-leader
+        feeds energy into long strands.
     clearance : float, metres kept between hair and head surface.
     friction : float, Coulomb friction coefficient against the head.
     strand_variation : float, log-normal spread of per-strand stiffness and drag
@@ -99,12 +106,15 @@ class HairSimParams:
 
     max_dt: float = 1.0 / 960.0
     gravity: tuple = (0.0, 0.0, -9.81)
-    bend_stiffness_root: float = 1.5
-    bend_stiffness_tip: float = 0.5
+    bend_frequency_root_hz: float = 300.0
+    bend_frequency_tip_hz: float = 150.0
+    global_frequency_root_hz: float = 8.0
+    global_frequency_tip_hz: float = 1.5
     iterations: int = 1
     air_drag: float = 2.5
     damping: float = 0.5
     strand_smoothing: float = 30.0
+    ftl_damping: float = 1.0
     clearance: float = 0.002
     friction: float = 0.3
     strand_variation: float = 0.15
@@ -123,11 +133,18 @@ class HairSimParams:
                                  f"got {getattr(self, f.name)}")
         if not self.max_dt > 0:
             raise ValueError("HairSimParams.max_dt must be > 0 seconds")
-        if not (self.bend_stiffness_root > 0 and self.bend_stiffness_tip > 0):
-            raise ValueError("HairSimParams bending stiffnesses must be > 0 (m³/s²)")
+        if not 0.9 <= self.ftl_damping <= 1.0:
+            raise ValueError(f"HairSimParams.ftl_damping must lie in [0.9, 1] (stability), "
+                             f"got {self.ftl_damping}")
         if int(self.iterations) != self.iterations or self.iterations < 1:
             raise ValueError(f"HairSimParams.iterations must be an integer >= 1, "
                              f"got {self.iterations}")
+        if not (self.bend_frequency_root_hz > 0 and self.bend_frequency_tip_hz > 0):
+            raise ValueError("HairSimParams bending frequencies must be > 0 Hz")
+        fastest = 2 * np.pi * max(self.global_frequency_root_hz, self.global_frequency_tip_hz)
+        if fastest * self.max_dt > 0.5:
+            raise ValueError(f"HairSimParams: a {fastest / (2 * np.pi):.0f} Hz stiffness needs "
+                             f"max_dt <= {0.5 / fastest:.2e} s (got {self.max_dt:.2e})")
 
 
 # --------------------------------------------------------------------------- schedule
@@ -203,22 +220,35 @@ def _strand_constants(rest, seg, sdf, params, rng):
     """Per-strand arrays the kernel needs (float64, head coordinates)."""
     n, k = rest.shape[:2]
     r = rest.astype(np.float64)
-    rest_dir = np.diff(r, axis=1) / seg[..., None]
     d_rest, _ = sdf.query(r.reshape(-1, 3))
     # Keep the groom's own distance where it sits closer than the clearance.
     clear = np.clip(d_rest.reshape(n, k), 0.0, params.clearance)
     u = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, 1)], 1)
     u /= np.maximum(u[:, -1:], 1e-12)
-    stiff = params.bend_stiffness_root ** (1 - u) * params.bend_stiffness_tip ** u
     vary = np.exp(params.strand_variation * rng.standard_normal((2, n)))
-    stiff = stiff * vary[0][:, None]
-    # Compliance of the joint ending at point k (unit point masses): α = L³ / B makes
-    # the bending moment per curvature independent of the number of points.
-    seg_in = np.concatenate([seg[:, :1], seg], axis=1)
-    alpha = seg_in**3 / stiff
+
+    def profile(root_hz, tip_hz):
+        # (2π f)² per point, geometric in arc length from root to tip.
+        if root_hz <= 0 or tip_hz <= 0:
+            f = root_hz * (1 - u) + tip_hz * u
+        else:
+            f = root_hz ** (1 - u) * tip_hz ** u
+        return np.ascontiguousarray((2 * np.pi * f) ** 2 * vary[0][:, None] ** 2)
+
+    bend2 = profile(params.bend_frequency_root_hz, params.bend_frequency_tip_hz)
+    glob2 = profile(params.global_frequency_root_hz, params.global_frequency_tip_hz)
+    if np.any(glob2 * params.max_dt**2 > 0.5):
+        raise ValueError("HairSimParams.strand_variation makes some strands' global shape "
+                         "too stiff for max_dt; lower one of them")
+    # XPBD compliance of one spring between unit masses: ω² = 2 / α.
+    compliance = np.ascontiguousarray(2.0 / bend2)
+    # Rest distances from each point to the next three (0 past the tip, never used).
+    span = np.zeros((n, k, 3))
+    for hop in range(1, 4):
+        span[:, : k - hop, hop - 1] = np.linalg.norm(r[:, hop:] - r[:, :-hop], axis=2)
     drag = params.air_drag * vary[1]
-    return (np.ascontiguousarray(r[:, :2]), np.ascontiguousarray(rest_dir),
-            np.ascontiguousarray(seg), clear, np.ascontiguousarray(alpha), drag)
+    return (np.ascontiguousarray(r), span, np.ascontiguousarray(seg), clear, compliance, glob2,
+            drag)
 
 
 def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
@@ -290,7 +320,7 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
         advance_strands(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
                  s0, int(out_step[f1 - 1]), out_step[:f1], f0, buf, mean, modes, has_wind,
                  wind_stride, np.asarray(params.gravity, np.float64), params.strand_smoothing,
-                 params.friction, int(params.iterations), sdf.values,
+                 params.ftl_damping, params.friction, int(params.iterations), sdf.values,
                  sdf.origin, sdf.spacing)
         if not np.all(np.isfinite(buf)):
             raise FloatingPointError(

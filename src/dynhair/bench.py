@@ -1,0 +1,144 @@
+"""``dynhair bench``: regenerate BENCHMARKS.md — accuracy against ground truth and speed.
+
+Everything is measured in one run on this machine, side by side where there is a baseline
+(the machine is shared and noisy, so ratios in one run mean more than absolute seconds).
+Sections:
+
+* synthetic captures: time to make the issue's reference capture (12 views, 60 frames,
+  640×480, 10k strands), seconds per view·frame of the renderer;
+* simulation stability: turning angle against the rest shape, segment-length error and
+  penetration, for head shake, nod and wind on straight, wavy and curly hair;
+* ground truth sanity: share of visible GT points that fall on rendered hair;
+* §3 preprocessing: chessboard detection rate in the views facing the board, head pose
+  error, GMM hair-mask IoU — on the synthetic capture and on ``blender_dev`` when present.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _stability_table(quick: bool) -> list[str]:
+    from .synth.dynamics import simulate_hair, simulation_report
+    from .synth.hairstyle import make_hairstyle
+    from .synth.head import make_head
+    from .synth.motion import head_motion
+    from .synth.wind import Wind
+
+    head = make_head()
+    n, frames, fps = (300, 24, 120.0) if quick else (2000, 120, 120.0)
+    times = np.arange(frames) / fps
+    rows = ["| hairstyle | motion | turning angle / rest (min–max over frames) | "
+            "max segment-length error | max penetration (mm) | sim seconds |",
+            "|---|---|---|---|---|---|"]
+    for style in ("straight_long", "wavy_long", "curly_long"):
+        rest = make_hairstyle(head, style, num_strands=n, seed=1)
+        for motion in ("shake", "nod", "wind"):
+            kind = "still" if motion == "wind" else motion
+            R, t = head_motion(kind, times)
+            wind = Wind(speed=4.0) if motion == "wind" else None
+            t0 = time.perf_counter()
+            pos = simulate_hair(rest, times, R, t, head.sdf, wind=wind, seed=2)
+            secs = time.perf_counter() - t0
+            rep = simulation_report(rest, pos, times=times, head_R=R, head_t=t, sdf=head.sdf)
+            ratio = np.asarray(rep["turning_angle_ratio"])
+            pen = rep.get("max_penetration")
+            rows.append(f"| {style} | {motion} | {ratio.min():.2f}–{ratio.max():.2f} | "
+                        f"{rep['max_length_error']:.1e} | "
+                        f"{'n/a' if pen is None else f'{pen * 1e3:.2f}'} | {secs:.1f} |")
+    return [f"{n} strands, {frames} frames at {fps:g} fps (straight/wavy/curly long hair; "
+            "wind 4 m/s with gusts on a still head).", "", *rows]
+
+
+def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) -> list[str]:
+    from .capture import load_capture
+    from .evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
+                                      evaluate_hair_masks, evaluate_head_tracking)
+    from .pipeline import LocalExecutor, run_pipeline
+    from .preprocess.stages import HairClassifierConfig, preprocess_stages
+
+    t0 = time.perf_counter()
+    with LocalExecutor() as ex:
+        stages = preprocess_stages(HairClassifierConfig(holdout_views=tuple(holdout)))
+        summary = run_pipeline(capture_path, run_dir, stages, executor=ex,
+                               progress=False)
+    secs = time.perf_counter() - t0
+    cap = load_capture(capture_path)
+    ht, cb = evaluate_head_tracking(cap, run_dir), evaluate_chessboard(cap, run_dir)
+    hm, gp = evaluate_hair_masks(cap, run_dir), evaluate_gt_projection(cap)
+    rows = []
+    if cb:
+        rows.append(f"| {label} | chessboard found (views facing it: {len(cb['facing_views'])}) "
+                    f"| {cb['detection_rate'] * 100:.0f} % of frames |")
+    if ht:
+        rows.append(f"| {label} | head rotation error, median / max | "
+                    f"{ht['rotation_deg']['median']:.2f}° / {ht['rotation_deg']['max']:.2f}° |")
+        rows.append(f"| {label} | head translation error, median / max | "
+                    f"{ht['translation_mm']['median']:.2f} / {ht['translation_mm']['max']:.2f} mm |")
+    rows.append(f"| {label} | hair-mask IoU (vs {hm['against']}), median / worst | "
+                f"{hm['iou']['median']:.3f} / {hm['iou']['min']:.3f} ({hm['iou']['n']} masks) |")
+    if gp:
+        rows.append(f"| {label} | visible GT points on rendered hair | "
+                    f"{gp['visible_points_on_hair'] * 100:.1f} % |")
+    rows.append(f"| {label} | preprocessing wall time ({len(cap.views)} views × "
+                f"{cap.num_frames} frames) | {secs:.1f} s |")
+    del summary
+    return rows
+
+
+def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=None,
+                   workdir=None) -> Path:
+    """Run every benchmark and write the Markdown file; returns its path.
+
+    ``quick`` uses a small capture (for a smoke test); ``blender_dev`` is the path of the
+    Blender-rendered capture (default: ``../shared/data/blender_dev`` when it exists).
+    """
+    from .synth import make_capture
+
+    out_path = Path(out_path)
+    tmp = tempfile.TemporaryDirectory(prefix="dynhair-bench-") if workdir is None else None
+    work = Path(workdir or tmp.name)
+    work.mkdir(parents=True, exist_ok=True)
+    preset = "tiny" if quick else "standard"
+    cap = work / f"synth_{preset}"
+    if not (cap / "capture.json").exists():
+        make_capture(cap, preset=preset, seed=0, progress=False)
+    info = json.loads((cap / "synth.json").read_text())
+    cfg, tim = info["config"], info["timings"]
+    total = sum(tim.values())
+    lines = ["# dynhair benchmarks", "",
+             f"Regenerated by `make bench` (`dynhair bench`) on {time.strftime('%Y-%m-%d')}, "
+             f"{platform.machine()}, {platform.python_version()}, "
+             f"{__import__('os').cpu_count()} CPU cores (shared machine: seconds are noisy).", "",
+             "## Synthetic capture (`dynhair synth --preset " + preset + "`)", "",
+             f"{cfg['views']} views × {cfg['frames']} frames, {cfg['width']}×{cfg['height']}, "
+             f"{cfg['strands']} strands × {info['simulation'].get('points', cfg['points'])} points, "
+             f"`{cfg['hairstyle']}`, head `{cfg['motion']}`, {cfg['blur_samples']} motion-blur "
+             "samples per frame.", "",
+             "| step | seconds |", "|---|---|",
+             *[f"| {k.removesuffix('_s').replace('_', ' ')} | {v:.1f} |" for k, v in tim.items()],
+             f"| **total** | **{total:.1f}** ({total / 60:.1f} min) |", "",
+             f"Renderer: {info['render']['seconds_per_view_frame']:.2f} s per view·frame "
+             "(one process per view, one numba thread each).", "",
+             "## Simulation stability", "", *_stability_table(quick), "",
+             "## §3 preprocessing against ground truth", "",
+             "| capture | measure | value |", "|---|---|---|",
+             *_preprocess_rows(f"synthetic `{preset}`", cap, work / f"run_{preset}")]
+    bdev = Path(blender_dev) if blender_dev else Path(__file__).resolve().parents[2].parent / "shared" / "data" / "blender_dev"
+    if (bdev / "capture.json").exists():
+        # two painted masks: train on cam00, score on cam03
+        lines += _preprocess_rows("`blender_dev` (Cycles)", bdev, work / "run_blender_dev",
+                                  holdout=("cam03",))
+    lines += ["", "Chessboard: OpenCV corners where found in ≥ 2 views, else a model fit of the "
+              "board pattern to every facing view (hair hides the corners in `blender_dev`). "
+              "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
+    out_path.write_text("\n".join(lines))
+    if tmp is not None:
+        tmp.cleanup()
+    return out_path

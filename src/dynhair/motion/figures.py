@@ -1,0 +1,158 @@
+"""Pictures of motion-path extraction, like the paper's Figs. 5–6.
+
+:func:`plot_slice_figure` puts four panels side by side, each ``scale`` times enlarged
+(nearest neighbour, so pixels stay visible), time down, position along the slice across:
+
+1. the slice image;
+2. the direction field in pseudo-colour (hue = path angle ``atan2(1, dx)`` via
+   :func:`dynhair.orient.orientation_to_color`; brightness = confidence, so unreliable
+   directions fade to black, as in Fig. 6b–d);
+3. the confidence map (grey, with the sigma threshold's contour in red);
+4. the traced paths over the dimmed slice (one colour per path).
+
+:func:`slice_figure_for_view` cuts the slice from a capture view, runs the detector and the
+tracer with a :class:`~dynhair.motion.stage.MotionPathsConfig` and draws the figure.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .detector import path_angle, slice_ridges
+
+__all__ = ["plot_slice_figure", "slice_figure_for_view"]
+
+
+def _to_rgb8(slice_image) -> np.ndarray:
+    a = np.asarray(slice_image)
+    if a.ndim == 2:
+        a = np.repeat(a[:, :, None], 3, axis=2)
+    if np.issubdtype(a.dtype, np.floating):
+        a = np.clip(a * 255.0 + 0.5, 0, 255)
+    return a[:, :, :3].astype(np.uint8)
+
+
+def _direction_colors(dx, confidence) -> np.ndarray:
+    from dynhair.orient import orientation_to_color
+
+    return orientation_to_color(path_angle(dx), np.clip(confidence, 0.0, 1.0))
+
+
+def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigma: float = 0.3,
+                      scale: int = 3, title: str | None = None) -> Path:
+    """Draw the four-panel slice figure and save it as a PNG.
+
+    Parameters
+    ----------
+    slice_image : (T, W) or (T, W, 3) slice, RGB, uint8 or float in [0, 1].
+    dx : (T, W) float, shift to the next frame, pixels.
+    confidence : (T, W) float in [0, 1].
+    paths_on_slice : ``(offsets (N + 1,), t (M,), x (M,))`` paths of this slice (as returned
+        by :func:`dynhair.motion.tracing.trace_slice` or ``MotionPaths.on_slice``).
+    path : output file (``.png``).
+    sigma : float, the tracing threshold (drawn as a contour on the confidence panel).
+    scale : int >= 1, enlargement.
+    title : optional text drawn above the panels.
+
+    Returns
+    -------
+    Path of the written PNG.
+    """
+    import cv2
+
+    img = _to_rgb8(slice_image)
+    T, W = img.shape[:2]
+    dx = np.asarray(dx, np.float32)
+    conf = np.clip(np.asarray(confidence, np.float32), 0.0, 1.0)
+    if dx.shape != (T, W) or conf.shape != (T, W):
+        raise ValueError(f"dx and confidence must be (T, W) = {(T, W)}, got {dx.shape} and {conf.shape}")
+    s = max(1, int(scale))
+
+    def big(a):
+        return cv2.resize(a, (W * s, T * s), interpolation=cv2.INTER_NEAREST)
+
+    panel_img = big(img)
+    panel_dir = big(_direction_colors(dx, conf))
+    grey = (conf * 255).astype(np.uint8)
+    panel_conf = big(np.repeat(grey[:, :, None], 3, axis=2))
+    above = big((conf > sigma).astype(np.uint8))
+    edges = cv2.morphologyEx(above, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
+    panel_conf[edges] = (255, 40, 40)
+    panel_paths = (big(img).astype(np.float32) * 0.45).astype(np.uint8)
+    offsets, t, x = (np.asarray(a) for a in paths_on_slice)
+    rng = np.random.default_rng(0)
+    for i in range(len(offsets) - 1):
+        a, b = int(offsets[i]), int(offsets[i + 1])
+        pts = np.stack([(x[a:b] + 0.5) * s, (t[a:b] + 0.5) * s], axis=1)
+        colour = tuple(int(c) for c in rng.integers(80, 256, 3))
+        cv2.polylines(panel_paths, [np.round(pts * 4).astype(np.int32)], False, colour, 1,
+                      lineType=cv2.LINE_AA, shift=2)
+    panels = [panel_img, panel_dir, panel_conf, panel_paths]
+    labels = ["slice (t down, x across)", "direction (hue) x confidence", f"confidence, > {sigma} in red",
+              f"{len(offsets) - 1} traced paths"]
+
+    def labelled(panel, text):
+        band = np.full((18, panel.shape[1], 3), 255, np.uint8)
+        cv2.putText(band, text, (3, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        return np.concatenate([band, panel], axis=0)
+
+    panels = [labelled(p, t_) for p, t_ in zip(panels, labels)]
+    wide = W > 2 * T  # short slices (few frames): stack the panels; tall ones side by side
+    gap = np.full((6, W * s, 3) if wide else (panels[0].shape[0], 6, 3), 255, np.uint8)
+    parts = [panels[0], gap, panels[1], gap, panels[2], gap, panels[3]]
+    figure = np.concatenate(parts, axis=0 if wide else 1)
+    if title:
+        band = np.full((20, figure.shape[1], 3), 255, np.uint8)
+        cv2.putText(band, title, (3, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        figure = np.concatenate([band, figure], axis=0)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), cv2.cvtColor(figure, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {path} (is the folder writable and the suffix .png?)")
+    return path
+
+
+def slice_figure_for_view(source, index: int, path, config=None, *, direction: str = "horizontal",
+                          t0: int = 0, t1: int | None = None, crop=None, scale: int = 3,
+                          title: str | None = None) -> Path:
+    """Cut slice ``index`` (row, or column for ``direction="vertical"``) from a view and draw it.
+
+    Parameters
+    ----------
+    source : FrameSource of the view (``capture.views[i].source``).
+    index : int, row y (horizontal) or column x (vertical).
+    path : output PNG.
+    config : MotionPathsConfig or None (defaults).
+    t0, t1 : frame range.
+    crop : None or (a, b), draw only positions ``a..b-1`` along the slice (the detector and
+        tracer still see the whole slice).
+    scale, title : as :func:`plot_slice_figure`.
+
+    Returns
+    -------
+    Path of the PNG.
+    """
+    from .slices import slice_axis
+    from .stage import MotionPathsConfig
+    from .tracing import trace_slice
+
+    config = config or MotionPathsConfig()
+    sl = source.read_slice(index, t0, t1, axis=slice_axis(direction))
+    dx, ridge = slice_ridges(sl, config.radius, config.max_shift, config.gabor_sigma, config.gabor_lambda,
+                             color=config.color, polarity=config.polarity, min_contrast=config.min_contrast,
+                             refine=config.refine)
+    offsets, t, x, _ = trace_slice(dx, ridge, config.sigma, recenter=config.recenter,
+                                   min_length=config.min_length)
+    conf = np.minimum(np.abs(ridge), 1.0)
+    if crop is not None:  # cut the panels, keep the path samples inside, split paths at the edges
+        a, b = int(crop[0]), int(crop[1])
+        sl, dx, conf = sl[:, a:b], dx[:, a:b], conf[:, a:b]
+        path_id = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+        keep = (x >= a) & (x <= b - 1)
+        t, x, path_id = t[keep], x[keep] - a, path_id[keep]
+        brk = np.r_[True, (path_id[1:] != path_id[:-1]) | (t[1:] != t[:-1] + 1)] if len(t) else np.zeros(0, bool)
+        offsets = np.r_[np.flatnonzero(brk), len(t)]
+    return plot_slice_figure(sl, dx, conf, (offsets, t, x), path, sigma=config.sigma,
+                             scale=scale, title=title)

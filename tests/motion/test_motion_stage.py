@@ -1,0 +1,74 @@
+"""The ``paths`` pipeline stage on tiny captures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dynhair.capture import load_capture
+from dynhair.capture.testing import make_tiny_capture
+from dynhair.motion.paths import MotionPaths
+from dynhair.motion.stage import MotionPathsConfig, extract_view_paths, load_view_paths, motion_stages
+from dynhair.pipeline import run_pipeline
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    # every view is a random texture moving 1 px per frame to the right
+    return make_tiny_capture(tmp_path_factory.mktemp("cap"), views=2, frames=8, size=(64, 48))
+
+
+def test_stage_writes_paths_that_follow_the_motion(tiny, tmp_path):
+    summary = run_pipeline(tiny, tmp_path / "run", motion_stages(MotionPathsConfig(direction="both")),
+                           progress=False)
+    assert [s.name for s in summary.stages] == ["paths"]
+    for view in ("cam00", "cam01"):
+        folder = tmp_path / "run" / "paths" / view
+        stats = json.loads((folder / "stats.json").read_text())
+        paths = load_view_paths(folder)
+        assert paths.direction == "horizontal" and (paths.width, paths.height, paths.num_frames) == (64, 48, 8)
+        assert stats["paths"] == paths.num_paths > 20 and stats["samples"] == paths.num_samples
+        assert stats["seconds"] >= 0 and stats["mean_length"] == pytest.approx(paths.lengths().mean())
+        # the texture moves +1 px per frame: consecutive samples of a path step by ~1
+        same = paths.path[1:] == paths.path[:-1]
+        step = np.diff(paths.x)[same]
+        inside = (paths.x[1:][same] > 8) & (paths.x[1:][same] < 56)  # away from the roll's seam
+        assert np.median(np.abs(step[inside] - 1.0)) < 0.3
+        vertical = load_view_paths(folder, "vertical")
+        assert vertical.direction == "vertical" and vertical.num_samples >= 0
+    again = run_pipeline(tiny, tmp_path / "run", motion_stages(MotionPathsConfig(direction="both")),
+                         progress=False)
+    assert again.stages[0].skipped == 2  # cached
+
+
+def test_band_streaming_gives_the_same_paths_as_one_band(tiny):
+    source = load_capture(tiny).view("cam00").source
+    whole = extract_view_paths(source, MotionPathsConfig())
+    banded = extract_view_paths(source, MotionPathsConfig(memory_mb=1, slice_volume="never"))
+    tiny_bands = extract_view_paths(source, MotionPathsConfig(memory_mb=1, slice_volume="always"))
+    for other in (banded, tiny_bands):
+        assert np.array_equal(whole.x, other.x) and np.array_equal(whole.slice, other.slice)
+
+
+def test_paths_stage_is_registered():
+    from dynhair.stages import default_stages
+
+    stage = {s.name: s for s in default_stages()}["paths"]
+    assert stage.granularity.value == "view" and "paths.npz" in stage.outputs
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="direction"):
+        MotionPathsConfig(direction="diagonal")
+    with pytest.raises(ValueError, match="sigma"):
+        MotionPathsConfig(sigma=1.5)
+
+
+def test_stage_runs_on_a_tiny_synthetic_capture(tmp_path):
+    from dynhair.synth import make_capture
+
+    cap = make_capture(tmp_path / "synth", preset="tiny", seed=0, progress=False, workers=1, views=1)
+    run_pipeline(cap, tmp_path / "run", motion_stages(), progress=False)
+    paths = MotionPaths.load(tmp_path / "run" / "paths" / "cam00" / "paths.npz")
+    assert paths.num_frames == 4 and paths.width == 160 and paths.height == 120
+    assert paths.num_paths > 0
