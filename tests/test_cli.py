@@ -122,7 +122,8 @@ def test_synth_passes_overrides(tmp_path, monkeypatch):
                                  "--size", "64x48", "--set", "wind=2.5", "--set", "hairstyle=curly_long"])
     assert result.exit_code == 0, result.output
     assert calls == [(tmp_path / "s", "tiny", 3,
-                      {"views": 4, "width": 64, "height": 48, "wind": 2.5, "hairstyle": "curly_long"})]
+                      {"views": 4, "width": 64, "height": 48, "wind": 2.5, "hairstyle": "curly_long",
+                       "overwrite": False})]
     result = runner.invoke(app, ["synth", str(tmp_path / "s"), "--size", "64by48"])
     assert result.exit_code == 2 and "WIDTHxHEIGHT" in result.output
 

@@ -70,6 +70,49 @@ def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: P
     cv2.imwrite(str(path), img)
 
 
+def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
+    """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
+    if not (run_dir / "paths").is_dir():
+        return []
+    from .motion.figures import slice_figure_for_view
+
+    stats = [json.loads((run_dir / "paths" / v / "stats.json").read_text())
+             for v in cap.view_names if (run_dir / "paths" / v / "stats.json").exists()]
+    lines = ["## Motion paths (§4.1)", "",
+             f"{sum(s['paths'] for s in stats)} paths over {len(stats)} views, mean length "
+             f"{np.mean([s['mean_length'] for s in stats]):.1f} frames, "
+             f"{np.mean([s['seconds'] for s in stats]):.2f} s per view.", ""]
+    v = cap.view(view)
+    mask_dir = cap.root / "gt" / "masks" / view
+    row = v.camera.height // 2
+    if mask_dir.is_dir():  # the row crossing the most hair in the middle frame
+        import cv2
+
+        cov = cv2.imread(str(mask_dir / f"{cap.num_frames // 2:04d}.png"), cv2.IMREAD_GRAYSCALE)
+        row = int(np.argmax((cov > 0).sum(1)))
+    slice_figure_for_view(v.source, row, figs / "motion_paths.png",
+                          title=f"{view} row {row}: slice, direction, confidence, paths")
+    lines += [f"![motion paths](figures/motion_paths.png)", "",
+              f"Row {row} of {view} over all frames (time runs down): the slice, the hybrid "
+              "detector's direction (pseudo-colour), its confidence, and the traced paths.", ""]
+    if cap.ground_truth is not None:
+        from .evaluate.motion import evaluate_motion
+
+        res = evaluate_motion(cap, run_dir, deltas=(1,), max_points=2000,
+                              methods=("paths", "dis", "zero"))
+        lines += ["Against ground truth (Δ = 1 frame, point-to-curve error in px; *common*: "
+                  "on the points every method predicts):", "",
+                  "| method | coverage | median | p90 | common median | common p90 |",
+                  "|---|---|---|---|---|---|"]
+        for m, r in res["methods"].items():
+            c, cc = r["curve"][1], r["curve_common"][1]
+            lines.append(f"| {m} | {_fmt(100 * r['coverage'][1], 1)} % | {_fmt(c['median'])} | "
+                         f"{_fmt(c['p90'])} | {_fmt(cc['median'])} | {_fmt(cc['p90'])} |")
+        lines += ["", f"GT motion at Δ = 1: median {_fmt(res['gt_motion_px'][1]['median'])} px "
+                  f"({res['num_points']} query points).", ""]
+    return lines
+
+
 def write_report(capture_path, run_dir, out_dir) -> Path:
     """Score the run against ground truth and write ``out_dir/report.md`` with figures.
 
@@ -140,9 +183,10 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     if gp:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
                   "flagged visible fall on rendered hair.", ""]
+    lines += _motion_section(cap, run_dir, figs, facing[0])
     lines += ["## What is not built yet", "",
-              "Orientation fields and motion paths (§4.1), strand prediction (§4.2), directed "
-              "ribbons (§3), spacetime optimization (§5): see the project's open issues.", ""]
+              "Strand prediction along motion paths (§4.2), directed ribbons (§3), spacetime "
+              "optimization (§5): see the project's open issues.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path

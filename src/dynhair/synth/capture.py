@@ -49,6 +49,7 @@ class _RenderJob:
     samples_shape: tuple
     blur_samples: int
     frames: int
+    first_sample: int  # simulation samples before the first filmed one (lead-in)
     head_vertices: np.ndarray
     head_faces: np.ndarray
     face_albedo: np.ndarray
@@ -62,14 +63,17 @@ class _RenderJob:
 def sample_times(cfg: SynthConfig) -> np.ndarray:
     """Simulation output times (seconds), ``(T * S,)``: S sub-frame samples per frame.
 
-    Frame ``f`` is exposed around ``f * frame_step / fps``; its samples spread over
-    ``shutter / fps`` seconds (the middle sample is the frame's own time, the GT pose).
+    Frame ``f`` is exposed around ``lead_in + f * frame_step / fps``; its S samples sit at the centres
+    of S equal parts of the ``shutter / fps`` exposure (S is odd, so the middle sample is the
+    frame's own time, the GT pose).
     """
     s = cfg.blur_samples if cfg.shutter > 0 else 1
-    centres = np.arange(cfg.frames) * cfg.frame_step / cfg.fps + 0.5 * cfg.shutter / cfg.fps
+    centres = cfg.lead_in_s + np.arange(cfg.frames) * cfg.frame_step / cfg.fps
     if s == 1:
         return centres
-    offsets = (np.arange(s) / (s - 1) - 0.5) * cfg.shutter / cfg.fps
+    # centres of S equal slices of the exposure: never shared with the next frame's samples,
+    # even with the shutter fully open
+    offsets = ((np.arange(s) + 0.5) / s - 0.5) * cfg.shutter / cfg.fps
     return (centres[:, None] + offsets[None, :]).ravel()
 
 
@@ -144,20 +148,28 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
 
         times = sample_times(cfg)
         s = len(times) // cfg.frames
+        # the lead-in is simulated (the motion and wind ramp up, the hair gets moving) but
+        # not filmed: its samples come first in the simulation output
+        first = times[0]
+        lead = np.arange(0.0, first, 1.0 / cfg.fps)
+        lead = lead[lead < first - 1e-9]
+        n_lead = len(lead)
+        all_times = np.concatenate([lead, times])
         kind = cfg.motion
         params = {} if kind == "still" else {"amplitude_deg": cfg.motion_amplitude_deg,
                                               "frequency_hz": cfg.motion_frequency_hz}
-        head_R, head_t = head_motion(kind, times, **params)
+        all_R, all_t = head_motion(kind, all_times, **params)
+        head_R, head_t = all_R[n_lead:], all_t[n_lead:]
         wind = Wind(speed=cfg.wind) if cfg.wind > 0 else None
         samples = np.lib.format.open_memmap(root / SAMPLES_FILE,
                                             mode="w+", dtype=np.float32,
-                                            shape=(len(times), *rest.shape))
-        bar.update(task, description="simulating hair", total=len(times), completed=0)
-        simulate_hair(rest, times, head_R, head_t, head.sdf, wind=wind, seed=int(seeds[3]),
+                                            shape=(len(all_times), *rest.shape))
+        bar.update(task, description="simulating hair", total=len(all_times), completed=0)
+        simulate_hair(rest, all_times, all_R, all_t, head.sdf, wind=wind, seed=int(seeds[3]),
                       out=samples, progress=lambda done, total: bar.update(task, completed=done))
         samples.flush()
         centre = np.arange(cfg.frames) * s + s // 2
-        gt = np.asarray(samples[centre])
+        gt = np.asarray(samples[n_lead + centre])
         report = simulation_report(rest, gt, sdf=head.sdf, times=times[centre],
                                    head_R=head_R[centre], head_t=head_t[centre])
         lap("simulation_s")
@@ -167,7 +179,7 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
                            (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
         names = [f"cam{i:02d}" for i in range(cfg.views)]
         jobs = [_RenderJob(str(root), i, names[i], cameras[i].to_dict(), tuple(samples.shape), s,
-                           cfg.frames, head.vertices, head.faces, head.face_albedo, head_R,
+                           cfg.frames, n_lead, head.vertices, head.faces, head.face_albedo, head_R,
                            head_t, colors, cfg.noise, int(seeds[5]) + 1000 * i)
                 for i in range(cfg.views)]
         del samples
@@ -256,7 +268,7 @@ def _render_view(job: _RenderJob, advance=None) -> dict:
     t0 = time.perf_counter()
     for f in range(job.frames):
         sl = slice(f * s, (f + 1) * s)
-        strands = np.asarray(samples[sl])
+        strands = np.asarray(samples[job.first_sample + f * s:job.first_sample + (f + 1) * s])
         R, t = job.head_R[sl], job.head_t[sl]
         verts = np.einsum("sij,vj->svi", R, job.head_vertices) + t[:, None, :]
         res = render_frame(cam, strands, verts.astype(np.float32), job.head_faces,

@@ -32,6 +32,11 @@ class SynthConfig:
     noise : sensor noise standard deviation (fraction of full scale).
     distortion : radial distortion k1 (0 for an ideal pinhole).
     masks : number of "painted" GT hair masks written for background-removal training.
+    lead_in : seconds simulated before the first frame (head motion and wind ease in from
+        rest at time 0, so without a lead-in the first frames barely move). None: half a
+        period of the head motion, so frame 0 shows the head in its rest pose (the pose the
+        head mesh is given in, as the paper's user-aligned head) while already moving; 0.3 s
+        for a still head (the wind's ramp).
     """
 
     views: int = 12
@@ -52,6 +57,7 @@ class SynthConfig:
     noise: float = 0.01
     distortion: float = 0.0
     masks: int = 2
+    lead_in: float | None = None
 
     def __post_init__(self):
         problems = []
@@ -65,12 +71,23 @@ class SynthConfig:
             problems.append(f"blur_samples={self.blur_samples}: use an odd number (1, 3, 5)")
         if not 0 <= self.shutter <= 1:
             problems.append(f"shutter={self.shutter}: a fraction of the frame interval, 0..1")
+        if self.lead_in is not None and self.lead_in < 0:
+            problems.append("lead_in must be ≥ 0 seconds")
         if self.frame_step < 1:
             problems.append("frame_step must be ≥ 1")
         if self.motion not in ("shake", "nod", "still"):
             problems.append(f"motion={self.motion!r}: use shake, nod or still")
         if problems:
             raise ValueError("invalid synthetic capture config: " + "; ".join(problems))
+
+    @property
+    def lead_in_s(self) -> float:
+        """The lead-in in seconds (resolving ``lead_in=None``)."""
+        if self.lead_in is not None:
+            return float(self.lead_in)
+        if self.motion == "still":
+            return 0.3
+        return 0.5 / self.motion_frequency_hz
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -88,7 +105,7 @@ PRESETS: dict[str, SynthConfig] = {
     "demo": SynthConfig(views=6, width=320, height=240, frames=12, strands=6000,
                         hairstyle="wavy_long", motion="shake"),
     # Tiny: unit tests.
-    "tiny": SynthConfig(views=3, width=160, height=120, frames=4, strands=200, points=8,
+    "tiny": SynthConfig(views=3, width=320, height=240, frames=4, strands=200, points=8,
                         hairstyle="straight_short", blur_samples=1, shutter=0.0, masks=1),
     # The issue's speed bar: 12 views, 60 frames, 640×480, 10k strands.
     "standard": SynthConfig(points=25),

@@ -1,0 +1,39 @@
+"""One end-to-end run on a tiny synthetic capture: synth → every stage → evaluate → export."""
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from dynhair.cli import app
+
+runner = CliRunner()
+
+
+def test_demo_end_to_end(tmp_path):
+    folder = tmp_path / "demo"
+    result = runner.invoke(app, ["demo", str(folder), "--preset", "tiny"])
+    assert result.exit_code == 0, result.output
+    run = folder / "run"
+    for stage in ("chessboard", "head_tracking", "hair_masks", "scalp_roots", "paths"):
+        assert (run / stage / "manifest.json").exists(), stage
+    with np.load(run / "scalp_roots" / "capture" / "roots.npz") as z:
+        assert z["roots"].shape == (30000, 3)
+    scores = json.loads((folder / "report.json").read_text())["scores"]
+    # the head is tracked from the chessboard in every frame (a ~20 px board: loose bounds)
+    ht = scores["head_tracking"]
+    assert ht["source"] == "chessboard" and ht["frames_ok"] == ht["frames"] == 4
+    assert ht["rotation_deg"]["max"] < 2.0 and ht["translation_mm"]["max"] < 5.0
+    assert (folder / "report.md").read_text().count("![") >= 3
+
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(folder / "ground_truth.usdc"))
+    curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/hair/strands"))
+    assert len(curves.GetCurveVertexCountsAttr().Get()) == 200
+    assert len(curves.GetPointsAttr().GetTimeSamples()) == 4
+    assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+
+    # a second run reuses every cached item
+    again = runner.invoke(app, ["run", str(folder / "capture"), "-o", str(run), "--quiet"])
+    assert again.exit_code == 0, again.output
