@@ -70,5 +70,5 @@ def test_stage_runs_on_a_tiny_synthetic_capture(tmp_path):
     cap = make_capture(tmp_path / "synth", preset="tiny", seed=0, progress=False, workers=1, views=1)
     run_pipeline(cap, tmp_path / "run", motion_stages(), progress=False)
     paths = MotionPaths.load(tmp_path / "run" / "paths" / "cam00" / "paths.npz")
-    assert paths.num_frames == 4 and paths.width == 160 and paths.height == 120
+    assert paths.num_frames == 4 and paths.width == 320 and paths.height == 240
     assert paths.num_paths > 0
