@@ -84,13 +84,16 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
              f"{np.mean([s['seconds'] for s in stats]):.2f} s per view.", ""]
     v = cap.view(view)
     mask_dir = cap.root / "gt" / "masks" / view
-    row = v.camera.height // 2
-    if mask_dir.is_dir():  # the row crossing the most hair in the middle frame
+    row, crop = v.camera.height // 2, None
+    if mask_dir.is_dir():  # the row crossing the most hair in the middle frame, cropped to it
         import cv2
 
         cov = cv2.imread(str(mask_dir / f"{cap.num_frames // 2:04d}.png"), cv2.IMREAD_GRAYSCALE)
         row = int(np.argmax((cov > 0).sum(1)))
-    slice_figure_for_view(v.source, row, figs / "motion_paths.png",
+        cols = np.flatnonzero(cov[row] > 0)
+        crop = (max(0, int(cols[0]) - 10), min(v.camera.width, int(cols[-1]) + 11))
+    slice_figure_for_view(v.source, row, figs / "motion_paths.png", crop=crop,
+                          scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
                           title=f"{view} row {row}: slice, direction, confidence, paths")
     lines += [f"![motion paths](figures/motion_paths.png)", "",
               f"Row {row} of {view} over all frames (time runs down): the slice, the hybrid "

@@ -1,0 +1,414 @@
+"""Score §4.2 multi-view strand prediction against ground truth, next to two baselines.
+
+:func:`evaluate_prediction` takes GT strands at frame t of a synthetic capture, predicts them
+to t + Δ with :func:`dynhair.motion.predict.predict_strands` (motion paths of every view,
+GT visibility), and scores the 3D point error against GT at t + Δ (mm), together with
+
+* ``zero`` — no motion (ξ_t′ = ξ_t), the floor any predictor must beat;
+* ``dis`` — OpenCV DIS flow (preset medium) chained over |Δ| consecutive frames (backward
+  flows for Δ < 0), each particle's 2D position advected in every view where it is visible
+  at t, then triangulated (linear least squares, ≥ 2 views); particles seen by fewer than two
+  views keep their position (counted in ``dis_coverage``).
+
+Metrics per method and Δ: mean and 90th percentile of ‖x̂ − x_gt‖ (``point``) over every
+particle of the sampled strands, the same over the particles of strands the paths support
+(``point_supported``), and the distance to the GT polyline (``curve``: what image motion can
+observe — sliding along the strand is invisible, the barber pole of §4).
+
+:func:`strand_crossing_paths` makes *oracle* motion paths from GT strands (where each strand
+crosses each image row, tracked over frames) — for tests and the speed measurement
+(:func:`prediction_speed`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numba
+import numpy as np
+
+__all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
+           "strand_crossing_paths", "triangulate_points"]
+
+METHODS = ("paths", "zero", "dis")
+
+
+# ----------------------------------------------------------------------------- oracle paths
+@numba.njit(cache=True)
+def _crossings(uv, height):
+    """Where each polyline crosses integer rows: (strand, row, x) sorted by strand, row."""
+    N, K = uv.shape[0], uv.shape[1]
+    n = 0
+    for s in range(N):
+        for j in range(K - 1):
+            y0, y1 = uv[s, j, 1], uv[s, j + 1, 1]
+            lo = max(int(np.ceil(min(y0, y1))), 0)
+            hi = min(int(np.floor(max(y0, y1))), height - 1)
+            if hi >= lo and y0 != y1:
+                n += hi - lo + 1
+    strand = np.empty(n, np.int64)
+    row = np.empty(n, np.int64)
+    x = np.empty(n, np.float64)
+    k = 0
+    for s in range(N):
+        for j in range(K - 1):
+            y0, y1 = uv[s, j, 1], uv[s, j + 1, 1]
+            lo = max(int(np.ceil(min(y0, y1))), 0)
+            hi = min(int(np.floor(max(y0, y1))), height - 1)
+            if hi >= lo and y0 != y1:
+                for r in range(lo, hi + 1):
+                    a = (r - y0) / (y1 - y0)
+                    strand[k] = s
+                    row[k] = r
+                    x[k] = uv[s, j, 0] + a * (uv[s, j + 1, 0] - uv[s, j, 0])
+                    k += 1
+    return strand, row, x
+
+
+@numba.njit(cache=True)
+def _track(akey, ax, bkey, bx, max_shift):
+    out = np.full(len(akey), np.nan)
+    for i in range(len(akey)):
+        if not np.isfinite(ax[i]):
+            continue
+        lo = np.searchsorted(bkey, akey[i])
+        best = max_shift
+        while lo < len(bkey) and bkey[lo] == akey[i]:
+            d = abs(bx[lo] - ax[i])
+            if d <= best:
+                best = d
+                out[i] = bx[lo]
+            lo += 1
+    return out
+
+
+def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0):
+    """Oracle horizontal motion paths: each strand's crossing of each image row, tracked.
+
+    A path starts at every crossing in frame 0 and follows, frame by frame, the nearest
+    crossing of the same strand with the same row (within ``max_shift`` px); it is what a
+    perfect §4.1 tracer would trace if every strand were visible.
+
+    Parameters
+    ----------
+    uv : (F, N, K, 2) float, projected strands of F consecutive frames (from 0), pixels.
+    width, height : int, image size, pixels.
+    max_shift : float, px per frame.
+
+    Returns
+    -------
+    MotionPaths (horizontal, ``num_frames = F``).
+    """
+    from ..motion.paths import MotionPaths
+
+    uv = np.asarray(uv, np.float64)
+    F = uv.shape[0]
+    s0, r0, x0 = _crossings(uv[0], int(height))
+    key0 = s0 * height + r0
+    xs = np.full((len(key0), F), np.nan)
+    xs[:, 0] = x0
+    for f in range(1, F):
+        s1, r1, x1 = _crossings(uv[f], int(height))
+        key1 = s1 * height + r1
+        order = np.argsort(key1, kind="stable")
+        xs[:, f] = _track(key0, xs[:, f - 1], key1[order], x1[order], float(max_shift))
+    inside = np.isfinite(xs) & (xs > -0.5) & (xs < width - 0.5)
+    alive = np.cumprod(inside, axis=1).astype(bool)
+    length = alive.sum(1)
+    keep = length >= 2
+    xs, r0, alive, length = xs[keep], r0[keep], alive[keep], length[keep]
+    path = np.repeat(np.arange(len(xs)), length)
+    t = np.nonzero(alive)[1]
+    return MotionPaths(path, np.repeat(r0, length), t, xs[alive], np.ones(len(path), np.float32),
+                       "horizontal", int(width), int(height), F)
+
+
+# ----------------------------------------------------------------------------- flow baseline
+def triangulate_points(cameras, uv, valid) -> tuple[np.ndarray, np.ndarray]:
+    """Linear least-squares (DLT) triangulation of P points from V views.
+
+    Parameters
+    ----------
+    cameras : V Cameras (distortion is removed from the pixels first).
+    uv : (V, P, 2) float pixels; valid : (V, P) bool (and finite).
+
+    Returns
+    -------
+    points : (P, 3) float64 world metres (NaN where < 2 valid views); ok : (P,) bool.
+    """
+    V, P = uv.shape[:2]
+    A = np.zeros((P, 3, 3))
+    b = np.zeros((P, 3))
+    n = np.zeros(P, np.int64)
+    for v, cam in enumerate(cameras):
+        m = valid[v] & np.all(np.isfinite(uv[v]), axis=1)
+        if not m.any():
+            continue
+        xn = cam.pixel_to_normalized(uv[v][m])
+        # ray direction in world; a point X on the ray satisfies (I - d dᵀ)(X - C) = 0
+        d = np.concatenate([xn, np.ones((len(xn), 1))], 1) @ cam.R
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+        A[m] += proj
+        b[m] += proj @ cam.center
+        n[m] += 1
+    ok = n >= 2
+    out = np.full((P, 3), np.nan)
+    if ok.any():
+        out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    return out, ok
+
+
+class _Flows:
+    """DIS flows of one view, each ordered pair of consecutive frames computed once."""
+
+    def __init__(self, source):
+        from . import flow
+
+        self.source, self.flow = source, flow
+        self.grey, self.cache, self.dis = {}, {}, flow.make_dis("medium")
+
+    def _g(self, t):
+        if t not in self.grey:
+            self.grey[t] = self.flow.to_grey(self.source.read(t))
+        return self.grey[t]
+
+    def steps(self, t, delta):
+        """(|Δ|, H, W, 2) flows t → t ± 1 → … → t + Δ."""
+        step = 1 if delta > 0 else -1
+        out = []
+        for f in range(t, t + delta, step):
+            key = (f, f + step)
+            if key not in self.cache:
+                self.cache[key] = self.flow.dis_flow(self._g(f), self._g(f + step), dis=self.dis)
+            out.append(self.cache[key])
+        return np.stack(out)
+
+
+def _flow_warp(strands, t, delta, cams, flows, vis):
+    """(N, K, 3) strands at t advected by chained DIS flow in every view and triangulated."""
+    from . import flow as _flow
+
+    N, K = strands.shape[:2]
+    pts = strands.reshape(-1, 3)
+    uv_all, ok_all = [], []
+    for v, cam in enumerate(cams):
+        uv, z = cam.project(pts)
+        ok = vis[v].reshape(-1) & (z > 1e-6)
+        moved = np.full((len(pts), 2), np.nan)
+        if ok.any():
+            moved[ok] = _flow.chain_flows(flows[v].steps(t, delta), uv[ok].astype(np.float32))[:, -1]
+        uv_all.append(moved)
+        ok_all.append(ok & np.isfinite(moved[:, 0]))
+    X, good = triangulate_points(cams, np.stack(uv_all), np.stack(ok_all))
+    X[~good] = pts[~good]
+    return X.reshape(N, K, 3), good.reshape(N, K)
+
+
+# ----------------------------------------------------------------------------- evaluation
+def _curve_distance(points, curves) -> np.ndarray:
+    """(N, K) distance of points (N, K, 3) to polylines (N, K', 3), same strand."""
+    a, b = curves[:, None, :-1], curves[:, None, 1:]          # (N, 1, K'-1, 3)
+    p = points[:, :, None]                                    # (N, K, 1, 3)
+    e = b - a
+    u = np.clip(np.sum((p - a) * e, -1) / np.maximum(np.sum(e * e, -1), 1e-20), 0, 1)
+    return np.linalg.norm(a + u[..., None] * e - p, axis=-1).min(axis=2)
+
+
+def _summary(err_mm) -> dict:
+    e = np.asarray(err_mm, np.float64).ravel()
+    e = e[np.isfinite(e)]
+    if not len(e):
+        return {"mean": float("nan"), "p90": float("nan"), "n": 0}
+    return {"mean": float(e.mean()), "p90": float(np.percentile(e, 90)), "n": int(len(e))}
+
+
+def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strands: int = 2000,
+                        frames=None, max_frames: int = 2, params=None, methods=METHODS,
+                        seed: int = 0) -> dict:
+    """3D error of multi-view motion-path prediction vs no motion and triangulated DIS flow.
+
+    Parameters
+    ----------
+    capture : Capture with ground truth (or its folder).
+    paths : ``{view: PathIndex | MotionPaths | [one per slice direction]}`` (e.g.
+        :func:`dynhair.evaluate.motion_bench.compute_paths`) or a run folder with
+        ``paths/<view>/paths.npz``.
+    deltas : frame offsets Δ (negative ones read the paths backwards).
+    max_strands : GT strands scored per query frame (seeded subset).
+    frames : query frames t (default ``max_frames`` spread over those with every t + Δ).
+    max_frames : int.
+    params : :class:`dynhair.motion.predict.PredictionParams` or None (defaults).
+    methods : subset of ``("paths", "zero", "dis")``.
+    seed : int.
+
+    Returns
+    -------
+    dict: ``deltas``, ``frames``, ``views``, ``num_strands``, ``points_per_strand``,
+    ``methods`` ({method: {"point": {Δ: {"mean", "p90", "n"}}, "point_supported": ...,
+    "curve": ...}}) in millimetres, ``supported_share`` ({Δ: share of strands with ≥ 1
+    path}), ``dis_coverage`` ({Δ: share of particles triangulated}), ``seconds`` ({method:
+    s}), ``strands_per_second`` (prediction incl. target collection, all cores).
+    """
+    from ..capture import load_capture
+    from ..motion.predict import PredictionParams, predict_strands
+    from .motion_eval import _path_index, load_view_visibility
+
+    if not hasattr(capture, "views"):
+        capture = load_capture(capture)
+    if capture.ground_truth is None:
+        raise ValueError(f"capture {capture.root} has no ground truth (gt/strands.npz); "
+                         "prediction can only be scored on synthetic or GT-annotated captures")
+    params = params or PredictionParams()
+    deltas = tuple(sorted(int(d) for d in deltas if int(d) != 0))
+    lo, hi = max(0, -min(min(deltas), 0)), capture.num_frames - 1 - max(max(deltas), 0)
+    if hi < lo:
+        raise ValueError(f"capture has {capture.num_frames} frames: too few for Δ in {deltas}")
+    if frames is None:
+        frames = np.unique(np.linspace(lo, hi, min(max_frames, hi - lo + 1)).round().astype(int))
+    frames = [int(f) for f in frames]
+    views = list(paths) if isinstance(paths, dict) else capture.view_names
+    cams = [capture.view(v).camera for v in views]
+    index = {v: _path_index(paths, v) for v in views} if "paths" in methods else None
+    flows = [_Flows(capture.view(v).source) for v in views] if "dis" in methods else None
+    gt_all = capture.load_ground_truth()
+    N, K = gt_all.shape[1:3]
+    rng = np.random.default_rng(seed)
+    pick = np.sort(rng.choice(N, size=min(max_strands, N), replace=False))
+    err = {m: {k: {d: [] for d in deltas} for k in ("point", "point_supported", "curve")}
+           for m in methods}
+    supported, dis_cov = {d: [] for d in deltas}, {d: [] for d in deltas}
+    seconds = dict.fromkeys(methods, 0.0)
+    n_pred = 0
+    for t in frames:
+        vis = np.stack([load_view_visibility(capture, v, [t])[0][pick] for v in views])
+        xi = gt_all[t, pick].astype(np.float64)
+        for d in deltas:
+            gt = gt_all[t + d, pick].astype(np.float64)
+            preds = {}
+            sup = None
+            if "paths" in methods:
+                clock = time.perf_counter()
+                preds["paths"], sup = predict_strands(xi, t, t + d, cams, [index[v] for v in views],
+                                                      vis, params)
+                seconds["paths"] += time.perf_counter() - clock
+                n_pred += len(xi)
+                supported[d].append(sup > 0)
+            if "zero" in methods:
+                preds["zero"] = xi
+            if "dis" in methods:
+                clock = time.perf_counter()
+                preds["dis"], good = _flow_warp(xi, t, d, cams, flows, vis)
+                seconds["dis"] += time.perf_counter() - clock
+                dis_cov[d].append(good.ravel())
+            for m, p in preds.items():
+                pe = 1000 * np.linalg.norm(np.asarray(p, np.float64) - gt, axis=2)
+                err[m]["point"][d].append(pe.ravel())
+                err[m]["curve"][d].append(1000 * _curve_distance(np.asarray(p, np.float64), gt).ravel())
+                if sup is not None:
+                    err[m]["point_supported"][d].append(pe[sup > 0].ravel())
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
+    out = {"deltas": list(deltas), "frames": frames, "views": [str(v) for v in views],
+           "num_strands": int(len(pick)), "points_per_strand": int(K),
+           "methods": {m: {k: {d: _summary(cat(v[d])) for d in deltas} for k, v in e.items()}
+                       for m, e in err.items()},
+           "supported_share": {d: float(cat(supported[d]).mean()) if supported[d] else None
+                               for d in deltas},
+           "dis_coverage": {d: float(cat(dis_cov[d]).mean()) if dis_cov[d] else None
+                            for d in deltas},
+           "seconds": seconds,
+           "strands_per_second": n_pred / seconds["paths"] if seconds.get("paths") else None}
+    return out
+
+
+def format_prediction_table(results: dict, name: str = "") -> str:
+    """Markdown table of :func:`evaluate_prediction` (or ``{name: result}``): per Δ and
+    method, mean / p90 point error (mm), on supported strands, and curve error."""
+    many = results if "methods" not in results else {name or "capture": results}
+    lines = ["| capture | Δ | method | point mean mm | point p90 mm | supported: mean | "
+             "supported: p90 | curve mean mm | curve p90 mm | vs zero (mean) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    f = lambda x: "–" if x is None or not np.isfinite(x) else f"{x:.2f}"  # noqa: E731
+    for cname, res in many.items():
+        for d in res["deltas"]:
+            z = _get(_get(res["methods"].get("zero", {}), "point") or {}, d)
+            for m, r in res["methods"].items():
+                p, ps, c = _get(r["point"], d), _get(r["point_supported"], d), _get(r["curve"], d)
+                ratio = p["mean"] / z["mean"] if z and z["mean"] > 0 else float("nan")
+                lines.append(f"| {cname} | {d} | {m} | {f(p['mean'])} | {f(p['p90'])} | "
+                             f"{f(ps['mean'])} | {f(ps['p90'])} | {f(c['mean'])} | {f(c['p90'])} | "
+                             f"{f(100 * ratio)} % |")
+    notes = []
+    for cname, res in many.items():
+        sh = ", ".join(f"Δ={d}: {100 * _get(res['supported_share'], d):.0f} %"
+                       for d in res["deltas"] if _get(res["supported_share"], d) is not None)
+        sps = res.get("strands_per_second")
+        notes.append(f"{cname}: {res['num_strands']} strands × {res['points_per_strand']} points, "
+                     f"{len(res['views'])} views, frames {res['frames']}; strands with ≥ 1 path "
+                     f"{sh}" + (f"; {sps:.0f} strands/s" if sps else ""))
+    return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
+
+
+def _get(d, key):
+    return d.get(key, d.get(str(key))) if isinstance(d, dict) else None
+
+
+# ----------------------------------------------------------------------------- speed
+def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
+                     size=(640, 480), seed: int = 0, threads: int | None = 1,
+                     params=None) -> dict:
+    """Strands predicted per second for a synthetic frame (oracle paths from every strand).
+
+    A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere) is
+    seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the vertical
+    axis plus a per-strand sway; the paths are :func:`strand_crossing_paths` of every view
+    (denser than real paths: hidden strands have them too). Times
+    :func:`dynhair.motion.predict.predict_strands` from 0 to 1 (after a warm-up call).
+
+    Returns
+    -------
+    ``{"strands", "points", "views", "threads", "seconds", "strands_per_second",
+    "per_core", "targets_per_strand"}``.
+    """
+    import numba as nb
+
+    from ..capture import Camera
+    from ..motion import PathIndex
+    from ..motion.predict import PredictionParams, predict_strands
+
+    rng = np.random.default_rng(seed)
+    w, h = size
+    d = rng.normal(size=(n_strands, 3))
+    d[:, 1] = -np.abs(d[:, 1])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    s = np.linspace(0, 1, points)[None, :, None]
+    down = np.array([0.0, 1.0, 0.0])                     # world y down, like image y
+    wave = 0.01 * np.sin(6 * s + rng.uniform(0, 6, (n_strands, 1, 1)))
+    f0 = 0.09 * d[:, None] + 0.25 * s * (0.4 * d[:, None] + down) + wave * np.array([1.0, 0, 0])
+    ang = np.radians(3.0)
+    Ry = np.array([[np.cos(ang), 0, np.sin(ang)], [0, 1, 0], [-np.sin(ang), 0, np.cos(ang)]])
+    f1 = f0 @ Ry.T + 0.004 * s * rng.normal(size=(n_strands, 1, 3))
+    cams = [Camera.look_at([0.7 * np.sin(a), 0.1, -0.7 * np.cos(a)], [0, 0.1, 0], [0, -1, 0], w, h, 40.0)
+            for a in np.linspace(-np.pi * 0.75, np.pi * 0.75, views)]
+    idx = []
+    for c in cams:
+        uv = np.stack([c.project(f.reshape(-1, 3))[0].reshape(n_strands, points, 2) for f in (f0, f1)])
+        idx.append(PathIndex.build(strand_crossing_paths(uv, w, h)))
+    params = params or PredictionParams()
+    old = nb.get_num_threads()
+    try:
+        if threads:
+            nb.set_num_threads(min(threads, nb.config.NUMBA_NUM_THREADS))
+        predict_strands(f0[:50], 0, 1, cams, idx, None, params)         # compile / warm up
+        clock = time.perf_counter()
+        pred, sup = predict_strands(f0, 0, 1, cams, idx, None, params)
+        sec = time.perf_counter() - clock
+        used = nb.get_num_threads()
+    finally:
+        nb.set_num_threads(old)
+    err0 = np.linalg.norm(f0 - f1, axis=2).mean() * 1000
+    err = np.linalg.norm(pred - f1, axis=2).mean() * 1000
+    return {"strands": n_strands, "points": points, "views": views, "threads": used,
+            "seconds": sec, "strands_per_second": n_strands / sec,
+            "per_core": n_strands / sec / used, "targets_per_strand": float(sup.mean()),
+            "error_mm": float(err), "zero_error_mm": float(err0)}

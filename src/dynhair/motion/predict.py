@@ -1,0 +1,291 @@
+"""§4.2 hair prediction: warp strands from frame t to t′ along the motion paths crossing them.
+
+Single view (:func:`predict_strands_2d`): for a projected strand ξ_t^V (K particles, pixels)
+collect the paths Φ^V passing within 2 px of it (:mod:`dynhair.motion.predict_targets`), and
+find ξ_t′^V minimising eq. 4, ``E = α_Φ E_Φ + α_len E_len + α_Δ E_Δ`` (α = 300, 1, 1), by ICP:
+closest points on the current estimate, then one sparse (banded) linear solve, repeated until
+no particle moves more than ``tolerance_px``. Multi view (:func:`predict_strands`): the same
+E_Φ summed over every view where the strand is visible, solved for the 3D particles by
+Gauss–Newton on the perspective projection (linearised at the closest point each iteration).
+
+Exact discretisation (ξ = the strand at t, X = the unknown strand at t′, i = 0..K−1)::
+
+    E_Φ   = Σ_v Σ_{φ ∈ Φ^v} w_φ ‖π_v((1 − a_φ) X(j_φ) + a_φ X(j_φ + 1)) − p_φ‖²      (px²)
+    E_len = Σ_{i=0}^{K−2} ‖(X(i+1) − X(i)) − R_i (ξ(i+1) − ξ(i))‖²                    (· s²)
+    E_Δ   = Σ_{i=1}^{K−2} ‖(2X(i) − X(i−1) − X(i+1)) − R'_i (2ξ(i) − ξ(i−1) − ξ(i+1))‖²  (· s²)
+
+* ``(j_φ, a_φ)``: the closest point of the target ``p_φ`` on the current estimate's
+  projected polyline (π_v = identity in the single-view case) — the paper's eq. 3.
+* **Why not the paper's E_len = Σ‖X(i+1) − X(i)‖²**: taken literally it is minimised by a
+  strand collapsed to a point, so every unconstrained part (past the last path, between
+  sparse paths) shrinks toward its neighbours. Its purpose is to *preserve* length, so it is
+  written on the edge vectors relative to ξ_t. Likewise E_Δ is on Laplacian coordinates
+  *relative to those of ξ_t* (Sorkine et al. 2004 preserve δ_i, they do not flatten it).
+* ``R_i`` is the minimal rotation taking ξ's edge i to the current estimate's edge i, and
+  ``R'_i`` the one taking ξ's tangent at i (``ξ(i+1) − ξ(i−1)``) to the current one; they are
+  re-estimated every iteration (local/global, as-rigid-as-possible). Then E_len penalises only
+  stretch (‖edge‖ − ℓ_i) and E_Δ only change of local bending, not the rotation a swinging
+  strand really undergoes: a translation-only rest shape (``rotate=False``) fights every
+  rotation with the regularisers. The first iteration starts at X = ξ, where R = I.
+* ``s`` (3D only): the strand's mean pixels per metre in its views (focal / depth), so the
+  3D shape terms are measured in pixels like E_Φ and α_Φ : α_len : α_Δ = 300 : 1 : 1 keeps
+  the paper's meaning. Single view: s = 1.
+* ``w_φ = 1`` (plain least squares, the paper) or, with ``robust_px = c``, the Cauchy IRLS
+  weight ``1 / (1 + (d_φ / c)²)`` of the current distance — paths of a crossing strand that
+  moves differently pull less.
+* A small Levenberg–Marquardt damping ``s² μ ‖X − X_current‖²`` (μ = 1e-3) makes the system
+  definite where the data leave a direction free (depth of a strand seen by one view, the
+  translation along a straight strand: the barber-pole ambiguity); it vanishes at
+  convergence, so those directions simply keep their value from ξ_t.
+* ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
+
+Strands with no supporting path stay where they are (returned unchanged, ``support = 0``);
+following neighbours is left to §5, which fuses predictions from several Δ.
+
+Example
+-------
+>>> import numpy as np
+>>> from dynhair.motion import MotionPaths, PathIndex
+>>> rows = np.arange(20, 61)          # a vertical strand x = 50 at t = 0, x = 53 at t = 1
+>>> paths = MotionPaths.from_lists([(int(y), 0, [50.0, 53.0]) for y in rows], width=100, height=80, num_frames=2)
+>>> strand = np.stack([np.full(9, 50.0), np.linspace(20, 60, 9)], axis=1)[None]
+>>> moved, support = predict_strands_2d(strand, 0, 1, PathIndex.build(paths))
+>>> int(support[0]), np.round(moved[0, :, 0], 2).tolist() == [53.0] * 9
+(41, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .predict_solve import pack_cameras, solve_strands
+from .predict_targets import PathTargets, collect_targets
+
+__all__ = ["PredictionParams", "predict_strands", "predict_strands_2d", "collect_view_targets"]
+
+
+@dataclass(frozen=True)
+class PredictionParams:
+    """Parameters of §4.2 (defaults: the paper's where it gives them).
+
+    Attributes
+    ----------
+    alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (300, 1, 1).
+    radius : px, a path "crosses" the strand when it passes within this distance (2).
+    spacing : px, step of the polyline samples queried in the path index (1; the query
+        radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
+    transport : carry each target by its path's offset from the strand at t
+        (:mod:`dynhair.motion.predict_targets`).
+    rotate : rotate the rest edges / Laplacians with the strand (module docstring).
+    robust_px : Cauchy scale of the IRLS weights, px; 0 = plain least squares (the paper).
+    damping : Levenberg–Marquardt μ.
+    max_iterations : ICP / Gauss–Newton iterations at most.
+    tolerance_px : stop when no particle moves more than this, px.
+    min_support : fewest paths a strand needs to be moved (else it stays).
+    """
+
+    alpha_path: float = 300.0
+    alpha_length: float = 1.0
+    alpha_laplacian: float = 1.0
+    radius: float = 2.0
+    spacing: float = 1.0
+    transport: bool = True
+    rotate: bool = True
+    robust_px: float = 0.0
+    damping: float = 1e-3
+    max_iterations: int = 30
+    tolerance_px: float = 1e-3
+    min_support: int = 1
+
+    def solver_kwargs(self) -> dict:
+        return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
+                "alpha_lap": self.alpha_laplacian, "damping": self.damping,
+                "robust": self.robust_px, "rotate": self.rotate,
+                "max_iter": self.max_iterations, "tol": self.tolerance_px}
+
+
+def _roots(fix_root, strands):
+    """(fixed (N,) bool, roots (N, D) float64 or None) from the ``fix_root`` argument."""
+    n, d = strands.shape[0], strands.shape[2]
+    if fix_root is None or fix_root is False:
+        return np.zeros(n, bool), None
+    if fix_root is True:
+        return np.ones(n, bool), None
+    roots = np.asarray(fix_root, np.float64)
+    if roots.shape != (n, d):
+        raise ValueError(f"fix_root: give True/False or the (N, {d}) = {(n, d)} root positions "
+                         f"at t', got shape {roots.shape}")
+    return np.ones(n, bool), roots
+
+
+def _check_strands(strands, dim: int, what: str) -> np.ndarray:
+    s = np.asarray(strands)
+    if s.ndim != 3 or s.shape[2] != dim or s.shape[1] < 2:
+        unit = "pixels" if dim == 2 else "world metres"
+        raise ValueError(f"{what} must be (N, K >= 2, {dim}) {unit}, got shape {s.shape}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError(f"{what} contain NaN or inf; drop or fill those strands first")
+    return s
+
+
+def predict_strands_2d(strands, t: int, t_prime: int, path_index, visible=None,
+                       params: PredictionParams = PredictionParams(), fix_root=False):
+    """Single-view prediction of projected strands from frame t to t′ (§4.2).
+
+    Parameters
+    ----------
+    strands : (N, K, 2) float, projected strands ξ_t^V, pixels.
+    t, t_prime : int frames (t′ < t reads the paths backwards).
+    path_index : PathIndex of the view, or a list (one per slice direction).
+    visible : (N, K) bool or None; only segments with both ends visible collect paths.
+    params : PredictionParams.
+    fix_root : False, True (keep particle 0 where it is) or (N, 2) root positions at t′.
+
+    Returns
+    -------
+    strands_t_prime : (N, K, 2) float32 pixels; support : (N,) int64 paths used per strand
+    (0: the strand had fewer than ``min_support`` and is returned unchanged).
+    """
+    s = _check_strands(strands, 2, "projected strands")
+    seg_ok = None
+    if visible is not None:
+        vis = np.asarray(visible, bool)
+        if vis.shape != s.shape[:2]:
+            raise ValueError(f"visible must be (N, K) = {s.shape[:2]}, got {vis.shape}")
+        seg_ok = vis[:, :-1] & vis[:, 1:]
+    tg = collect_targets(s, seg_ok, t, t_prime, path_index, params.radius, params.spacing,
+                         params.transport)
+    offsets, target, support = _min_support(tg, params.min_support)
+    fixed, roots = _roots(fix_root, s)
+    out, _ = solve_strands(s, offsets, np.zeros(len(target), np.int64), target, roots=roots,
+                           fixed=fixed, **params.solver_kwargs())
+    return out.astype(np.float32), support
+
+
+def _min_support(tg: PathTargets, min_support: int):
+    """Drop the targets of strands with fewer than ``min_support`` of them."""
+    counts = tg.counts
+    ok = counts >= max(int(min_support), 1)
+    keep = np.repeat(ok, counts)
+    offsets = np.r_[0, np.cumsum(np.where(ok, counts, 0))].astype(np.int64)
+    return offsets, tg.target[keep], np.where(ok, counts, 0).astype(np.int64)
+
+
+def collect_view_targets(strands, t: int, t_prime: int, cameras, path_indices, visibility=None,
+                         params: PredictionParams = PredictionParams()):
+    """Φ^v of every view for 3D strands → CSR targets by strand, grouped by view.
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float world metres at t.
+    cameras : ``{view: Camera}`` or a sequence of Cameras (same order as ``path_indices``).
+    path_indices : ``{view: PathIndex or [PathIndex, ...]}`` (or a sequence, same order).
+    visibility : (V, N, K) bool or None (None: every point in front of a camera and inside
+        its image counts as visible — no occlusion test).
+
+    Returns
+    -------
+    offsets : (N + 1,) int64; view : (M,) int64 view number; target : (M, 2) float64 px;
+    names : the view order used.
+    """
+    names, cams, idx = _views(cameras, path_indices)
+    s = np.asarray(strands, np.float64)
+    N, K = s.shape[:2]
+    if visibility is not None:
+        visibility = np.asarray(visibility, bool)
+        if visibility.shape != (len(names), N, K):
+            raise ValueError(f"visibility must be (V, N, K) = {(len(names), N, K)} (views in the "
+                             f"order {names}), got {visibility.shape}")
+    strand_ids, views, targets = [], [], []
+    for v, (cam, index) in enumerate(zip(cams, idx)):
+        uv, z = cam.project(s.reshape(-1, 3))
+        uv, z = uv.reshape(N, K, 2), z.reshape(N, K)
+        ok = (z > 1e-6) & cam.in_image(uv.reshape(-1, 2)).reshape(N, K)
+        if visibility is not None:
+            ok &= visibility[v]
+        tg = collect_targets(uv, ok[:, :-1] & ok[:, 1:], t, t_prime, index, params.radius,
+                             params.spacing, params.transport)
+        strand_ids.append(np.repeat(np.arange(N), tg.counts))
+        views.append(np.full(len(tg.target), v, np.int64))
+        targets.append(tg.target)
+    strand_ids = np.concatenate(strand_ids) if strand_ids else np.zeros(0, np.int64)
+    order = np.argsort(strand_ids, kind="stable")        # by strand, then view (stable)
+    offsets = np.searchsorted(strand_ids[order], np.arange(N + 1)).astype(np.int64)
+    view = np.concatenate(views)[order] if views else np.zeros(0, np.int64)
+    target = np.concatenate(targets)[order] if targets else np.zeros((0, 2))
+    return offsets, view, target, names
+
+
+def _views(cameras, path_indices):
+    if isinstance(path_indices, dict):
+        names = list(path_indices)
+        if isinstance(cameras, dict):
+            missing = [n for n in names if n not in cameras]
+            if missing:
+                raise KeyError(f"no camera for view(s) {missing}; cameras have {sorted(cameras)}")
+            cams = [cameras[n] for n in names]
+        else:
+            cams = list(cameras)
+        idx = [path_indices[n] for n in names]
+    else:
+        idx = list(path_indices)
+        cams = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
+        names = list(cameras) if isinstance(cameras, dict) else list(range(len(idx)))
+    if len(cams) != len(idx):
+        raise ValueError(f"{len(cams)} cameras for {len(idx)} path indexes: give one camera per view")
+    return names, cams, idx
+
+
+def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibility=None,
+                    params: PredictionParams = PredictionParams(), fix_root=False):
+    """Multi-view prediction of 3D strands from frame t to t′ (§4.2), all strands at once.
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float, world metres, the strands ξ_t.
+    t, t_prime : int frames (t′ < t reads the paths backwards).
+    cameras : ``{view: Camera}`` (or a sequence in the order of ``path_indices``).
+    path_indices : ``{view: PathIndex or [PathIndex per slice direction]}`` (as
+        :func:`dynhair.evaluate.motion_bench.compute_paths` returns), or a sequence.
+    visibility : (V, N, K) bool, which particles each view sees at t (views in the order of
+        ``path_indices``), or None (no occlusion test: every particle in front of a camera
+        and inside its image is visible). Paths are collected only along segments whose two
+        ends are visible.
+    params : PredictionParams.
+    fix_root : False; True (root stays at ξ_t(0)); or (N, 3) root positions at t′ (§5.3's
+        E-step: the root of the warped strand is the target frame's root), held exactly.
+
+    Returns
+    -------
+    strands_t_prime : (N, K, 3) float32 world metres; support : (N,) int64 number of
+    supporting paths over all views (0: unchanged, fewer than ``min_support``).
+    """
+    s = _check_strands(strands, 3, "strands")
+    offsets, view, target, names = collect_view_targets(s, t, t_prime, cameras, path_indices,
+                                                        visibility, params)
+    _, cams, _ = _views(cameras, path_indices)
+    tg = PathTargets(offsets, target, target, view)
+    offsets, target, support = _min_support(tg, params.min_support)
+    keep = np.repeat(support > 0, tg.counts)
+    view = view[keep]
+    scale = _pixels_per_metre(s, cams, offsets, view)
+    fixed, roots = _roots(fix_root, s)
+    out, _ = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots, fixed,
+                           **params.solver_kwargs())
+    return out.astype(np.float32), support
+
+
+def _pixels_per_metre(strands, cams, offsets, view) -> np.ndarray:
+    """(N,) mean focal / depth of each strand's centroid over its targets' views."""
+    N = len(strands)
+    centroid = strands.mean(axis=1)
+    ppm = np.empty((len(cams), N))
+    for v, cam in enumerate(cams):
+        z = cam.world_to_camera(centroid)[:, 2]
+        ppm[v] = 0.5 * (cam.K[0, 0] + cam.K[1, 1]) / np.maximum(np.abs(z), 1e-6)
+    strand = np.repeat(np.arange(N), np.diff(offsets))
+    total = np.bincount(strand, weights=ppm[view, strand], minlength=N)
+    count = np.bincount(strand, minlength=N)
+    return np.where(count > 0, total / np.maximum(count, 1), 1.0)

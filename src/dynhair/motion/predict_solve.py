@@ -1,0 +1,408 @@
+"""The §4.2 solver: ICP over closest points + (Gauss–Newton) banded least squares, per strand.
+
+One numba kernel, :func:`solve_strands`, runs the whole iteration of every strand of a
+batch in parallel (``prange`` over strands, no Python loop per strand). Each strand has K
+particles in D = 2 (a projected strand, pixels) or D = 3 (a 3D strand, metres) dimensions
+and a list of *targets*: 2D points ``φ_{t,t'}(x_φ, y_φ, t')`` in some view. One iteration:
+
+1. project the current estimate into each view that has targets (D = 3; identity for D = 2);
+2. for each target, the closest point on that projected polyline: segment ``j`` and
+   parameter ``a`` (``ξ(s_φ) = (1 - a) ξ(j) + a ξ(j + 1)``, eq. 3's piecewise-linear form);
+3. linearise the projection of that point (D = 3: Gauss–Newton, Jacobian of the pinhole
+   with OpenCV's k1, k2, p1, p2, k3 distortion), assemble the normal equations of eq. 4 in
+   banded form (unknowns ordered particle-major, half-bandwidth ``3 D - 1``), and solve them
+   with a banded Cholesky factorisation;
+4. stop when no particle moves more than ``tol`` pixels (D = 3: metres × the strand's
+   pixels-per-metre ``scale``), or after ``max_iter`` iterations.
+
+The energy (see :mod:`dynhair.motion.predict` for why it departs from the paper's literal
+E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` the scale::
+
+    α_Φ Σ_φ w_φ ‖π_v(X(s_φ)) − p_φ‖²
+      + s² α_len Σ_i ‖(X(i+1) − X(i)) − R_i (ξ(i+1) − ξ(i))‖²
+      + s² α_Δ  Σ_{0<i<K-1} ‖(2X(i) − X(i−1) − X(i+1)) − R'_i (2ξ(i) − ξ(i−1) − ξ(i+1))‖²
+      + s² μ ‖X − X_current‖²            (Levenberg–Marquardt damping; 0 at convergence)
+
+``R_i`` / ``R'_i`` are the minimal rotations taking the edge (tangent) of ξ to the current
+estimate's (identity with ``rotate=False``), re-estimated every iteration (local/global,
+as-rigid-as-possible); ``w_φ`` is 1, or the Cauchy weight ``1 / (1 + (d_φ / c)²)`` of the
+current residual ``d_φ`` with ``robust = c > 0`` px.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["solve_strands"]
+
+
+@numba.njit(cache=True, nogil=True)
+def _project(X, cam, v, out_uv, jac, want_jac):
+    """Project the (D=3) point X into view v → out_uv (2,), jac (2, 3). cam: (V, 22) packed
+    [fx, fy, cx, cy, skew, R (9), t (3), k1, k2, p1, p2, k3]."""
+    c = cam[v]
+    xc = c[5] * X[0] + c[6] * X[1] + c[7] * X[2] + c[14]
+    yc = c[8] * X[0] + c[9] * X[1] + c[10] * X[2] + c[15]
+    zc = c[11] * X[0] + c[12] * X[1] + c[13] * X[2] + c[16]
+    if abs(zc) < 1e-12:
+        zc = 1e-12
+    x = xc / zc
+    y = yc / zc
+    k1, k2, p1, p2, k3 = c[17], c[18], c[19], c[20], c[21]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    fx, fy, cx, cy, sk = c[0], c[1], c[2], c[3], c[4]
+    out_uv[0] = fx * xd + sk * yd + cx
+    out_uv[1] = fy * yd + cy
+    if not want_jac:
+        return
+    drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    # d(xd, yd) / d(x, y)
+    a00 = radial + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+    a01 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    a10 = a01
+    a11 = radial + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    # d(u, v) / d(x, y)
+    b00 = fx * a00 + sk * a10
+    b01 = fx * a01 + sk * a11
+    b10 = fy * a10
+    b11 = fy * a11
+    # d(x, y) / d(xc, yc, zc) = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+    iz = 1.0 / zc
+    for col in range(3):
+        dxc = c[5 + col]
+        dyc = c[8 + col]
+        dzc = c[11 + col]
+        dx = (dxc - x * dzc) * iz
+        dy = (dyc - y * dzc) * iz
+        jac[0, col] = b00 * dx + b01 * dy
+        jac[1, col] = b10 * dx + b11 * dy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _band_add(ab, bw, r, c, val):
+    if r < c:
+        r, c = c, r
+    ab[r - c, c] += val
+
+
+@numba.njit(cache=True, nogil=True)
+def _banded_cholesky_solve(ab, bw, b, n):
+    """Solve A x = b in place (b ← x) for SPD banded A in lower storage ab[d, j] = A[j+d, j].
+    Returns False if A is not positive definite."""
+    for j in range(n):
+        s = ab[0, j]
+        for k in range(max(0, j - bw), j):
+            l = ab[j - k, k]
+            s -= l * l
+        if not (s > 0.0):
+            return False
+        d = math.sqrt(s)
+        ab[0, j] = d
+        for i in range(j + 1, min(n, j + bw + 1)):
+            s = ab[i - j, j]
+            for k in range(max(0, i - bw), j):
+                s -= ab[i - k, k] * ab[j - k, k]
+            ab[i - j, j] = s / d
+    for i in range(n):                       # L y = b
+        s = b[i]
+        for k in range(max(0, i - bw), i):
+            s -= ab[i - k, k] * b[k]
+        b[i] = s / ab[0, i]
+    for i in range(n - 1, -1, -1):           # L^T x = y
+        s = b[i]
+        for k in range(i + 1, min(n, i + bw + 1)):
+            s -= ab[k - i, i] * b[k]
+        b[i] = s / ab[0, i]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rotate_min(a, b, v, out, D):
+    """out = minimal rotation taking direction a to direction b, applied to v (D = 2 or 3).
+    Identity when a or b is degenerate or they are opposite."""
+    na = 0.0
+    nb = 0.0
+    for c in range(D):
+        na += a[c] * a[c]
+        nb += b[c] * b[c]
+    if na < 1e-30 or nb < 1e-30:
+        for c in range(D):
+            out[c] = v[c]
+        return
+    na = math.sqrt(na)
+    nb = math.sqrt(nb)
+    if D == 2:
+        ca = (a[0] * b[0] + a[1] * b[1]) / (na * nb)
+        sa = (a[0] * b[1] - a[1] * b[0]) / (na * nb)
+        out[0] = ca * v[0] - sa * v[1]
+        out[1] = sa * v[0] + ca * v[1]
+        return
+    ua0, ua1, ua2 = a[0] / na, a[1] / na, a[2] / na
+    ub0, ub1, ub2 = b[0] / nb, b[1] / nb, b[2] / nb
+    cth = ua0 * ub0 + ua1 * ub1 + ua2 * ub2
+    if cth < -1.0 + 1e-9:
+        for c in range(D):
+            out[c] = v[c]
+        return
+    k0 = ua1 * ub2 - ua2 * ub1
+    k1 = ua2 * ub0 - ua0 * ub2
+    k2 = ua0 * ub1 - ua1 * ub0
+    kv = k0 * v[0] + k1 * v[1] + k2 * v[2]
+    f = kv / (1.0 + cth)
+    out[0] = cth * v[0] + (k1 * v[2] - k2 * v[1]) + f * k0
+    out[1] = cth * v[1] + (k2 * v[0] - k0 * v[2]) + f * k1
+    out[2] = cth * v[2] + (k0 * v[1] - k1 * v[0]) + f * k2
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_on_polyline(q, K, px, py, out):
+    """Closest point of (px, py) on polyline q (K, 2): out = [segment, a, distance]."""
+    best = np.inf
+    bj = 0
+    ba = 0.0
+    for j in range(K - 1):
+        ex = q[j + 1, 0] - q[j, 0]
+        ey = q[j + 1, 1] - q[j, 1]
+        L2 = ex * ex + ey * ey
+        a = 0.0
+        if L2 > 1e-20:
+            a = ((px - q[j, 0]) * ex + (py - q[j, 1]) * ey) / L2
+            a = min(max(a, 0.0), 1.0)
+        dx = q[j, 0] + a * ex - px
+        dy = q[j, 1] + a * ey - py
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
+            bj = j
+            ba = a
+    out[0] = bj
+    out[1] = ba
+    out[2] = math.sqrt(best)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, alpha_len,
+           alpha_lap, damping, robust, rotate, max_iter, tol, out, iters):
+    N, K, D = rest.shape
+    n = K * D
+    bw = 3 * D - 1
+    for s_i in numba.prange(N):
+        m0, m1 = offsets[s_i], offsets[s_i + 1]
+        X = out[s_i]
+        for i in range(K):
+            for c in range(D):
+                X[i, c] = rest[s_i, i, c]
+        if m1 == m0:
+            iters[s_i] = 0
+            continue
+        sc2 = scale[s_i] * scale[s_i]
+        ab = np.zeros((bw + 1, n))
+        b = np.zeros(n)
+        q = np.empty((K, 2))
+        uv = np.empty(2)
+        jac = np.zeros((2, 3))
+        cp = np.empty(3)
+        Y = np.empty(3)
+        e0 = np.empty(D)
+        e1 = np.empty(D)
+        rot = np.empty(D)
+        it = 0
+        while it < max_iter:
+            it += 1
+            ab[:] = 0.0
+            b[:] = 0.0
+            # -- data term: closest points, linearised projection
+            cur_view = -1
+            for m in range(m0, m1):
+                v = view[m]
+                if D == 3 and v != cur_view:
+                    for i in range(K):
+                        _project(X[i], cam, v, uv, jac, False)
+                        q[i, 0] = uv[0]
+                        q[i, 1] = uv[1]
+                    cur_view = v
+                elif D == 2 and cur_view == -1:
+                    for i in range(K):
+                        q[i, 0] = X[i, 0]
+                        q[i, 1] = X[i, 1]
+                    cur_view = 0
+                _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp)
+                j = int(cp[0])
+                a = cp[1]
+                w = alpha_path
+                if robust > 0.0:
+                    r = cp[2] / robust
+                    w = w / (1.0 + r * r)
+                beta0 = 1.0 - a
+                beta1 = a
+                if D == 2:
+                    # residual (1-a) X_j + a X_j+1 - p, per coordinate
+                    for c in range(2):
+                        u0 = j * 2 + c
+                        u1 = (j + 1) * 2 + c
+                        _band_add(ab, bw, u0, u0, w * beta0 * beta0)
+                        _band_add(ab, bw, u1, u0, w * beta0 * beta1)
+                        _band_add(ab, bw, u1, u1, w * beta1 * beta1)
+                        b[u0] += w * beta0 * target[m, c]
+                        b[u1] += w * beta1 * target[m, c]
+                else:
+                    for c in range(3):
+                        Y[c] = beta0 * X[j, c] + beta1 * X[j + 1, c]
+                    _project(Y, cam, v, uv, jac, True)
+                    # linearised: J Y_new ≈ p - π(Y0) + J Y0 =: r0
+                    r0x = target[m, 0] - uv[0] + jac[0, 0] * Y[0] + jac[0, 1] * Y[1] + jac[0, 2] * Y[2]
+                    r0y = target[m, 1] - uv[1] + jac[1, 0] * Y[0] + jac[1, 1] * Y[1] + jac[1, 2] * Y[2]
+                    for c in range(3):
+                        g = w * (jac[0, c] * r0x + jac[1, c] * r0y)
+                        b[j * 3 + c] += beta0 * g
+                        b[(j + 1) * 3 + c] += beta1 * g
+                        for c2 in range(3):
+                            h = w * (jac[0, c] * jac[0, c2] + jac[1, c] * jac[1, c2])
+                            for pi in range(2):
+                                bp = beta0 if pi == 0 else beta1
+                                for qi in range(2):
+                                    bq = beta0 if qi == 0 else beta1
+                                    ru = (j + pi) * 3 + c
+                                    cu = (j + qi) * 3 + c2
+                                    if ru >= cu:
+                                        ab[ru - cu, cu] += h * bp * bq
+            # -- length (edge vectors) term
+            wl = alpha_len * sc2
+            for i in range(K - 1):
+                for c in range(D):
+                    e0[c] = rest[s_i, i + 1, c] - rest[s_i, i, c]
+                    e1[c] = X[i + 1, c] - X[i, c]
+                if rotate:
+                    _rotate_min(e0, e1, e0, rot, D)
+                else:
+                    for c in range(D):
+                        rot[c] = e0[c]
+                for c in range(D):
+                    u0 = i * D + c
+                    u1 = (i + 1) * D + c
+                    _band_add(ab, bw, u0, u0, wl)
+                    _band_add(ab, bw, u1, u1, wl)
+                    _band_add(ab, bw, u1, u0, -wl)
+                    b[u0] -= wl * rot[c]
+                    b[u1] += wl * rot[c]
+            # -- Laplacian coordinates term
+            wd = alpha_lap * sc2
+            for i in range(1, K - 1):
+                for c in range(D):
+                    e0[c] = rest[s_i, i + 1, c] - rest[s_i, i - 1, c]
+                    e1[c] = X[i + 1, c] - X[i - 1, c]
+                    Y[c] = 2.0 * rest[s_i, i, c] - rest[s_i, i - 1, c] - rest[s_i, i + 1, c]
+                if rotate:
+                    _rotate_min(e0, e1, Y, rot, D)
+                else:
+                    for c in range(D):
+                        rot[c] = Y[c]
+                for c in range(D):
+                    um = (i - 1) * D + c
+                    u = i * D + c
+                    up = (i + 1) * D + c
+                    _band_add(ab, bw, u, u, 4.0 * wd)
+                    _band_add(ab, bw, um, um, wd)
+                    _band_add(ab, bw, up, up, wd)
+                    _band_add(ab, bw, u, um, -2.0 * wd)
+                    _band_add(ab, bw, up, u, -2.0 * wd)
+                    _band_add(ab, bw, up, um, wd)
+                    b[u] += 2.0 * wd * rot[c]
+                    b[um] -= wd * rot[c]
+                    b[up] -= wd * rot[c]
+            # -- damping towards the current estimate (fixes null spaces, e.g. depth in one view)
+            wm = damping * sc2
+            for i in range(K):
+                for c in range(D):
+                    ab[0, i * D + c] += wm
+                    b[i * D + c] += wm * X[i, c]
+            # -- hard root constraint: eliminate particle 0's unknowns
+            if fixed[s_i]:
+                for c in range(D):
+                    g = roots[s_i, c]
+                    for d in range(1, bw + 1):
+                        r = c + d
+                        if r < n:
+                            b[r] -= ab[d, c] * g
+                            ab[d, c] = 0.0
+                for c in range(D):
+                    ab[0, c] = 1.0
+                    b[c] = roots[s_i, c]
+            if not _banded_cholesky_solve(ab, bw, b, n):
+                break
+            move = 0.0
+            for i in range(K):
+                d2 = 0.0
+                for c in range(D):
+                    dv = b[i * D + c] - X[i, c]
+                    d2 += dv * dv
+                    X[i, c] = b[i * D + c]
+                move = max(move, d2)
+            if math.sqrt(move) * scale[s_i] < tol:
+                break
+        iters[s_i] = it
+
+
+def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=None, fixed=None,
+                  alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
+                  rotate=True, max_iter=30, tol=1e-3):
+    """Minimise eq. 4 for a batch of strands (see the module docstring).
+
+    Parameters
+    ----------
+    rest : (N, K, D) float, the strands at t (D = 2: pixels; D = 3: metres); also the start.
+    offsets : (N + 1,) int64, targets of strand ``i`` are ``offsets[i]:offsets[i + 1]``,
+        grouped by view.
+    view : (M,) int64, view of each target (index into ``cameras``; ignored for D = 2).
+    target : (M, 2) float, target image points ``φ(x_φ, y_φ, t')``, pixels.
+    cameras : (V, 22) float64 packed cameras (:func:`pack_cameras`), D = 3 only.
+    scale : (N,) float, pixels per unit of ``rest`` (1 for D = 2): weights the shape terms
+        and the convergence test in pixels.
+    roots : (N, D) float, root positions at t′ where ``fixed``; fixed : (N,) bool.
+    alpha_path, alpha_len, alpha_lap : eq. 4's weights α_Φ, α_len, α_Δ.
+    damping : μ of the Levenberg–Marquardt term.
+    robust : Cauchy scale c in pixels (0: plain least squares).
+    rotate : rotate the rest edges / Laplacians to the current estimate each iteration.
+    max_iter : int; tol : float, pixels.
+
+    Returns
+    -------
+    strands : (N, K, D) float64; iterations : (N,) int64 (0 for strands without targets).
+    """
+    rest = np.ascontiguousarray(rest, np.float64)
+    N, K, D = rest.shape
+    if D not in (2, 3) or K < 2:
+        raise ValueError(f"strands must be (N, K >= 2, 2 or 3), got {rest.shape}")
+    offsets = np.ascontiguousarray(offsets, np.int64)
+    target = np.ascontiguousarray(target, np.float64).reshape(-1, 2)
+    view = np.ascontiguousarray(view, np.int64).reshape(-1)
+    if len(offsets) != N + 1 or offsets[-1] != len(target) or len(view) != len(target):
+        raise ValueError("targets: offsets must be (N + 1,) ending at len(target) == len(view)")
+    if D == 3 and cameras is None:
+        raise ValueError("3D strands need cameras")
+    cam = np.zeros((1, 22)) if cameras is None else np.ascontiguousarray(cameras, np.float64)
+    scale = np.ones(N) if scale is None else np.ascontiguousarray(scale, np.float64)
+    fixed = np.zeros(N, np.bool_) if fixed is None else np.ascontiguousarray(fixed, np.bool_)
+    roots = rest[:, 0].copy() if roots is None else np.ascontiguousarray(roots, np.float64)
+    out = np.empty_like(rest)
+    iters = np.zeros(N, np.int64)
+    _solve(rest, offsets, view, target, cam, scale, roots, fixed, float(alpha_path),
+           float(alpha_len), float(alpha_lap), float(damping), float(robust), bool(rotate),
+           int(max_iter), float(tol), out, iters)
+    return out, iters
+
+
+def pack_cameras(cameras) -> np.ndarray:
+    """Cameras → (V, 22) float64 rows ``[fx, fy, cx, cy, skew, R (9), t (3), k1, k2, p1, p2,
+    k3]`` for the numba kernels."""
+    rows = []
+    for c in cameras:
+        K = c.K
+        rows.append(np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], c.R.ravel(), c.t, c.dist])
+    return np.asarray(rows, np.float64).reshape(-1, 22)
