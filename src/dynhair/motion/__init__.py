@@ -4,6 +4,7 @@ tracing, flat storage, the query index, and the ``paths`` pipeline stage.
 Modules
 -------
 slices    row / column / arbitrary-line slices of frames in memory
+blockmatch 1D block matching (eq. 1), averaged over neighbouring frame pairs
 detector  1D block matching (eq. 1) + Gabor response at that direction (eq. 2) → dx, confidence
 response  the eq.-2 kernel rotated to a per-pixel path direction (numba kernel table)
 tracing   polylines along the direction field, re-centred on the confidence ridge
@@ -18,8 +19,8 @@ Example: all of it on one slice
 >>> T, W = 16, 80
 >>> x = np.arange(W)
 >>> img = 0.2 + 0.6 * np.exp(-0.5 * ((x[None] - (20 + 3.0 * np.arange(T))[:, None]) / 0.7) ** 2)
->>> dx, conf = slice_directions(img)          # 3 px per frame: temporally aliased for a Gabor bank
->>> offsets, t, xs, c = trace_slice(dx, conf)
+>>> dx, ridge = slice_ridges(img)             # 3 px per frame: temporally aliased for a Gabor bank
+>>> offsets, t, xs, c = trace_slice(dx, ridge)  # signed ridge: side lobes are not traced
 >>> len(offsets) - 1, len(t)
 (1, 16)
 """
@@ -29,10 +30,11 @@ from .index import PathIndex, PathMatches, PathQuery
 from .paths import MotionPaths
 from .slices import col_slice, line_slice, row_slice
 from .stage import MotionPathsConfig, extract_view_paths, load_view_paths, trace_slice_paths
-from .tracing import trace_slice
+from .tracing import smooth_paths, trace_slice
 
 __all__ = [
     "MotionPaths", "MotionPathsConfig", "PathIndex", "PathMatches", "PathQuery", "block_match",
     "col_slice", "direction_response", "extract_view_paths", "line_slice", "load_view_paths",
-    "path_angle", "row_slice", "slice_directions", "slice_ridges", "trace_slice", "trace_slice_paths",
+    "path_angle", "row_slice", "slice_directions", "slice_ridges", "smooth_paths", "trace_slice",
+    "trace_slice_paths",
 ]

@@ -29,9 +29,11 @@ Choices (the paper leaves them open):
   cost linearly and, on repetitive hair texture, more false matches.
 * matching uses all colour channels (eq. 1's ``||.||^2``); sub-pixel by a parabola through
   the SSD at the best integer shift and its two neighbours; ties go to the smallest |shift|.
-* the last row has no next frame: it is matched *backwards* against row ``T-2`` and its
-  ``dx`` is the negated shift (constant-velocity continuation), so that it has a confidence
-  and paths can reach the last frame.
+* ``temporal_support = 1``: the cost of a shift is eq. 1 averaged over the frame pairs
+  ``t-1, t, t+1`` along the candidate trajectory (:mod:`dynhair.motion.blockmatch`): far
+  fewer false minima on dense or noisy hair, still robust to aliasing; 0 is eq. 1 alone.
+* the last row has no next frame: it takes the shift of the pair before it (constant
+  velocity), so that it has a confidence and paths can reach the last frame.
 * the Gabor response is ``|K_phi * I|`` on the grey slice (bright and dark strands alike, as
   :mod:`dynhair.orient`), computed per pixel at its own angle.
 * normalisation over the slice: ``conf = clip(R / max(P99(R > 0), floor), 0, 1)``, with
@@ -48,13 +50,14 @@ Choices (the paper leaves them open):
   aliasing errors block matching avoids and cost 19 more FFTs per slice.
 
 Speed. Everything per pixel is a numba kernel: block matching costs ``(2 max_shift + 1)``
-window sums per pixel, the Gabor response one ``13 × 13`` dot product per pixel with the
+running window sums per pixel (plus the ``2K + 1``-pair aggregation), the Gabor response one ``13 × 13`` dot product per pixel with the
 kernel for that pixel's angle taken from a table of ``n_angles = 720`` kernels (0.25° apart,
 built by :func:`dynhair.orient.strand_kernel`; at most 0.125° from the exact angle, a
 relative kernel change < 0.4 %). ``gabor_method="steerable"`` calls
 :func:`dynhair.orient.response_at` instead (exact angles by steering, 19 FFTs per slice,
-~15× slower on 120 × 1280 slices). One 120-frame, 1280-px slice takes ~17 ms on one core
-(block matching 4, Gabor 6, refinement 2, tracing 4 ms).
+~15× slower on 120 × 1280 slices). Measured on one core, per 24-frame, 320-px slice of a
+synthetic capture: block matching (K = 1) 0.7 ms, Gabor 0.45, normalisation 0.2, refinement
+0.1, tracing 0.05 ms.
 
 Examples
 --------
@@ -75,6 +78,7 @@ import math
 import numba
 import numpy as np
 
+from .blockmatch import block_match
 from .response import _line_response, direction_response, path_angle
 from .slices import slice_to_float
 
@@ -82,116 +86,6 @@ __all__ = ["block_match", "direction_response", "normalize_slice_confidence", "p
            "refine_directions", "slice_directions", "slice_ridges"]
 
 _PERCENTILE_STRIDE = 7  # large maps: the percentile of every 7th pixel (a prime: no aliasing with rows)
-
-
-# ----------------------------------------------------------------- 1D block matching
-@numba.njit(cache=True, nogil=True, fastmath=True)
-def _match_row(P, ta, tb, r, S, W, order, diff, cost, bc, best, out_dx, out_cost, sign):
-    """Best shift of row ``ta`` into row ``tb`` of the padded planar slice ``P (T, C, Wp)``.
-
-    Loops are ordered so that every inner loop runs over x, contiguous (SIMD).
-    """
-    C = P.shape[1]
-    n = 2 * S + 1
-    L = W + 2 * r
-    for q in range(n):  # shifts in order of increasing |s|: ties keep the smaller motion
-        si = order[q]
-        s = si - S
-        for k in range(L):
-            diff[k] = 0.0
-        for c in range(C):
-            a = P[ta, c, S:S + L]
-            b = P[tb, c, S + s:S + s + L]
-            for k in range(L):
-                d = a[k] - b[k]
-                diff[k] += d * d
-        row = cost[si]
-        for x in range(W):
-            row[x] = diff[x]
-        for j in range(1, 2 * r + 1):
-            for x in range(W):
-                row[x] += diff[x + j]
-        if q == 0:
-            for x in range(W):
-                bc[x] = row[x]
-                best[x] = si
-        else:
-            for x in range(W):
-                better = row[x] < bc[x]
-                bc[x] = row[x] if better else bc[x]
-                best[x] = si if better else best[x]
-    for x in range(W):
-        bi = best[x]
-        sub = 0.0
-        if 0 < bi < n - 1:
-            cm = cost[bi - 1, x]
-            cp = cost[bi + 1, x]
-            den = cm - 2.0 * bc[x] + cp
-            if den > 1e-12:
-                sub = 0.5 * (cm - cp) / den
-                sub = min(max(sub, -0.5), 0.5)
-        out_dx[ta, x] = sign * (bi - S + sub)
-        out_cost[ta, x] = bc[x]
-
-
-@numba.njit(cache=True, nogil=True, fastmath=True)
-def _block_match(P, W, r, S, out_dx, out_cost):
-    T = P.shape[0]
-    n = 2 * S + 1
-    order = np.empty(n, np.int64)
-    order[0] = S
-    for k in range(1, S + 1):
-        order[2 * k - 1] = S - k
-        order[2 * k] = S + k
-    diff = np.empty(W + 2 * r, np.float32)
-    cost = np.empty((n, W), np.float32)
-    bc = np.empty(W, np.float32)
-    best = np.empty(W, np.int64)
-    for t in range(T - 1):
-        _match_row(P, t, t + 1, r, S, W, order, diff, cost, bc, best, out_dx, out_cost, 1.0)
-    if T >= 2:  # last row: match backwards, continue at constant velocity
-        _match_row(P, T - 1, T - 2, r, S, W, order, diff, cost, bc, best, out_dx, out_cost, -1.0)
-
-
-def block_match(slice_image, radius: int = 3, max_shift: int = 10, color: bool = True):
-    """1D block matching (eq. 1) between consecutive rows of a slice.
-
-    For each pixel ``(x, t)`` finds ``x'`` in row ``t + 1`` with ``|x' - x| <= max_shift``
-    minimising ``sum_{j=-r..r} ||I(x + j, t) - I(x' + j, t + 1)||^2`` (borders replicated),
-    refined to sub-pixel by a parabola through the SSD. The last row is matched backwards
-    (see the module notes).
-
-    Parameters
-    ----------
-    slice_image : (T, W) grey or (T, W, C) colour, any numeric dtype (integers scaled to [0, 1]).
-    radius : int >= 1, the half-window r in pixels.
-    max_shift : int >= 1, largest |x' - x| searched, pixels per frame.
-    color : bool, match all channels (False: luma only, ~3× faster for colour input).
-
-    Returns
-    -------
-    dx : (T, W) float32, ``x' - x`` in pixels (sub-pixel).
-    cost : (T, W) float32, the SSD at the best integer shift (intensity² summed over the window).
-    """
-    img = slice_to_float(slice_image, color=color)
-    radius, max_shift = _check_window(radius, max_shift)
-    T, W, _ = img.shape
-    if T < 2:
-        raise ValueError(f"a slice needs at least 2 frames (rows) to match, got shape {np.shape(slice_image)}")
-    pad = max_shift + radius
-    planar = np.ascontiguousarray(np.pad(img, ((0, 0), (pad, pad), (0, 0)), mode="edge").transpose(0, 2, 1))
-    dx = np.empty((T, W), np.float32)
-    cost = np.empty((T, W), np.float32)
-    _block_match(planar, W, radius, max_shift, dx, cost)
-    return dx, cost
-
-
-def _check_window(radius, max_shift):
-    if int(radius) != radius or radius < 1:
-        raise ValueError(f"block-matching radius must be an integer >= 1 (pixels), got {radius}")
-    if int(max_shift) != max_shift or max_shift < 1:
-        raise ValueError(f"max_shift must be an integer >= 1 (pixels per frame), got {max_shift}")
-    return int(radius), int(max_shift)
 
 
 # ----------------------------------------------------------------- normalisation
@@ -301,7 +195,7 @@ def refine_directions(dx, confidence, tol: float = 1.0, min_confidence: float = 
 def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: float = 2.0,
                      lam: float = 4.0, *, color: bool = True, polarity: str = "abs",
                      percentile: float = 99.0, min_contrast: float = 0.1, refine: bool = True,
-                     refine_tol: float = 1.0, gabor_method: str = "table"):
+                     refine_tol: float = 1.0, gabor_method: str = "table", temporal_support: int = 1):
     """Hybrid direction detector of §4.1 on one motion-path slice.
 
     Parameters
@@ -318,6 +212,8 @@ def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: f
     refine : bool, apply :func:`refine_directions` once.
     refine_tol : float, its tolerance, pixels per frame.
     gabor_method : "table" or "steerable", see :func:`direction_response`.
+    temporal_support : int, frame pairs either side sharing the block-matching cost
+        (:func:`dynhair.motion.blockmatch.block_match`; 0 = eq. 1 on one pair).
 
     Returns
     -------
@@ -327,7 +223,8 @@ def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: f
     """
     dx, ridge = slice_ridges(slice_image, radius, max_shift, sigma, lam, color=color, polarity=polarity,
                              percentile=percentile, min_contrast=min_contrast, refine=refine,
-                             refine_tol=refine_tol, gabor_method=gabor_method)
+                             refine_tol=refine_tol, gabor_method=gabor_method,
+                             temporal_support=temporal_support)
     conf = np.abs(ridge)
     return dx, np.minimum(conf, np.float32(1.0), out=conf)
 
@@ -348,10 +245,12 @@ def slice_ridges(slice_image, radius: int = 3, max_shift: int = 10, sigma: float
 
 
 def _directions(slice_image, radius, max_shift, sigma, lam, *, color=True, polarity="abs",
-                percentile=99.0, min_contrast=0.1, refine=True, refine_tol=1.0, gabor_method="table"):
+                percentile=99.0, min_contrast=0.1, refine=True, refine_tol=1.0, gabor_method="table",
+                temporal_support=1):
     img = slice_to_float(slice_image, color=True)
     grey = img[:, :, 0] if img.shape[2] == 1 else img @ np.array([0.299, 0.587, 0.114], np.float32)
-    dx, _ = block_match(img if color else grey, radius, max_shift, color=True)
+    dx, _ = block_match(img if color else grey, radius, max_shift, color=True,
+                        temporal_support=temporal_support)
     if polarity == "abs":
         signed = direction_response(grey, dx, sigma, lam, polarity="signed", method=gabor_method)
         raw = np.abs(signed)

@@ -79,7 +79,10 @@ class PredictionParams:
     transport : carry each target by its path's offset from the strand at t
         (:mod:`dynhair.motion.predict_targets`).
     rotate : rotate the rest edges / Laplacians with the strand (module docstring).
-    robust_px : Cauchy scale of the IRLS weights, px; 0 = plain least squares (the paper).
+    robust_px : floor of the Cauchy scale of the IRLS weights, px; 0 = plain least squares
+        (the paper).
+    robust_factor : the scale is ``max(robust_px, robust_factor × median distance)`` of the
+        strand's targets to its current estimate, per iteration.
     damping : Levenberg–Marquardt μ.
     max_iterations : ICP / Gauss–Newton iterations at most.
     tolerance_px : stop when no particle moves more than this, px.
@@ -93,7 +96,8 @@ class PredictionParams:
     spacing: float = 1.0
     transport: bool = True
     rotate: bool = True
-    robust_px: float = 0.0
+    robust_px: float = 1.0
+    robust_factor: float = 2.0
     damping: float = 1e-3
     max_iterations: int = 30
     tolerance_px: float = 1e-3
@@ -102,7 +106,8 @@ class PredictionParams:
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
                 "alpha_lap": self.alpha_laplacian, "damping": self.damping,
-                "robust": self.robust_px, "rotate": self.rotate,
+                "robust": self.robust_px, "robust_factor": self.robust_factor,
+                "rotate": self.rotate,
                 "max_iter": self.max_iterations, "tol": self.tolerance_px}
 
 

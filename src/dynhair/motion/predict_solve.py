@@ -187,8 +187,8 @@ def _closest_on_polyline(q, K, px, py, out):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, alpha_len,
-           alpha_lap, damping, robust, rotate, max_iter, tol, out, iters):
+def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
+           alpha_lap, damping, robust, robust_factor, rotate, max_iter, tol, out, iters):
     N, K, D = rest.shape
     n = K * D
     bw = 3 * D - 1
@@ -212,12 +212,17 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, al
         e0 = np.empty(D)
         e1 = np.empty(D)
         rot = np.empty(D)
+        g = np.empty(D)
+        seg = np.empty(m1 - m0, np.int64)
+        par = np.empty(m1 - m0)
+        dist = np.empty(m1 - m0)
+        nrm = np.empty((m1 - m0, 2))
         it = 0
         while it < max_iter:
             it += 1
             ab[:] = 0.0
             b[:] = 0.0
-            # -- data term: closest points, linearised projection
+            # -- data term, pass 1: closest points and normals on the current estimate
             cur_view = -1
             for m in range(m0, m1):
                 v = view[m]
@@ -235,43 +240,74 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, al
                 _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp)
                 j = int(cp[0])
                 a = cp[1]
-                w = alpha_path
-                if robust > 0.0:
-                    r = cp[2] / robust
+                # Gauss-Newton of the point-to-curve distance: the residual along the unit
+                # normal n = (p - c) / |p - c| (the segment's normal when p is on the curve)
+                ex = q[j + 1, 0] - q[j, 0]
+                ey = q[j + 1, 1] - q[j, 1]
+                nx = target[m, 0] - (q[j, 0] + a * ex)
+                ny = target[m, 1] - (q[j, 1] + a * ey)
+                nn = math.sqrt(nx * nx + ny * ny)
+                if (j == 0 and a <= 0.0) or (j == K - 2 and a >= 1.0):
+                    # past an end of the strand: the end segment's normal, as if extended, so
+                    # a target beyond the tip (often a crossing hair's) cannot stretch it
+                    nn = 0.0
+                if nn > 1e-6:
+                    nx /= nn
+                    ny /= nn
+                else:
+                    el = math.sqrt(ex * ex + ey * ey)
+                    nx, ny = (-ey / el, ex / el) if el > 1e-12 else (1.0, 0.0)
+                k = m - m0
+                seg[k] = j
+                par[k] = a
+                dist[k] = cp[2]
+                nrm[k, 0] = nx
+                nrm[k, 1] = ny
+            # robust scale: max(floor, factor x the median distance), re-estimated each
+            # iteration (annealed: large while the whole strand is far from its targets)
+            cscale = 0.0
+            if robust > 0.0:
+                cscale = max(robust, robust_factor * np.median(dist))
+            # -- data term, pass 2: assemble
+            for m in range(m0, m1):
+                k = m - m0
+                v = view[m]
+                j = seg[k]
+                a = par[k]
+                nx = nrm[k, 0]
+                ny = nrm[k, 1]
+                w = path_weight[s_i]
+                if cscale > 0.0:
+                    r = dist[k] / cscale
                     w = w / (1.0 + r * r)
                 beta0 = 1.0 - a
                 beta1 = a
                 if D == 2:
-                    # residual (1-a) X_j + a X_j+1 - p, per coordinate
-                    for c in range(2):
-                        u0 = j * 2 + c
-                        u1 = (j + 1) * 2 + c
-                        _band_add(ab, bw, u0, u0, w * beta0 * beta0)
-                        _band_add(ab, bw, u1, u0, w * beta0 * beta1)
-                        _band_add(ab, bw, u1, u1, w * beta1 * beta1)
-                        b[u0] += w * beta0 * target[m, c]
-                        b[u1] += w * beta1 * target[m, c]
+                    g[0] = nx
+                    g[1] = ny
+                    rho = nx * target[m, 0] + ny * target[m, 1]
                 else:
                     for c in range(3):
                         Y[c] = beta0 * X[j, c] + beta1 * X[j + 1, c]
                     _project(Y, cam, v, uv, jac, True)
-                    # linearised: J Y_new ≈ p - π(Y0) + J Y0 =: r0
-                    r0x = target[m, 0] - uv[0] + jac[0, 0] * Y[0] + jac[0, 1] * Y[1] + jac[0, 2] * Y[2]
-                    r0y = target[m, 1] - uv[1] + jac[1, 0] * Y[0] + jac[1, 1] * Y[1] + jac[1, 2] * Y[2]
+                    rho = nx * (target[m, 0] - uv[0]) + ny * (target[m, 1] - uv[1])
                     for c in range(3):
-                        g = w * (jac[0, c] * r0x + jac[1, c] * r0y)
-                        b[j * 3 + c] += beta0 * g
-                        b[(j + 1) * 3 + c] += beta1 * g
-                        for c2 in range(3):
-                            h = w * (jac[0, c] * jac[0, c2] + jac[1, c] * jac[1, c2])
-                            for pi in range(2):
-                                bp = beta0 if pi == 0 else beta1
-                                for qi in range(2):
-                                    bq = beta0 if qi == 0 else beta1
-                                    ru = (j + pi) * 3 + c
-                                    cu = (j + qi) * 3 + c2
-                                    if ru >= cu:
-                                        ab[ru - cu, cu] += h * bp * bq
+                        g[c] = nx * jac[0, c] + ny * jac[1, c]
+                        rho += g[c] * Y[c]
+                # residual  g . ((1 - a) X_j + a X_j+1) - rho
+                for c in range(D):
+                    b[j * D + c] += w * beta0 * g[c] * rho
+                    b[(j + 1) * D + c] += w * beta1 * g[c] * rho
+                    for c2 in range(D):
+                        h = w * g[c] * g[c2]
+                        for pi in range(2):
+                            bp = beta0 if pi == 0 else beta1
+                            for qi in range(2):
+                                bq = beta0 if qi == 0 else beta1
+                                ru = (j + pi) * D + c
+                                cu = (j + qi) * D + c2
+                                if ru >= cu:
+                                    ab[ru - cu, cu] += h * bp * bq
             # -- length (edge vectors) term
             wl = alpha_len * sc2
             for i in range(K - 1):
@@ -325,11 +361,11 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, al
             # -- hard root constraint: eliminate particle 0's unknowns
             if fixed[s_i]:
                 for c in range(D):
-                    g = roots[s_i, c]
+                    root_c = roots[s_i, c]
                     for d in range(1, bw + 1):
                         r = c + d
                         if r < n:
-                            b[r] -= ab[d, c] * g
+                            b[r] -= ab[d, c] * root_c
                             ab[d, c] = 0.0
                 for c in range(D):
                     ab[0, c] = 1.0
@@ -351,7 +387,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, alpha_path, al
 
 def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=None, fixed=None,
                   alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
-                  rotate=True, max_iter=30, tol=1e-3):
+                  robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0):
     """Minimise eq. 4 for a batch of strands (see the module docstring).
 
     Parameters
@@ -367,9 +403,14 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     roots : (N, D) float, root positions at t′ where ``fixed``; fixed : (N,) bool.
     alpha_path, alpha_len, alpha_lap : eq. 4's weights α_Φ, α_len, α_Δ.
     damping : μ of the Levenberg–Marquardt term.
-    robust : Cauchy scale c in pixels (0: plain least squares).
+    robust : floor of the Cauchy scale c, pixels (0: plain least squares).
+    robust_factor : c = max(robust, robust_factor × median target distance) per strand and
+        iteration.
     rotate : rotate the rest edges / Laplacians to the current estimate each iteration.
     max_iter : int; tol : float, pixels.
+    density_cap : > 0: each target of a strand with M targets weighs
+        ``alpha_path · min(1, density_cap · K / M)`` (dense paths count as at most
+        ``density_cap`` per particle); 0: ``alpha_path`` each (the paper).
 
     Returns
     -------
@@ -392,8 +433,13 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     roots = rest[:, 0].copy() if roots is None else np.ascontiguousarray(roots, np.float64)
     out = np.empty_like(rest)
     iters = np.zeros(N, np.int64)
-    _solve(rest, offsets, view, target, cam, scale, roots, fixed, float(alpha_path),
-           float(alpha_len), float(alpha_lap), float(damping), float(robust), bool(rotate),
+    counts = np.diff(offsets)
+    path_weight = np.full(N, float(alpha_path))
+    if density_cap > 0:
+        path_weight *= np.minimum(1.0, density_cap * K / np.maximum(counts, 1))
+    _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight,
+           float(alpha_len), float(alpha_lap), float(damping), float(robust),
+           float(robust_factor), bool(rotate),
            int(max_iter), float(tol), out, iters)
     return out, iters
 

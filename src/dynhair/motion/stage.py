@@ -52,6 +52,8 @@ class MotionPathsConfig:
     sigma : confidence threshold for tracing (paper: 0.3).
     radius : 1D block-matching half-window r, pixels (3, see :mod:`dynhair.motion.detector`).
     max_shift : largest motion searched, pixels per frame (10).
+    temporal_support : frame pairs either side of ``t`` whose eq.-1 costs are averaged along
+        each candidate trajectory (1; 0 = eq. 1 alone), see :mod:`dynhair.motion.blockmatch`.
     gabor_sigma, gabor_lambda : eq. 2's sigma_u = sigma_v and lambda, pixels (paper: 2, 4).
     direction : "horizontal" (the paper's choice), "vertical" or "both".
     color : block-match on RGB (eq. 1) rather than luma.
@@ -60,6 +62,8 @@ class MotionPathsConfig:
     refine : one outlier-removal pass (Chai et al. 2012 style).
     recenter : pixels searched for the confidence ridge at each tracing step.
     min_length : fewest frames a kept path spans (>= 2).
+    smooth : passes of ``[1, 2, 1] / 4`` along each traced path (1; 0 = raw ridge positions),
+        see :func:`dynhair.motion.tracing.smooth_paths`.
     memory_mb : frames kept in memory per band, MB (sets the rows per band).
     slice_volume : "auto", "always" or "never": copy the view to a temporary on-disk
         slice cache first (one decode instead of one per band).
@@ -68,6 +72,7 @@ class MotionPathsConfig:
     sigma: float = 0.3
     radius: int = 3
     max_shift: int = 10
+    temporal_support: int = 1
     gabor_sigma: float = 2.0
     gabor_lambda: float = 4.0
     direction: str = "horizontal"
@@ -77,6 +82,7 @@ class MotionPathsConfig:
     refine: bool = True
     recenter: int = 1
     min_length: int = 2
+    smooth: int = 1
     memory_mb: int = 256
     slice_volume: str = "auto"
 
@@ -86,6 +92,8 @@ class MotionPathsConfig:
             problems.append(f'direction={self.direction!r}: use "horizontal", "vertical" or "both"')
         if not 0.0 <= self.sigma < 1.0:
             problems.append(f"sigma={self.sigma}: a confidence threshold in [0, 1) (paper: 0.3)")
+        if self.temporal_support < 0:
+            problems.append(f"temporal_support={self.temporal_support}: an integer >= 0 (frame pairs)")
         if self.radius < 1 or self.max_shift < 1:
             problems.append(f"radius={self.radius}, max_shift={self.max_shift}: both integers >= 1 (pixels)")
         if self.gabor_sigma <= 0 or self.gabor_lambda <= 0:
@@ -94,8 +102,8 @@ class MotionPathsConfig:
             problems.append(f'polarity={self.polarity!r}: use "abs", "bright" or "dark"')
         if self.slice_volume not in ("auto", "always", "never"):
             problems.append(f'slice_volume={self.slice_volume!r}: use "auto", "always" or "never"')
-        if self.min_length < 2 or self.recenter < 0 or self.memory_mb < 1:
-            problems.append("need min_length >= 2, recenter >= 0, memory_mb >= 1")
+        if self.min_length < 2 or self.recenter < 0 or self.memory_mb < 1 or self.smooth < 0:
+            problems.append("need min_length >= 2, recenter >= 0, memory_mb >= 1, smooth >= 0")
         if problems:
             raise ValueError("invalid motion-path config: " + "; ".join(problems))
 
@@ -119,8 +127,10 @@ def trace_slice_paths(slice_image, config: MotionPathsConfig = MotionPathsConfig
     """
     dx, ridge = slice_ridges(slice_image, config.radius, config.max_shift, config.gabor_sigma,
                              config.gabor_lambda, color=config.color, polarity=config.polarity,
-                             min_contrast=config.min_contrast, refine=config.refine)
-    return trace_slice(dx, ridge, config.sigma, recenter=config.recenter, min_length=config.min_length)
+                             min_contrast=config.min_contrast, refine=config.refine,
+                             temporal_support=config.temporal_support)
+    return trace_slice(dx, ridge, config.sigma, recenter=config.recenter, min_length=config.min_length,
+                       smooth=config.smooth)
 
 
 def _iter_slices(source, direction, band, t0, t1):

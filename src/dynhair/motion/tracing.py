@@ -27,6 +27,13 @@ neighbouring strands of the same polarity are unaffected.
 A path is one sample per frame, consecutive frames, positions sub-pixel. Paths with a single
 sample (no step) are discarded.
 
+Temporal smoothing (:func:`smooth_paths`, ``smooth=1`` pass by default). Each sample's ridge
+position carries its own sub-pixel error (noise, the kernel-table angle, the parabola), and
+the displacement between frames doubles it. One pass of ``[1, 2, 1] / 4`` along the path
+keeps straight (constant-velocity) stretches and the end samples exactly and divides the
+noise of a one-frame displacement by ~3; it shifts a sample by a quarter of the path's
+second difference (its acceleration, px / frame²).
+
 Examples
 --------
 >>> import numpy as np
@@ -46,7 +53,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["trace_slice"]
+__all__ = ["smooth_paths", "trace_slice"]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -145,8 +152,48 @@ def _trace(dx, mag, sgn, sigma, recenter, start_snap, lobe, min_length):
     return starts[:npaths + 1].copy(), out_t[:n].copy(), out_x[:n].copy(), out_c[:n].copy()
 
 
+@numba.njit(cache=True, nogil=True)
+def _smooth(offsets, x, passes, out):
+    buf = np.empty(x.shape[0], np.float32)
+    for i in range(x.shape[0]):
+        out[i] = x[i]
+    for _ in range(passes):
+        for i in range(x.shape[0]):
+            buf[i] = out[i]
+        for p in range(offsets.shape[0] - 1):
+            for j in range(offsets[p] + 1, offsets[p + 1] - 1):
+                out[j] = 0.25 * buf[j - 1] + 0.5 * buf[j] + 0.25 * buf[j + 1]
+
+
+def smooth_paths(offsets, x, passes: int = 1) -> np.ndarray:
+    """``passes`` passes of ``[1, 2, 1] / 4`` along each path (end samples kept).
+
+    Parameters
+    ----------
+    offsets : (N + 1,) int, path ``i`` is samples ``offsets[i]:offsets[i + 1]``.
+    x : (M,) float, positions along the slice, pixels.
+    passes : int >= 0.
+
+    Returns
+    -------
+    (M,) float32, a new array.
+
+    Examples
+    --------
+    >>> smooth_paths(np.array([0, 4]), np.array([0.0, 1.4, 1.8, 3.0])).tolist()
+    [0.0, 1.149999976158142, 2.0, 3.0]
+    """
+    o = np.ascontiguousarray(offsets, np.int64)
+    v = np.ascontiguousarray(x, np.float32)
+    if o.ndim != 1 or len(o) < 1 or o[-1] != len(v) or passes < 0:
+        raise ValueError(f"need offsets (N + 1,) ending at len(x) = {len(v)} and passes >= 0")
+    out = np.empty_like(v)
+    _smooth(o, v, int(passes), out)
+    return out
+
+
 def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_snap: float = 2.0,
-                lobe: float = 3.0, min_length: int = 2):
+                lobe: float = 3.0, min_length: int = 2, smooth: int = 1):
     """Trace the motion paths of one slice.
 
     Parameters
@@ -165,6 +212,7 @@ def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_
     lobe : float, pixels perpendicular to the path searched for a stronger opposite-sign
         ridge (side-lobe test); 0 disables it.
     min_length : int >= 2, fewest samples a kept path has (2: at least one step).
+    smooth : int >= 0, passes of :func:`smooth_paths` over the positions (0: raw ridge positions).
 
     Returns
     -------
@@ -179,11 +227,15 @@ def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_
         raise ValueError(f"dx and confidence must both be (T, W); got {np.shape(dx)} and {np.shape(confidence)}")
     if not np.all(np.isfinite(d)):
         raise ValueError("dx contains NaN or inf")
-    if recenter < 0 or start_snap < 0 or lobe < 0 or min_length < 2:
-        raise ValueError(f"need recenter >= 0, start_snap >= 0, lobe >= 0, min_length >= 2; got "
-                         f"{recenter}, {start_snap}, {lobe}, {min_length}")
+    if recenter < 0 or start_snap < 0 or lobe < 0 or min_length < 2 or smooth < 0:
+        raise ValueError(f"need recenter >= 0, start_snap >= 0, lobe >= 0, min_length >= 2, smooth >= 0; "
+                         f"got {recenter}, {start_snap}, {lobe}, {min_length}, {smooth}")
     if d.size == 0:
         return np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32)
     mag = np.abs(c)
     sgn = (c < 0).astype(np.int8)
-    return _trace(d, mag, sgn, np.float32(sigma), int(recenter), float(start_snap), float(lobe), int(min_length))
+    offsets, t, x, conf = _trace(d, mag, sgn, np.float32(sigma), int(recenter), float(start_snap), float(lobe),
+                                 int(min_length))
+    if smooth:
+        x = smooth_paths(offsets, x, smooth)
+    return offsets, t, x, conf

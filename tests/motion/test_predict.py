@@ -1,0 +1,208 @@
+"""§4.2 prediction along motion paths: single view, multi view, batching, root constraint."""
+
+import numpy as np
+import pytest
+
+from dynhair.capture import Camera
+from dynhair.evaluate.prediction import strand_crossing_paths
+from dynhair.motion import PathIndex
+from dynhair.motion.predict import PredictionParams, predict_strands, predict_strands_2d
+from dynhair.motion.predict_solve import solve_strands
+from dynhair.motion.predict_targets import collect_targets
+
+W, H = 160, 120
+
+
+def _index(frames_uv, w=W, h=H):
+    """Oracle paths (row crossings of the strands, tracked) of F frames of (N, K, 2) strands."""
+    return PathIndex.build(strand_crossing_paths(np.stack(frames_uv), w, h))
+
+
+def _length(p):
+    return np.linalg.norm(np.diff(p, axis=-2), axis=-1).sum(-1)
+
+
+def test_straight_strand_translated_perpendicular_is_recovered():
+    strand = np.stack([np.full(11, 50.0), np.linspace(20, 70, 11)], 1)[None]
+    moved = strand + [3.0, 0.0]
+    pred, support = predict_strands_2d(strand, 0, 1, _index([strand, moved]))
+    assert support[0] >= 45
+    assert np.abs(pred - moved).max() < 0.1
+
+
+def test_negative_delta_reads_paths_backwards():
+    strand = np.stack([np.full(11, 50.0), np.linspace(20, 70, 11)], 1)[None]
+    moved = strand + [2.5, 0.0]
+    pred, _ = predict_strands_2d(moved, 1, 0, _index([strand, moved]))
+    assert np.abs(pred - strand).max() < 0.1
+
+
+def test_barber_pole_motion_along_the_strand_does_not_drag_it():
+    d = np.array([1.0, 1.0]) / np.sqrt(2)
+    strand = (np.array([40.0, 20.0]) + np.linspace(0, 60, 13)[:, None] * d)[None]
+    slid = strand + 5.0 * d                      # slides along itself: rows see no motion
+    pred, support = predict_strands_2d(strand, 0, 1, _index([strand, slid]))
+    assert support[0] > 30
+    assert np.abs(pred - strand).max() < 0.1   # neither dragged sideways nor along
+
+
+def test_length_is_preserved_under_rotation_and_sparse_paths():
+    s = np.linspace(0, 1, 15)
+    strand = np.stack([60 + 10 * np.sin(3 * s), 20 + 60 * s], 1)     # a gentle curve
+    ang = np.radians(12.0)
+    rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    moved = (strand - strand[0]) @ rot.T + strand[0] + [2.0, 0.0]
+    index = _index([strand[None], moved[None]])
+    pred, _ = predict_strands_2d(strand[None], 0, 1, index)
+    np.testing.assert_allclose(_length(pred[0]), _length(strand), rtol=0.01)
+    assert np.abs(pred[0] - moved).max() < 0.5
+    # only the upper half has paths: the lower half keeps its shape and length
+    hidden = np.ones((1, 15), bool)
+    hidden[0, 8:] = False
+    pred_half, _ = predict_strands_2d(strand[None], 0, 1, index, visible=hidden)
+    np.testing.assert_allclose(_length(pred_half[0]), _length(strand), rtol=0.02)
+
+
+def test_paper_literal_shrinking_is_avoided():
+    # no rotation of rest shapes, same answer on a pure translation
+    strand = np.stack([np.full(11, 50.0), np.linspace(20, 70, 11)], 1)[None]
+    moved = strand + [3.0, 0.0]
+    pred, _ = predict_strands_2d(strand, 0, 1, _index([strand, moved]),
+                                 params=PredictionParams(rotate=False))
+    assert np.abs(pred - moved).max() < 0.1
+
+
+def test_fix_root_2d_holds_exactly():
+    strand = np.stack([np.full(11, 50.0), np.linspace(20, 70, 11)], 1)[None]
+    moved = strand + [3.0, 0.0]
+    root = np.array([[51.25, 19.5]])
+    pred, _ = predict_strands_2d(strand, 0, 1, _index([strand, moved]), fix_root=root)
+    np.testing.assert_array_equal(pred[0, 0], root[0].astype(np.float32))
+    # away from the (deliberately off-line) root the strand is on the moved line x = 53;
+    # where along it the particles sit is the unobservable barber-pole direction
+    assert np.abs(pred[0, 3:, 0] - 53.0).max() < 0.05
+    np.testing.assert_allclose(_length(pred[0]), _length(strand[0]), rtol=0.05)
+
+
+def test_strand_without_paths_stays_put():
+    strand = np.stack([np.full(5, 50.0), np.linspace(20, 40, 5)], 1)[None]
+    far = strand + [60.0, 0.0]
+    index = _index([far, far + [2.0, 0.0]])
+    pred, support = predict_strands_2d(strand, 0, 1, index)
+    assert support[0] == 0
+    np.testing.assert_array_equal(pred, strand.astype(np.float32))
+
+
+def test_collect_targets_finds_paths_within_radius_once_each():
+    strand = np.stack([np.full(5, 50.0), np.linspace(20, 40, 5)], 1)[None]
+    # a neighbour 1.5 px away (collected) and one 3 px away (not)
+    near, far = strand + [1.5, 0.0], strand + [3.0, 0.0]
+    both = np.concatenate([near, far])
+    index = _index([both, both + [1.0, 0.0]])
+    tg = collect_targets(strand, None, 0, 1, index, radius=2.0, spacing=0.5)
+    rows = np.arange(20, 41)
+    assert tg.counts[0] == len(rows) and len(np.unique(tg.path)) == len(rows)
+    np.testing.assert_allclose(tg.anchor[:, 0], 51.5, atol=1e-5)
+    # transported: the strand's own x (50) moved by the path's motion (+1)
+    np.testing.assert_allclose(tg.target[:, 0], 51.0, atol=1e-5)
+
+
+# ------------------------------------------------------------------------------ multi view
+def _cameras():
+    target = [0.0, 0.0, 0.0]
+    return [Camera.look_at(eye, target, [0, -1, 0], W, H, 40.0)
+            for eye in ([0, 0, -0.5], [0.4, 0.05, -0.3], [-0.35, -0.1, -0.35])]
+
+
+def _strands3d(n=1, k=15, seed=0):
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, k)[None, :, None]
+    root = rng.uniform(-0.02, 0.02, (n, 1, 3)) + [0, -0.06, 0]
+    bend = rng.uniform(-0.02, 0.02, (n, 1, 3))
+    return root + 0.12 * s * np.array([0.2, 1.0, 0.1]) + bend * np.sin(3 * s)
+
+
+def _rigid(strands, deg=4.0, shift=(0.003, 0.0, -0.002)):
+    a = np.radians(deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    c = strands.reshape(-1, 3).mean(0)
+    return (strands - c) @ R.T + c + np.asarray(shift)
+
+
+def _indices(cams, frames):
+    out = []
+    for c in cams:
+        uv = [c.project(f.reshape(-1, 3))[0].reshape(*f.shape[:2], 2) for f in frames]
+        out.append(_index(uv))
+    return out
+
+
+def test_multi_view_rigid_motion_recovered_within_1mm():
+    cams = _cameras()
+    s0 = _strands3d()
+    s1 = _rigid(s0)
+    pred, support = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s1]))
+    assert support[0] > 100
+    err = np.linalg.norm(pred - s1, axis=2)
+    assert err.max() < 1e-3, err.max()
+    assert np.linalg.norm(s0 - s1, axis=2).mean() > 3e-3      # it did have to move
+
+
+def test_multi_view_root_constraint_holds_exactly():
+    cams = _cameras()
+    s0 = _strands3d()
+    s1 = _rigid(s0)
+    root = s1[:, 0] + [0.0005, 0.0, 0.0]
+    pred, _ = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s1]), fix_root=root)
+    np.testing.assert_array_equal(pred[:, 0], root.astype(np.float32))
+    assert np.linalg.norm(pred - s1, axis=2)[0, 3:].max() < 1.5e-3
+    kept, _ = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s1]), fix_root=True)
+    np.testing.assert_array_equal(kept[:, 0], s0[:, 0].astype(np.float32))
+
+
+def test_multi_view_preserves_3d_length():
+    cams = _cameras()
+    s0 = _strands3d()
+    s1 = _rigid(s0, deg=8.0)
+    pred, _ = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s1]))
+    np.testing.assert_allclose(_length(pred), _length(s0), rtol=0.01)
+
+
+def test_visibility_drops_views():
+    cams = _cameras()
+    s0 = _strands3d()
+    s1 = _rigid(s0)
+    idx = _indices(cams, [s0, s1])
+    vis = np.zeros((3, 1, s0.shape[1]), bool)
+    _, none = predict_strands(s0, 0, 1, cams, idx, vis)
+    vis[0] = True
+    _, one = predict_strands(s0, 0, 1, cams, idx, vis)
+    _, every = predict_strands(s0, 0, 1, cams, idx)
+    assert none[0] == 0 and 0 < one[0] < every[0]
+
+
+def test_batched_equals_per_strand_loop():
+    cams = _cameras()
+    s0 = _strands3d(n=20, seed=3)
+    s1 = _rigid(s0, deg=3.0) + 0.002 * np.sin(np.linspace(0, 3, 15))[None, :, None]
+    idx = _indices(cams, [s0, s1])
+    batch, sup = predict_strands(s0, 0, 1, cams, idx)
+    for i in range(20):
+        one, sup_i = predict_strands(s0[i:i + 1], 0, 1, cams, idx)
+        assert sup_i[0] == sup[i]
+        np.testing.assert_allclose(one[0], batch[i], atol=1e-6)
+
+
+def test_solver_rejects_bad_shapes_and_inputs():
+    with pytest.raises(ValueError, match="N, K >= 2"):
+        solve_strands(np.zeros((2, 1, 2)), np.zeros(3, np.int64), np.zeros(0), np.zeros((0, 2)))
+    with pytest.raises(ValueError, match=r"\(N, K >= 2, 3\)"):
+        predict_strands(np.zeros((4, 5, 2)), 0, 1, _cameras(), [None] * 3)
+    with pytest.raises(ValueError, match="NaN"):
+        predict_strands_2d(np.full((1, 3, 2), np.nan), 0, 1, None)
+    cams = _cameras()
+    s0 = _strands3d()
+    with pytest.raises(ValueError, match="visibility must be"):
+        predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s0]), np.ones((2, 1, 15), bool))
+    with pytest.raises(ValueError, match="fix_root"):
+        predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s0]), fix_root=np.zeros((2, 3)))
