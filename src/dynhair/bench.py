@@ -10,7 +10,9 @@ Sections:
   penetration, for head shake, nod and wind on straight, wavy and curly hair;
 * ground truth sanity: share of visible GT points that fall on rendered hair;
 * §3 preprocessing: chessboard detection rate in the views facing the board, head pose
-  error, GMM hair-mask IoU — on the synthetic capture and on ``blender_dev`` when present.
+  error, GMM hair-mask IoU — on the synthetic capture and on ``blender_dev`` when present;
+* §4.1 motion paths against Farneback and DIS optical flow under clean, noise, blur and
+  temporal-aliasing conditions (+ ``blender_dev``), and their speed on a 720p view.
 """
 
 from __future__ import annotations
@@ -92,6 +94,36 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
     return rows
 
 
+def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
+    """§4.1: motion paths vs Farneback/DIS under four conditions (+ blender_dev), and speed
+    on one 720p view over 120 frames."""
+    from .capture import load_capture
+    from .evaluate.motion_bench import motion_benchmark, time_paths_vs_dis
+    from .synth import make_capture
+
+    res = motion_benchmark(work / "motion", quick=quick,
+                           captures={"blender_dev": blender_dev} if blender_dev else None)
+    lines = ["## Motion paths (§4.1) against OpenCV optical flow", "",
+             "Synthetic conditions (same seed; see `dynhair.evaluate.motion_bench.CONDITIONS`): "
+             "clean, sensor noise, motion blur, temporal aliasing (dropped frames), plus the "
+             "Blender render. Predictions of where a visible GT strand point is Δ frames later, "
+             "scored by the distance to the GT projected strand (point-to-curve, px).", "",
+             res["table"]]
+    hd = work / "speed_720p"
+    if not (hd / "capture.json").exists():
+        make_capture(hd, preset="tiny", seed=0, progress=False, views=1,
+                     width=640 if quick else 1280, height=480 if quick else 720,
+                     frames=24 if quick else 120, strands=3000, points=25, hairstyle="wavy_long")
+    view = load_capture(hd).views[0]
+    sp = time_paths_vs_dis(view.source)
+    lines += [f"Speed on one {view.camera.width}×{view.camera.height} view over "
+              f"{sp['frames']} frames (one core each, same run): motion paths "
+              f"{sp['paths_fps']:.1f} frames/s, DIS (medium) {sp['dis_fps']:.1f} frames/s, "
+              f"Farneback {sp['farneback_fps']:.1f} frames/s — paths take "
+              f"{sp['dis_over_paths']:.1f}× DIS's time per frame.", ""]
+    return lines
+
+
 def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=None,
                    workdir=None) -> Path:
     """Run every benchmark and write the Markdown file; returns its path.
@@ -138,6 +170,7 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
     lines += ["", "Chessboard: OpenCV corners where found in ≥ 2 views, else a model fit of the "
               "board pattern to every facing view (hair hides the corners in `blender_dev`). "
               "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
+    lines += _motion_section(work, quick, bdev if (bdev / "capture.json").exists() else None)
     out_path.write_text("\n".join(lines))
     if tmp is not None:
         tmp.cleanup()
