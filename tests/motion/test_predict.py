@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from dynhair.capture import Camera
+from dynhair.evaluate.motion import point_to_curve_distance
 from dynhair.evaluate.prediction import strand_crossing_paths
 from dynhair.motion import PathIndex
 from dynhair.motion.predict import PredictionParams, predict_strands, predict_strands_2d
@@ -55,7 +56,10 @@ def test_length_is_preserved_under_rotation_and_sparse_paths():
     index = _index([strand[None], moved[None]])
     pred, _ = predict_strands_2d(strand[None], 0, 1, index)
     np.testing.assert_allclose(_length(pred[0]), _length(strand), rtol=0.01)
-    assert np.abs(pred[0] - moved).max() < 0.5
+    # on the moved curve (where along it is the barber-pole direction, seen only at the ends;
+    # the root may overhang the curve's end by the unobservable slide)
+    on_curve = point_to_curve_distance(pred[0], moved[None].astype(np.float32), np.zeros(15, np.int64))
+    assert on_curve[1:].max() < 0.3
     # only the upper half has paths: the lower half keeps its shape and length
     hidden = np.ones((1, 15), bool)
     hidden[0, 8:] = False

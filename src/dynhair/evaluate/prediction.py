@@ -35,28 +35,36 @@ METHODS = ("paths", "zero", "dis")
 
 # ----------------------------------------------------------------------------- oracle paths
 @numba.njit(cache=True)
-def _crossings(uv, height):
+def _crossings(uv, height, seg_ok):
     """Where each polyline crosses integer rows: (strand, row, x) sorted by strand, row."""
     N, K = uv.shape[0], uv.shape[1]
     n = 0
     for s in range(N):
         for j in range(K - 1):
+            if not seg_ok[s, j]:
+                continue
             y0, y1 = uv[s, j, 1], uv[s, j + 1, 1]
             lo = max(int(np.ceil(min(y0, y1))), 0)
             hi = min(int(np.floor(max(y0, y1))), height - 1)
             if hi >= lo and y0 != y1:
-                n += hi - lo + 1
+                for r in range(lo, hi + 1):
+                    if r != y1 or j == K - 2:     # a shared vertex on a row counts once
+                        n += 1
     strand = np.empty(n, np.int64)
     row = np.empty(n, np.int64)
     x = np.empty(n, np.float64)
     k = 0
     for s in range(N):
         for j in range(K - 1):
+            if not seg_ok[s, j]:
+                continue
             y0, y1 = uv[s, j, 1], uv[s, j + 1, 1]
             lo = max(int(np.ceil(min(y0, y1))), 0)
             hi = min(int(np.floor(max(y0, y1))), height - 1)
             if hi >= lo and y0 != y1:
                 for r in range(lo, hi + 1):
+                    if r == y1 and j < K - 2:
+                        continue
                     a = (r - y0) / (y1 - y0)
                     strand[k] = s
                     row[k] = r
@@ -82,7 +90,7 @@ def _track(akey, ax, bkey, bx, max_shift):
     return out
 
 
-def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0):
+def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, visible=None):
     """Oracle horizontal motion paths: each strand's crossing of each image row, tracked.
 
     A path starts at every crossing in frame 0 and follows, frame by frame, the nearest
@@ -94,6 +102,8 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0):
     uv : (F, N, K, 2) float, projected strands of F consecutive frames (from 0), pixels.
     width, height : int, image size, pixels.
     max_shift : float, px per frame.
+    visible : (N, K) bool or None; paths start only on segments visible (both ends) in
+        frame 0, as a tracer sees only the front hair.
 
     Returns
     -------
@@ -102,13 +112,15 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0):
     from ..motion.paths import MotionPaths
 
     uv = np.asarray(uv, np.float64)
-    F = uv.shape[0]
-    s0, r0, x0 = _crossings(uv[0], int(height))
+    F, N, K = uv.shape[:3]
+    every = np.ones((N, K - 1), np.bool_)
+    seg0 = every if visible is None else np.asarray(visible, bool)[:, :-1] & np.asarray(visible, bool)[:, 1:]
+    s0, r0, x0 = _crossings(uv[0], int(height), seg0)
     key0 = s0 * height + r0
     xs = np.full((len(key0), F), np.nan)
     xs[:, 0] = x0
     for f in range(1, F):
-        s1, r1, x1 = _crossings(uv[f], int(height))
+        s1, r1, x1 = _crossings(uv[f], int(height), every)
         key1 = s1 * height + r1
         order = np.argsort(key1, kind="stable")
         xs[:, f] = _track(key0, xs[:, f - 1], key1[order], x1[order], float(max_shift))
@@ -225,7 +237,7 @@ def _summary(err_mm) -> dict:
 
 def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strands: int = 2000,
                         frames=None, max_frames: int = 2, params=None, methods=METHODS,
-                        seed: int = 0) -> dict:
+                        roots: str = "free", seed: int = 0) -> dict:
     """3D error of multi-view motion-path prediction vs no motion and triangulated DIS flow.
 
     Parameters
@@ -240,6 +252,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     max_frames : int.
     params : :class:`dynhair.motion.predict.PredictionParams` or None (defaults).
     methods : subset of ``("paths", "zero", "dis")``.
+    roots : ``"free"`` (no root constraint) or ``"head"``: the root of each predicted strand
+        is held at its position moved by the head's rigid motion from t to t + Δ
+        (``capture.head_pose``), as §5.3's E-step holds it; the baselines are unchanged.
     seed : int.
 
     Returns
@@ -259,6 +274,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     if capture.ground_truth is None:
         raise ValueError(f"capture {capture.root} has no ground truth (gt/strands.npz); "
                          "prediction can only be scored on synthetic or GT-annotated captures")
+    if roots not in ("free", "head"):
+        raise ValueError(f"roots={roots!r}: use 'free' or 'head'")
     params = params or PredictionParams()
     deltas = tuple(sorted(int(d) for d in deltas if int(d) != 0))
     lo, hi = max(0, -min(min(deltas), 0)), capture.num_frames - 1 - max(max(deltas), 0)
@@ -289,8 +306,12 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
             sup = None
             if "paths" in methods:
                 clock = time.perf_counter()
+                fix = False
+                if roots == "head":
+                    (R0, T0), (R1, T1) = capture.head_pose(t), capture.head_pose(t + d)
+                    fix = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
                 preds["paths"], sup = predict_strands(xi, t, t + d, cams, [index[v] for v in views],
-                                                      vis, params)
+                                                      vis, params, fix_root=fix)
                 seconds["paths"] += time.perf_counter() - clock
                 n_pred += len(xi)
                 supported[d].append(sup > 0)
@@ -309,6 +330,7 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                     err[m]["point_supported"][d].append(pe[sup > 0].ravel())
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
     out = {"deltas": list(deltas), "frames": frames, "views": [str(v) for v in views],
+           "roots": roots,
            "num_strands": int(len(pick)), "points_per_strand": int(K),
            "methods": {m: {k: {d: _summary(cat(v[d])) for d in deltas} for k, v in e.items()}
                        for m, e in err.items()},
@@ -356,13 +378,18 @@ def _get(d, key):
 # ----------------------------------------------------------------------------- speed
 def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
                      size=(640, 480), seed: int = 0, threads: int | None = 1,
-                     params=None) -> dict:
+                     params=None, path_fraction: float = 0.02) -> dict:
     """Strands predicted per second for a synthetic frame (oracle paths from every strand).
 
-    A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere) is
-    seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the vertical
-    axis plus a per-strand sway; the paths are :func:`strand_crossing_paths` of every view
-    (denser than real paths: hidden strands have them too). Times
+    A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere, the
+    "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
+    vertical axis plus a per-strand sway; the paths of each view are
+    :func:`strand_crossing_paths` of the strands it sees (z-buffer visibility,
+    :func:`dynhair.evaluate.motion.hair_visibility`), which is also the visibility passed
+    to the prediction; a seeded ``path_fraction`` of those paths is kept (the z-buffer
+    "visible" layer is a few mm thick, so every strand in it has paths — far denser than
+    traced paths: 0.02 gives ~50–100 targets per strand over 12 views, the order of the
+    real captures'). Times
     :func:`dynhair.motion.predict.predict_strands` from 0 to 1 (after a warm-up call).
 
     Returns
@@ -373,8 +400,9 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     import numba as nb
 
     from ..capture import Camera
-    from ..motion import PathIndex
+    from ..motion import MotionPaths, PathIndex
     from ..motion.predict import PredictionParams, predict_strands
+    from .motion import hair_visibility
 
     rng = np.random.default_rng(seed)
     w, h = size
@@ -388,20 +416,31 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     ang = np.radians(3.0)
     Ry = np.array([[np.cos(ang), 0, np.sin(ang)], [0, 1, 0], [-np.sin(ang), 0, np.cos(ang)]])
     f1 = f0 @ Ry.T + 0.004 * s * rng.normal(size=(n_strands, 1, 3))
+    import trimesh
+
+    head = trimesh.creation.icosphere(subdivisions=3, radius=0.085)
+    head_v, head_f = np.asarray(head.vertices), np.asarray(head.faces)
     cams = [Camera.look_at([0.7 * np.sin(a), 0.1, -0.7 * np.cos(a)], [0, 0.1, 0], [0, -1, 0], w, h, 40.0)
             for a in np.linspace(-np.pi * 0.75, np.pi * 0.75, views)]
-    idx = []
+    idx, vis = [], []
     for c in cams:
         uv = np.stack([c.project(f.reshape(-1, 3))[0].reshape(n_strands, points, 2) for f in (f0, f1)])
-        idx.append(PathIndex.build(strand_crossing_paths(uv, w, h)))
+        vis.append(hair_visibility(c, f0, head_v, head_f))
+        mp = strand_crossing_paths(uv, w, h, visible=vis[-1])
+        keep = np.repeat(rng.random(mp.num_paths) < path_fraction, mp.lengths())
+        mp = MotionPaths(np.cumsum(np.r_[0, np.diff(mp.path[keep])] != 0), mp.slice[keep],
+                         mp.t[keep], mp.x[keep], mp.confidence[keep], mp.direction, w, h,
+                         mp.num_frames)
+        idx.append(PathIndex.build(mp))
+    vis = np.stack(vis)
     params = params or PredictionParams()
     old = nb.get_num_threads()
     try:
         if threads:
             nb.set_num_threads(min(threads, nb.config.NUMBA_NUM_THREADS))
-        predict_strands(f0[:50], 0, 1, cams, idx, None, params)         # compile / warm up
+        predict_strands(f0[:50], 0, 1, cams, idx, vis[:, :50], params)     # compile / warm up
         clock = time.perf_counter()
-        pred, sup = predict_strands(f0, 0, 1, cams, idx, None, params)
+        pred, sup = predict_strands(f0, 0, 1, cams, idx, vis, params)
         sec = time.perf_counter() - clock
         used = nb.get_num_threads()
     finally:

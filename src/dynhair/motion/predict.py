@@ -8,36 +8,60 @@ no particle moves more than ``tolerance_px``. Multi view (:func:`predict_strands
 E_Φ summed over every view where the strand is visible, solved for the 3D particles by
 Gauss–Newton on the perspective projection (linearised at the closest point each iteration).
 
-Exact discretisation (ξ = the strand at t, X = the unknown strand at t′, i = 0..K−1)::
+Exact discretisation (ξ = the strand at t, X = the unknown strand at t′, i = 0..K−1, all
+image terms in pixels, 3D terms multiplied by s² to be pixels too)::
 
-    E_Φ   = Σ_v Σ_{φ ∈ Φ^v} w_φ ‖π_v((1 − a_φ) X(j_φ) + a_φ X(j_φ + 1)) − p_φ‖²      (px²)
-    E_len = Σ_{i=0}^{K−2} ‖(X(i+1) − X(i)) − R_i (ξ(i+1) − ξ(i))‖²                    (· s²)
-    E_Δ   = Σ_{i=1}^{K−2} ‖(2X(i) − X(i−1) − X(i+1)) − R'_i (2ξ(i) − ξ(i−1) − ξ(i+1))‖²  (· s²)
+    E_Φ    = Σ_v Σ_{φ ∈ Φ^v} w_φ ρ_φ²,  ρ_φ = n_φ · (π_v((1 − a_φ) X(j_φ) + a_φ X(j_φ + 1)) − p_φ)
+    E_len  = Σ_{i=0}^{K−2} ‖(X(i+1) − X(i)) − R_i (ξ(i+1) − ξ(i))‖²                     (· s²)
+    E_Δ    = Σ_{i=1}^{K−2} ‖(2X(i) − X(i−1) − X(i+1)) − R'_i (2ξ(i) − ξ(i−1) − ξ(i+1))‖²   (· s²)
+    E_stay = Σ_i ‖X(i) − ξ(i)‖²                                                          (· s²)
+    E      = α_Φ E_Φ + α_len E_len + α_Δ E_Δ + α_stay E_stay
 
 * ``(j_φ, a_φ)``: the closest point of the target ``p_φ`` on the current estimate's
-  projected polyline (π_v = identity in the single-view case) — the paper's eq. 3.
+  projected polyline (π_v = identity in the single-view case) — the paper's eq. 3; ``n_φ``
+  the unit vector from that point to ``p_φ`` (the segment normal when it is on the curve,
+  the end segment's normal past either end). ``ρ_φ`` is then the Gauss–Newton
+  linearisation of the point-to-curve distance of eq. 3 ("point-to-line" ICP). A
+  point-to-point residual at a frozen ``s_φ`` instead holds every particle at its
+  parameter with weight α_Φ, so the strand cannot slide along itself between iterations:
+  measured, a strand rotated by 12° converged to a 5 % shorter, unevenly spaced polyline.
 * **Why not the paper's E_len = Σ‖X(i+1) − X(i)‖²**: taken literally it is minimised by a
   strand collapsed to a point, so every unconstrained part (past the last path, between
   sparse paths) shrinks toward its neighbours. Its purpose is to *preserve* length, so it is
   written on the edge vectors relative to ξ_t. Likewise E_Δ is on Laplacian coordinates
   *relative to those of ξ_t* (Sorkine et al. 2004 preserve δ_i, they do not flatten it).
-* ``R_i`` is the minimal rotation taking ξ's edge i to the current estimate's edge i, and
-  ``R'_i`` the one taking ξ's tangent at i (``ξ(i+1) − ξ(i−1)``) to the current one; they are
-  re-estimated every iteration (local/global, as-rigid-as-possible). Then E_len penalises only
-  stretch (‖edge‖ − ℓ_i) and E_Δ only change of local bending, not the rotation a swinging
-  strand really undergoes: a translation-only rest shape (``rotate=False``) fights every
-  rotation with the regularisers. The first iteration starts at X = ξ, where R = I.
-* ``s`` (3D only): the strand's mean pixels per metre in its views (focal / depth), so the
-  3D shape terms are measured in pixels like E_Φ and α_Φ : α_len : α_Δ = 300 : 1 : 1 keeps
-  the paper's meaning. Single view: s = 1.
-* ``w_φ = 1`` (plain least squares, the paper) or, with ``robust_px = c``, the Cauchy IRLS
-  weight ``1 / (1 + (d_φ / c)²)`` of the current distance — paths of a crossing strand that
-  moves differently pull less.
-* A small Levenberg–Marquardt damping ``s² μ ‖X − X_current‖²`` (μ = 1e-3) makes the system
-  definite where the data leave a direction free (depth of a strand seen by one view, the
-  translation along a straight strand: the barber-pole ambiguity); it vanishes at
-  convergence, so those directions simply keep their value from ξ_t.
+  With ``R = I`` (``rotate=False``) both are smoothness terms on the
+  displacement field X − ξ_t: the motion seen by the few paths of one part of the strand
+  spreads to the rest of it.
+* ``rotate=True`` (default): ``R_i = R'_i = R``, the rotation best aligning ξ to the current
+  estimate (2D closed form, 3D Kabsch), re-estimated every iteration, so a strand that
+  swings rigidly pays nothing and only non-rigid change of edges and bending is penalised.
+  A per-edge variant (each edge's own minimal rotation, as-rigid-as-possible) was tried
+  and dropped: with the sparse, noisy paths of real captures it let strands fold (shake
+  capture, Δ = 1: 82 % of the no-motion error vs 79 % without rotation); the rigid one
+  measured 69 % vs 67 % without rotation, and keeps rotated strands' length exactly.
+* ``s`` (3D only): the strand's mean pixels per metre in its views (focal / depth); 2D: 1.
+* ``w_φ``: with ``robust_px = c₀``, the Cauchy IRLS weight ``1 / (1 + (d_φ / c)²)`` of the
+  current distance ``d_φ``, ``c = max(c₀, robust_factor · median_φ d_φ)`` (annealed: large
+  while the whole strand is far from its targets); times ``min(1, density_cap · K / M)`` for a
+  strand with M targets. Paths crossing a strand include those of hair crossing it and moving
+  otherwise; with plain least squares (the paper) one such crossing pulls the strand off
+  (measured on the shake capture: 2663 % of the no-motion error at Δ = 1). The density cap
+  keeps the data term of densely sampled strands (hundreds of paths in 12 views) from
+  drowning the shape terms; the paper's "motion paths are typically sparse" regime (M ≤
+  density_cap · K) is unchanged.
+* ``E_stay``: in 3D, directions no view observes (depth with one view, sliding along the
+  strand — the barber pole) are otherwise free; this prior keeps them at ξ_t. The paper has
+  no such term (it has no depth null space in 2D).
+* A small Levenberg–Marquardt damping ``s² μ ‖X − X_current‖²`` (μ = 1e-3) keeps each
+  linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
+
+Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``) were
+chosen on the synthetic shake and wind captures (see :mod:`dynhair.evaluate.prediction`);
+``PredictionParams(alpha_length=1, alpha_laplacian=1, alpha_stay=0, robust_px=0,
+density_cap=0)`` is the paper's energy with the length/Laplacian terms made
+shape-preserving.
 
 Strands with no supporting path stay where they are (returned unchanged, ``support = 0``);
 following neighbours is left to §5, which fuses predictions from several Δ.
@@ -50,7 +74,7 @@ Example
 >>> paths = MotionPaths.from_lists([(int(y), 0, [50.0, 53.0]) for y in rows], width=100, height=80, num_frames=2)
 >>> strand = np.stack([np.full(9, 50.0), np.linspace(20, 60, 9)], axis=1)[None]
 >>> moved, support = predict_strands_2d(strand, 0, 1, PathIndex.build(paths))
->>> int(support[0]), np.round(moved[0, :, 0], 2).tolist() == [53.0] * 9
+>>> int(support[0]), bool(np.abs(moved[0, :, 0] - 53.0).max() < 0.05)
 (41, True)
 """
 
@@ -72,17 +96,23 @@ class PredictionParams:
 
     Attributes
     ----------
-    alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (300, 1, 1).
+    alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (paper: 300, 1, 1;
+        defaults 300, 30, 30 — with the density cap and robust weights below; measured on
+        synthetic captures, see the module docstring).
+    alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper).
     radius : px, a path "crosses" the strand when it passes within this distance (2).
     spacing : px, step of the polyline samples queried in the path index (1; the query
         radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
     transport : carry each target by its path's offset from the strand at t
         (:mod:`dynhair.motion.predict_targets`).
-    rotate : rotate the rest edges / Laplacians with the strand (module docstring).
+    rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
+        (module docstring; False: the regularisers are on the displacement field X − ξ_t).
     robust_px : floor of the Cauchy scale of the IRLS weights, px; 0 = plain least squares
         (the paper).
     robust_factor : the scale is ``max(robust_px, robust_factor × median distance)`` of the
         strand's targets to its current estimate, per iteration.
+    density_cap : a strand with M targets (over all views) weighs each
+        ``α_Φ · min(1, density_cap · K / M)``; 0 = α_Φ each (the paper's literal sum).
     damping : Levenberg–Marquardt μ.
     max_iterations : ICP / Gauss–Newton iterations at most.
     tolerance_px : stop when no particle moves more than this, px.
@@ -90,14 +120,16 @@ class PredictionParams:
     """
 
     alpha_path: float = 300.0
-    alpha_length: float = 1.0
-    alpha_laplacian: float = 1.0
+    alpha_length: float = 30.0
+    alpha_laplacian: float = 30.0
+    alpha_stay: float = 0.1
     radius: float = 2.0
     spacing: float = 1.0
     transport: bool = True
     rotate: bool = True
-    robust_px: float = 1.0
+    robust_px: float = 0.5
     robust_factor: float = 2.0
+    density_cap: float = 0.25
     damping: float = 1e-3
     max_iterations: int = 30
     tolerance_px: float = 1e-3
@@ -105,8 +137,10 @@ class PredictionParams:
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
-                "alpha_lap": self.alpha_laplacian, "damping": self.damping,
+                "alpha_lap": self.alpha_laplacian, "alpha_stay": self.alpha_stay,
+                "damping": self.damping,
                 "robust": self.robust_px, "robust_factor": self.robust_factor,
+                "density_cap": self.density_cap,
                 "rotate": self.rotate,
                 "max_iter": self.max_iterations, "tol": self.tolerance_px}
 

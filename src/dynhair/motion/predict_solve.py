@@ -18,15 +18,15 @@ and a list of *targets*: 2D points ``φ_{t,t'}(x_φ, y_φ, t')`` in some view. O
 The energy (see :mod:`dynhair.motion.predict` for why it departs from the paper's literal
 E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` the scale::
 
-    α_Φ Σ_φ w_φ ‖π_v(X(s_φ)) − p_φ‖²
-      + s² α_len Σ_i ‖(X(i+1) − X(i)) − R_i (ξ(i+1) − ξ(i))‖²
-      + s² α_Δ  Σ_{0<i<K-1} ‖(2X(i) − X(i−1) − X(i+1)) − R'_i (2ξ(i) − ξ(i−1) − ξ(i+1))‖²
+    α_Φ Σ_φ w_φ (n_φ · (π_v(X(s_φ)) − p_φ))²
+      + s² α_len Σ_i ‖(X(i+1) − X(i)) − R (ξ(i+1) − ξ(i))‖²
+      + s² α_Δ  Σ_{0<i<K-1} ‖(2X(i) − X(i−1) − X(i+1)) − R (2ξ(i) − ξ(i−1) − ξ(i+1))‖²
+      + s² α_stay ‖X − ξ‖²
       + s² μ ‖X − X_current‖²            (Levenberg–Marquardt damping; 0 at convergence)
 
-``R_i`` / ``R'_i`` are the minimal rotations taking the edge (tangent) of ξ to the current
-estimate's (identity with ``rotate=False``), re-estimated every iteration (local/global,
-as-rigid-as-possible); ``w_φ`` is 1, or the Cauchy weight ``1 / (1 + (d_φ / c)²)`` of the
-current residual ``d_φ`` with ``robust = c > 0`` px.
+``R`` is the rotation best aligning ξ to the current estimate (Kabsch; identity with
+``rotate=False``), re-estimated every iteration; see :mod:`dynhair.motion.predict` for the
+weights ``w_φ``, the residual along the normal and the no-motion prior.
 """
 
 from __future__ import annotations
@@ -122,42 +122,38 @@ def _banded_cholesky_solve(ab, bw, b, n):
     return True
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _rotate_min(a, b, v, out, D):
-    """out = minimal rotation taking direction a to direction b, applied to v (D = 2 or 3).
-    Identity when a or b is degenerate or they are opposite."""
-    na = 0.0
-    nb = 0.0
-    for c in range(D):
-        na += a[c] * a[c]
-        nb += b[c] * b[c]
-    if na < 1e-30 or nb < 1e-30:
+@numba.njit(cache=True, nogil=True)
+def _best_rotation(rest, X, D, R):
+    """R (D, D) = the rotation best aligning the centred rest shape to the centred X
+    (2D: closed form; 3D: Kabsch via SVD)."""
+    K = X.shape[0]
+    cr = np.zeros(D)
+    cx = np.zeros(D)
+    for i in range(K):
         for c in range(D):
-            out[c] = v[c]
-        return
-    na = math.sqrt(na)
-    nb = math.sqrt(nb)
+            cr[c] += rest[i, c] / K
+            cx[c] += X[i, c] / K
+    H = np.zeros((D, D))
+    for i in range(K):
+        for a in range(D):
+            for c in range(D):
+                H[a, c] += (rest[i, a] - cr[a]) * (X[i, c] - cx[c])
     if D == 2:
-        ca = (a[0] * b[0] + a[1] * b[1]) / (na * nb)
-        sa = (a[0] * b[1] - a[1] * b[0]) / (na * nb)
-        out[0] = ca * v[0] - sa * v[1]
-        out[1] = sa * v[0] + ca * v[1]
+        th = math.atan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])
+        R[0, 0] = math.cos(th)
+        R[0, 1] = -math.sin(th)
+        R[1, 0] = math.sin(th)
+        R[1, 1] = math.cos(th)
         return
-    ua0, ua1, ua2 = a[0] / na, a[1] / na, a[2] / na
-    ub0, ub1, ub2 = b[0] / nb, b[1] / nb, b[2] / nb
-    cth = ua0 * ub0 + ua1 * ub1 + ua2 * ub2
-    if cth < -1.0 + 1e-9:
-        for c in range(D):
-            out[c] = v[c]
-        return
-    k0 = ua1 * ub2 - ua2 * ub1
-    k1 = ua2 * ub0 - ua0 * ub2
-    k2 = ua0 * ub1 - ua1 * ub0
-    kv = k0 * v[0] + k1 * v[1] + k2 * v[2]
-    f = kv / (1.0 + cth)
-    out[0] = cth * v[0] + (k1 * v[2] - k2 * v[1]) + f * k0
-    out[1] = cth * v[1] + (k2 * v[0] - k0 * v[2]) + f * k1
-    out[2] = cth * v[2] + (k0 * v[1] - k1 * v[0]) + f * k2
+    U, S, Vt = np.linalg.svd(H)
+    M = Vt.T @ U.T
+    if np.linalg.det(M) < 0:
+        for c in range(3):
+            Vt[2, c] = -Vt[2, c]
+        M = Vt.T @ U.T
+    for a in range(3):
+        for c in range(3):
+            R[a, c] = M[a, c]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -188,7 +184,8 @@ def _closest_on_polyline(q, K, px, py, out):
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
-           alpha_lap, damping, robust, robust_factor, rotate, max_iter, tol, out, iters):
+           alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, max_iter, tol, out,
+           iters):
     N, K, D = rest.shape
     n = K * D
     bw = 3 * D - 1
@@ -213,6 +210,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
         e1 = np.empty(D)
         rot = np.empty(D)
         g = np.empty(D)
+        Rb = np.eye(D)
         seg = np.empty(m1 - m0, np.int64)
         par = np.empty(m1 - m0)
         dist = np.empty(m1 - m0)
@@ -308,17 +306,20 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
                                 cu = (j + qi) * D + c2
                                 if ru >= cu:
                                     ab[ru - cu, cu] += h * bp * bq
-            # -- length (edge vectors) term
+            # -- length (edge vectors) term, rest shape rotated by the best rigid rotation
+            if rotate:
+                _best_rotation(rest[s_i], X, D, Rb)
             wl = alpha_len * sc2
             for i in range(K - 1):
                 for c in range(D):
                     e0[c] = rest[s_i, i + 1, c] - rest[s_i, i, c]
                     e1[c] = X[i + 1, c] - X[i, c]
-                if rotate:
-                    _rotate_min(e0, e1, e0, rot, D)
-                else:
-                    for c in range(D):
-                        rot[c] = e0[c]
+                for c in range(D):
+                    rot[c] = e0[c]
+                    if rotate:
+                        rot[c] = 0.0
+                        for c2 in range(D):
+                            rot[c] += Rb[c, c2] * e0[c2]
                 for c in range(D):
                     u0 = i * D + c
                     u1 = (i + 1) * D + c
@@ -334,11 +335,12 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
                     e0[c] = rest[s_i, i + 1, c] - rest[s_i, i - 1, c]
                     e1[c] = X[i + 1, c] - X[i - 1, c]
                     Y[c] = 2.0 * rest[s_i, i, c] - rest[s_i, i - 1, c] - rest[s_i, i + 1, c]
-                if rotate:
-                    _rotate_min(e0, e1, Y, rot, D)
-                else:
-                    for c in range(D):
-                        rot[c] = Y[c]
+                for c in range(D):
+                    rot[c] = Y[c]
+                    if rotate:
+                        rot[c] = 0.0
+                        for c2 in range(D):
+                            rot[c] += Rb[c, c2] * Y[c2]
                 for c in range(D):
                     um = (i - 1) * D + c
                     u = i * D + c
@@ -354,10 +356,11 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
                     b[up] -= wd * rot[c]
             # -- damping towards the current estimate (fixes null spaces, e.g. depth in one view)
             wm = damping * sc2
+            ws = alpha_stay * sc2
             for i in range(K):
                 for c in range(D):
-                    ab[0, i * D + c] += wm
-                    b[i * D + c] += wm * X[i, c]
+                    ab[0, i * D + c] += wm + ws
+                    b[i * D + c] += wm * X[i, c] + ws * rest[s_i, i, c]
             # -- hard root constraint: eliminate particle 0's unknowns
             if fixed[s_i]:
                 for c in range(D):
@@ -387,7 +390,8 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
 
 def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=None, fixed=None,
                   alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
-                  robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0):
+                  robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0,
+                  alpha_stay=0.0):
     """Minimise eq. 4 for a batch of strands (see the module docstring).
 
     Parameters
@@ -402,11 +406,12 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
         and the convergence test in pixels.
     roots : (N, D) float, root positions at t′ where ``fixed``; fixed : (N,) bool.
     alpha_path, alpha_len, alpha_lap : eq. 4's weights α_Φ, α_len, α_Δ.
+    alpha_stay : weight of ``s² ‖X − ξ‖²``, a prior of no motion where the paths say nothing.
     damping : μ of the Levenberg–Marquardt term.
     robust : floor of the Cauchy scale c, pixels (0: plain least squares).
     robust_factor : c = max(robust, robust_factor × median target distance) per strand and
         iteration.
-    rotate : rotate the rest edges / Laplacians to the current estimate each iteration.
+    rotate : rotate the rest edges / Laplacians by the best rigid rotation each iteration.
     max_iter : int; tol : float, pixels.
     density_cap : > 0: each target of a strand with M targets weighs
         ``alpha_path · min(1, density_cap · K / M)`` (dense paths count as at most
@@ -438,7 +443,7 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     if density_cap > 0:
         path_weight *= np.minimum(1.0, density_cap * K / np.maximum(counts, 1))
     _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight,
-           float(alpha_len), float(alpha_lap), float(damping), float(robust),
+           float(alpha_len), float(alpha_lap), float(alpha_stay), float(damping), float(robust),
            float(robust_factor), bool(rotate),
            int(max_iter), float(tol), out, iters)
     return out, iters
