@@ -102,7 +102,7 @@ class SynthConfig:
 
 PRESETS: dict[str, SynthConfig] = {
     # Small enough for `make demo` and the end-to-end test (well under a minute).
-    "demo": SynthConfig(views=6, width=320, height=240, frames=24, strands=6000,
+    "demo": SynthConfig(views=6, width=320, height=240, frames=20, strands=4000, points=32,
                         hairstyle="wavy_long", motion="shake"),
     # Tiny: unit tests.
     "tiny": SynthConfig(views=3, width=320, height=240, frames=4, strands=200, points=8,
