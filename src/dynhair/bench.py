@@ -124,6 +124,48 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
     return lines
 
 
+def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
+    """§4.2: multi-view prediction along motion paths vs no motion and triangulated DIS."""
+    from .evaluate.motion_bench import compute_paths
+    from .evaluate.prediction import (evaluate_prediction, format_prediction_table,
+                                      prediction_speed)
+    from .synth import make_capture
+
+    size = dict(views=4, width=320, height=240, frames=8, strands=500) if quick else \
+        dict(views=8, width=320, height=240, frames=16, strands=3000)
+    captures = {}
+    for name, over in (("head shake", dict(motion="shake")),
+                       ("wind", dict(motion="still", wind=4.0))):
+        root = work / "prediction" / name.replace(" ", "_")
+        if not (root / "capture.json").exists():
+            make_capture(root, preset="tiny", seed=0, progress=False, points=25,
+                         hairstyle="straight_long", **size, **over)
+        captures[name] = root
+    if blender_dev:
+        captures["blender_dev"] = blender_dev
+    from .capture import load_capture
+
+    results = {}
+    for name, root in captures.items():
+        cap = load_capture(root)
+        paths = compute_paths(cap)
+        for roots in ("free", "head"):
+            res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3),
+                                      max_strands=300 if quick else 2000, roots=roots)
+            results[f"{name}, root {roots}"] = res
+    sp = prediction_speed(n_strands=1000 if quick else 10000, points=25, views=12)
+    return ["## Strand prediction along motion paths (§4.2)", "",
+            "GT strands at t predicted to t + Δ from the motion paths of every view where they "
+            "are visible (Gauss–Newton over the projections, length and Laplacian terms "
+            "relative to ξ_t); baselines: no motion, and DIS flow (chained) triangulated per "
+            "particle. Root *free*, or *head*: held at its position moved by the head's rigid "
+            "motion (as §5.3 does). 3D point error in mm:", "",
+            format_prediction_table(results), "",
+            f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
+            f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "
+            "paths from the strands' own crossings).", ""]
+
+
 def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=None,
                    workdir=None) -> Path:
     """Run every benchmark and write the Markdown file; returns its path.
@@ -171,6 +213,7 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
               "board pattern to every facing view (hair hides the corners in `blender_dev`). "
               "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
     lines += _motion_section(work, quick, bdev if (bdev / "capture.json").exists() else None)
+    lines += _prediction_section(work, quick, bdev if (bdev / "capture.json").exists() else None)
     out_path.write_text("\n".join(lines))
     if tmp is not None:
         tmp.cleanup()
