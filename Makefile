@@ -7,8 +7,9 @@ DEMO   ?= demo
 
 .PHONY: demo test bench install clean
 
+# (virtualenv as a fallback where the interpreter ships without the venv module)
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+	$(PYTHON) -m venv $(VENV) || { $(PYTHON) -m pip install --quiet virtualenv && $(PYTHON) -m virtualenv $(VENV); }
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)

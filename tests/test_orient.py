@@ -13,7 +13,9 @@ from dynhair.orient import (angle_difference, bank_angles, correlate_reflect, fi
                             orientation_to_color, reduce_bank, reduce_stack, refine_orientation,
                             response_at, steerable_basis, strand_kernel)
 
-BLENDER = Path("/work/shared/data/blender_dev")
+from shared_data import SHARED_DATA
+
+BLENDER = SHARED_DATA / "blender_dev"
 
 
 def line_image(phi_deg, size=96, width=1.2, spacing=None, noise=0.0, seed=0):

@@ -12,7 +12,9 @@ from dynhair.capture import (Capture, CaptureError, Head, HeadMotion, describe_c
                              write_obj, write_scalp_json)
 from dynhair.capture.testing import make_tiny_capture, tiny_frame
 
-BLENDER_DEV = Path("/work/shared/data/blender_dev")
+from shared_data import SHARED_DATA
+
+BLENDER_DEV = SHARED_DATA / "blender_dev"
 
 
 def test_tiny_capture_round_trip(tmp_path):

@@ -7,7 +7,9 @@ from export_samples import random_strands
 from dynhair.export.usc import read_usc_data, write_usc_data
 from dynhair.strands import StrandSet
 
-HAROLONGO = Path("/work/shared/data/grooms/digital_salon/harolongo.data")
+from shared_data import SHARED_DATA
+
+HAROLONGO = SHARED_DATA / "grooms/digital_salon/harolongo.data"
 
 
 def test_round_trip_and_layout(tmp_path):

@@ -8,7 +8,9 @@ import pytest
 
 from dynhair.export.tressfx import read_tfx
 
-GROOMS = Path("/work/shared/data/grooms")
+from shared_data import SHARED_DATA
+
+GROOMS = SHARED_DATA / "grooms"
 
 
 def _write_v4(path, pos):

@@ -9,7 +9,9 @@ import pytest
 from dynhair.preprocess.background import (check_painted_masks, clean_mask, mask_iou,
                                            pixel_features, segment_hair, train_hair_classifier)
 
-BLENDER_DEV = Path("/work/shared/data/blender_dev")
+from shared_data import SHARED_DATA
+
+BLENDER_DEV = SHARED_DATA / "blender_dev"
 
 
 def synthetic_hair_image(seed, shape=(240, 320), centre=(120, 160), axes=(70, 90)):

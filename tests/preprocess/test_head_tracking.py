@@ -14,7 +14,9 @@ from dynhair.preprocess.head_tracking import (check_head_inputs, detect_chessboa
                                               fill_missing_poses, head_pose_error,
                                               orient_corners, track_head, track_head_images)
 
-BLENDER_DEV = Path("/work/shared/data/blender_dev")
+from shared_data import SHARED_DATA
+
+BLENDER_DEV = SHARED_DATA / "blender_dev"
 COLS, ROWS, SQUARE = 6, 4, 0.012
 
 

@@ -10,7 +10,9 @@ from scipy.spatial import cKDTree
 
 from dynhair.preprocess.scalp import sample_scalp_roots, scalp_faces
 
-BLENDER = Path("/work/shared/data/blender_dev")
+from shared_data import SHARED_DATA
+
+BLENDER = SHARED_DATA / "blender_dev"
 
 
 def _sphere(n_lat=40, n_lon=80):
