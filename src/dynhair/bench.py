@@ -60,20 +60,20 @@ def _stability_table(quick: bool) -> list[str]:
 
 def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) -> list[str]:
     from .capture import load_capture
-    from .evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
-                                      evaluate_hair_masks, evaluate_head_tracking)
+    from .evaluate.preprocess import evaluate_preprocessing
     from .pipeline import LocalExecutor, run_pipeline
     from .preprocess.stages import HairClassifierConfig, preprocess_stages
 
     t0 = time.perf_counter()
     with LocalExecutor() as ex:
         stages = preprocess_stages(HairClassifierConfig(holdout_views=tuple(holdout)))
-        summary = run_pipeline(capture_path, run_dir, stages, executor=ex,
+        run_pipeline(capture_path, run_dir, stages, executor=ex,
                                progress=False)
     secs = time.perf_counter() - t0
     cap = load_capture(capture_path)
-    ht, cb = evaluate_head_tracking(cap, run_dir), evaluate_chessboard(cap, run_dir)
-    hm, gp = evaluate_hair_masks(cap, run_dir), evaluate_gt_projection(cap)
+    scores = evaluate_preprocessing(cap, run_dir)
+    ht, cb, hm, gp = (scores[k] for k in ("head_tracking", "chessboard", "hair_masks",
+                                          "gt_projection"))
     rows = []
     if cb:
         rows.append(f"| {label} | chessboard found (views facing it: {len(cb['facing_views'])}) "
@@ -93,7 +93,6 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
         (Path(run_dir) / st.name / "manifest.json").read_text())["items"].values())
     rows.append(f"| {label} | preprocessing: seconds summed over items ({len(cap.views)} views × "
                 f"{cap.num_frames} frames; this run's wall time {secs:.1f} s) | {item_s:.1f} s |")
-    del summary
     return rows
 
 
@@ -207,16 +206,18 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
              "## §3 preprocessing against ground truth", "",
              "| capture | measure | value |", "|---|---|---|",
              *_preprocess_rows(f"synthetic `{preset}`", cap, work / f"run_{preset}")]
-    bdev = Path(blender_dev) if blender_dev else Path(__file__).resolve().parents[2].parent / "shared" / "data" / "blender_dev"
-    if (bdev / "capture.json").exists():
+    bdev = Path(blender_dev) if blender_dev else \
+        Path(__file__).resolve().parents[2].parent / "shared" / "data" / "blender_dev"
+    bdev = bdev if (bdev / "capture.json").exists() else None
+    if bdev is not None:
         # two painted masks: train on cam00, score on cam03
         lines += _preprocess_rows("`blender_dev` (Cycles)", bdev, work / "run_blender_dev",
                                   holdout=("cam03",))
     lines += ["", "Chessboard: OpenCV corners where found in ≥ 2 views, else a model fit of the "
               "board pattern to every facing view (hair hides the corners in `blender_dev`). "
               "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
-    lines += _motion_section(work, quick, bdev if (bdev / "capture.json").exists() else None)
-    lines += _prediction_section(work, quick, bdev if (bdev / "capture.json").exists() else None)
+    lines += _motion_section(work, quick, bdev)
+    lines += _prediction_section(work, quick, bdev)
     out_path.write_text("\n".join(lines))
     if tmp is not None:
         tmp.cleanup()

@@ -186,8 +186,7 @@ def evaluate(
 ):
     """Score a run's stages against the capture's ground truth (prints JSON)."""
     from dynhair.capture import CaptureError, load_capture
-    from dynhair.evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
-                                             evaluate_hair_masks, evaluate_head_tracking)
+    from dynhair.evaluate.preprocess import evaluate_preprocessing
 
     try:
         cap = load_capture(capture)
@@ -196,10 +195,7 @@ def evaluate(
     missing = [s for s in ("chessboard", "head_tracking", "hair_masks") if not (run_dir / s).is_dir()]
     if missing:
         raise _fail(f"{run_dir}: no output of stage(s) {missing}; run `dynhair run {capture} -o {run_dir}` first")
-    scores = {"head_tracking": evaluate_head_tracking(cap, run_dir),
-              "chessboard": evaluate_chessboard(cap, run_dir),
-              "hair_masks": evaluate_hair_masks(cap, run_dir),
-              "gt_projection": evaluate_gt_projection(cap)}
+    scores = evaluate_preprocessing(cap, run_dir)
     typer.echo(json.dumps(scores, indent=1))
     if report is not None:
         from dynhair.report import write_report

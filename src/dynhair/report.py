@@ -122,17 +122,13 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     Returns the report's path; the figures dict is also written as ``report.json``.
     """
     from .capture import load_capture
-    from .evaluate.preprocess import (evaluate_chessboard, evaluate_gt_projection,
-                                      evaluate_hair_masks, evaluate_head_tracking)
+    from .evaluate.preprocess import evaluate_preprocessing
 
     cap = load_capture(capture_path)
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    scores = {"head_tracking": evaluate_head_tracking(cap, run_dir),
-              "chessboard": evaluate_chessboard(cap, run_dir),
-              "hair_masks": evaluate_hair_masks(cap, run_dir),
-              "gt_projection": evaluate_gt_projection(cap)}
+    scores = evaluate_preprocessing(cap, run_dir)
     synth_info = cap.root / "synth.json"
     synth = json.loads(synth_info.read_text()) if synth_info.exists() else None
     (out_dir / "report.json").write_text(json.dumps({"scores": scores, "synth": synth}, indent=1))

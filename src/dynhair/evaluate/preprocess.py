@@ -113,6 +113,15 @@ def evaluate_hair_masks(capture, run_dir) -> dict:
     return {"iou": _summary(ious), "against": kind, "trained_on": sorted(trained)}
 
 
+def evaluate_preprocessing(capture, run_dir) -> dict:
+    """Every score of this module for one run:
+    ``{"head_tracking", "chessboard", "hair_masks", "gt_projection"}``."""
+    return {"head_tracking": evaluate_head_tracking(capture, run_dir),
+            "chessboard": evaluate_chessboard(capture, run_dir),
+            "hair_masks": evaluate_hair_masks(capture, run_dir),
+            "gt_projection": evaluate_gt_projection(capture)}
+
+
 def evaluate_gt_projection(capture, views=None, threshold: float = 0.05) -> dict:
     """Share of GT points flagged visible whose pixel is rendered hair (synthetic only)."""
     import cv2

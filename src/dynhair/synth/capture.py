@@ -46,7 +46,6 @@ class _RenderJob:
     view_index: int
     name: str
     camera: dict
-    samples_shape: tuple
     blur_samples: int
     frames: int
     first_sample: int  # simulation samples before the first filmed one (lead-in)
@@ -178,7 +177,7 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
                            distortion=None if cfg.distortion == 0 else
                            (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
         names = [f"cam{i:02d}" for i in range(cfg.views)]
-        jobs = [_RenderJob(str(root), i, names[i], cameras[i].to_dict(), tuple(samples.shape), s,
+        jobs = [_RenderJob(str(root), i, names[i], cameras[i].to_dict(), s,
                            cfg.frames, n_lead, head.vertices, head.faces, head.face_albedo, head_R,
                            head_t, colors, cfg.noise, int(seeds[5]) + 1000 * i)
                 for i in range(cfg.views)]
