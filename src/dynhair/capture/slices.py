@@ -45,24 +45,41 @@ _LAYOUTS = ("row", "col")
 
 
 def _iter_bands(source: FrameSource, band: int, t0: int, t1: int | None,
-                axis: str) -> Iterator[tuple[int, np.ndarray]]:
+                axis: str, halo: int = 0) -> Iterator[tuple[int, int, int, np.ndarray]]:
     t0, t1 = check_range(t0, t1, source.num_frames)
     band = int(band)
-    if band < 1:
-        raise ValueError(f"band must be >= 1, got {band}")
+    if band < 1 or halo < 0:
+        raise ValueError(f"need band >= 1 and halo >= 0, got {band}, {halo}")
     w, h = source.size
     extent = h if axis == "row" else w
     for a0 in range(0, extent, band):
         a1 = min(a0 + band, extent)
+        b0, b1 = max(0, a0 - halo), min(extent, a1 + halo)
         if axis == "row":
-            block = np.empty((t1 - t0, a1 - a0, w, 3), np.uint8)
+            block = np.empty((t1 - t0, b1 - b0, w, 3), np.uint8)
             for i, frame in enumerate(source.iter_frames(t0, t1)):
-                block[i] = frame[a0:a1]
+                block[i] = frame[b0:b1]
         else:
-            block = np.empty((t1 - t0, h, a1 - a0, 3), np.uint8)
+            block = np.empty((t1 - t0, h, b1 - b0, 3), np.uint8)
             for i, frame in enumerate(source.iter_frames(t0, t1)):
-                block[i] = frame[:, a0:a1]
-        yield a0, block
+                block[i] = frame[:, b0:b1]
+        yield a0, a1, a0 - b0, block
+
+
+def iter_slice_bands(source: FrameSource, axis: str = "row", band: int = 16, halo: int = 0,
+                     t0: int = 0, t1: int | None = None) -> Iterator[tuple[int, int, int, np.ndarray]]:
+    """Bands of rows (or columns) with ``halo`` neighbours either side, for 2D patches.
+
+    Yields
+    ------
+    a0, a1 : int, the band's rows (columns) ``a0..a1-1``.
+    first : int, index of row ``a0`` in ``block`` (``min(halo, a0)``).
+    block : (t1-t0, rows, W, 3) uint8 for ``axis="row"`` (rows ``a0 - first .. min(a1 + halo, H)``),
+        (t1-t0, H, cols, 3) for ``axis="col"``.
+    """
+    if axis not in ("row", "col"):
+        raise ValueError(f'axis must be "row" or "col", got {axis!r}')
+    return _iter_bands(source, band, t0, t1, axis, int(halo))
 
 
 def iter_row_slices(source: FrameSource, rows_per_band: int = 16, t0: int = 0,
@@ -81,13 +98,13 @@ def iter_row_slices(source: FrameSource, rows_per_band: int = 16, t0: int = 0,
     y0 : int, first row of the band.
     block : (t1-t0, band, W, 3) uint8 RGB (the last band may be shorter).
     """
-    return _iter_bands(source, rows_per_band, t0, t1, "row")
+    return ((a0, b) for a0, _, _, b in _iter_bands(source, rows_per_band, t0, t1, "row"))
 
 
 def iter_col_slices(source: FrameSource, cols_per_band: int = 16, t0: int = 0,
                     t1: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """As :func:`iter_row_slices` for columns: ``(x0, block (t1-t0, H, band, 3))``."""
-    return _iter_bands(source, cols_per_band, t0, t1, "col")
+    return ((a0, b) for a0, _, _, b in _iter_bands(source, cols_per_band, t0, t1, "col"))
 
 
 class SliceVolume:

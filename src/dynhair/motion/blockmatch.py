@@ -1,28 +1,34 @@
-"""1D block matching (§4.1, eq. 1) between the rows of a motion-path slice.
+"""Block matching (§4.1, eq. 1) between consecutive frames of motion-path slices.
 
 For each pixel ``(x, t)`` of a slice ``I (T, W[, C])`` find the shift ``s``, ``|s| <= S``,
-that moves its ``2r + 1`` window in row ``t`` onto row ``t + 1``:
+that moves its window in row ``t`` onto row ``t + 1``:
 ``x' = x + s``, ``s = argmin_s sum_{j=-r..r} ||I(x + j, t) - I(x + s + j, t + 1)||^2`` (eq. 1).
 
-**Temporal support.** Eq. 1 compares two rows only. On fine, dense hair texture (and with
-sensor noise) that single comparison has many near-equal minima: on the Blender capture
-only ~26 % of the hair pixels got a shift within 0.5 px of the true one. With
-``temporal_support = K`` the cost of a shift is the mean of eq. 1 over the ``2K + 1``
-consecutive frame pairs around ``t`` *along the candidate trajectory* (pair ``t + k``
-compared at ``x + k s``: constant velocity over ``2K + 2`` frames), which keeps eq. 1's
-robustness to temporal aliasing (still whole-window matching, any shift up to ``S``) and
-removes most false minima: ~36 % within 0.5 px on that capture, 49 → 63 % on the synthetic
-"clean" capture, the same on a temporally aliased one (``K = 1``, the default; ``K = 0`` is
-the paper's literal eq. 1). Near the first and last frames the pairs that exist are used.
+Two extensions of eq. 1, both measured on synthetic captures and on the Blender capture
+(``BENCHMARKS.md``), both keeping eq. 1's robustness to temporal aliasing (whole-window
+matching, any shift up to ``S``, no coarse-to-fine, no smoothness prior):
+
+* **Patch rows** (``half_height = h``). Eq. 1 compares a 1 × (2r + 1) window. On fine, dense
+  hair (the Blender capture: strands thinner than a pixel, render noise) a 7-px row has many
+  near-equal minima: block matching alone was 2.6 px off the true motion (median,
+  point-to-curve). Summing the cost over the ``2h + 1`` image rows around the slice's row
+  (a ``(2h + 1) × (2r + 1)`` patch, all rows shifted by the same ``s`` along the slice)
+  cut that to 1.0 px with ``h = 2``; neighbouring rows of a strand move alike over 5 px.
+  :func:`block_match_band` takes a band of rows for this; ``h = 0`` is eq. 1.
+* **Temporal support** (``temporal_support = K``). The cost of a shift is the mean over the
+  ``2K + 1`` consecutive frame pairs around ``t`` *along the candidate trajectory* (pair
+  ``t + k`` compared at ``x + k s``: constant velocity over ``2K + 2`` frames). It removes
+  most remaining false minima (coverage at confidence 0.3 rose from 22 % to 31 % on the
+  Blender capture with ``K = 1``). Near the first and last frames the pairs that exist are used.
 
 Sub-pixel: a parabola through the cost at the best integer shift and its two neighbours.
 Ties go to the smallest ``|s|``. The last row (no next frame) gets the shift of the pair
-before it (with ``K = 0``: matched backwards against row ``T - 2``), so it has a direction.
+before it (with ``K = 0``: matched against row ``T - 2``), so it has a direction.
 
-Speed: one pass computes every pair's cost for every shift (``(2S + 1)`` shifts ×
-``(C + 2r + 1)`` vector operations per pixel), a second aggregates the ``2K + 1`` pairs and
-keeps the best shift; every inner loop runs over x, contiguous (SIMD); one numba call per
-slice.
+Speed: one numba pass per slice row; the costs of the ``2K + 1`` pairs in use live in a
+small ring buffer (``(2K + 1) (2S + 1) (W + 2 S K)`` floats, in cache), so memory traffic is
+the frames and the output only. Per pixel and shift: ``(2h + 1) C`` squared differences and
+``2r + 1`` window adds, every inner loop over x, contiguous (SIMD).
 
 Examples
 --------
@@ -32,6 +38,10 @@ Examples
 >>> dx, cost = block_match(img.astype(np.float32))
 >>> round(float(dx[4, 28]), 2), dx.shape
 (2.0, (10, 64))
+>>> band = np.repeat(img[:, None, :], 5, axis=1)          # (T, rows, W): 5 identical rows
+>>> dxb, _ = block_match_band(band.astype(np.float32), half_height=2)
+>>> dxb.shape, round(float(dxb[4, 2, 28]), 2)
+((10, 5, 64), 2.0)
 """
 
 from __future__ import annotations
@@ -41,44 +51,49 @@ import numpy as np
 
 from .slices import slice_to_float
 
-__all__ = ["block_match"]
+__all__ = ["block_match", "block_match_band"]
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def _pair_costs(P, r, S, m, D):
-    """``D[t, q, X]``: eq. 1 for rows ``t -> t + 1``, shift ``q - S``, image x ``X - m``.
+def _pair_cost(P, t, y0, y1, r, S, m, pad, out, colsum):
+    """``out[q, X]``: eq. 1 over rows ``y0..y1-1`` for frames ``t -> t + 1``, shift ``q - S``,
+    image x ``X - m``. ``P (T, R, C, Wp)`` is padded by ``pad = S + m + r`` along x.
 
-    ``P (T, C, Wp)`` is the planar slice padded by ``S (K + 1) + r`` on both sides.
-    """
-    T, C, _ = P.shape
+    Inner loops run over views starting at 0 (no index arithmetic that may be negative), so
+    LLVM drops the wrap-around checks and vectorizes them."""
+    C = P.shape[2]
     n = 2 * S + 1
-    L = D.shape[2]
-    pad = S + m + r
-    diff = np.empty(L + 2 * r, np.float32)
-    for t in range(T - 1):
-        for q in range(n):
-            s = q - S
-            a0 = pad - m - r  # P index of the first diff sample
-            for k in range(L + 2 * r):
-                diff[k] = 0.0
+    L = out.shape[1]
+    N = L + 2 * r
+    a0 = pad - m - r  # P index of the first colsum sample
+    for q in range(n):
+        s = q - S
+        for k in range(N):
+            colsum[k] = 0.0
+        for y in range(y0, y1):
             for c in range(C):
-                a = P[t, c]
-                b = P[t + 1, c]
-                for k in range(L + 2 * r):
-                    d = a[a0 + k] - b[a0 + k + s]
-                    diff[k] += d * d
-            row = D[t, q]  # window sums as 2r + 1 shifted adds: contiguous, SIMD
+                a = P[t, y, c, a0:a0 + N]
+                b = P[t + 1, y, c, a0 + s:a0 + s + N]
+                for k in range(N):
+                    d = a[k] - b[k]
+                    colsum[k] += d * d
+        row = out[q]  # window sums as 2r + 1 shifted adds: contiguous, SIMD
+        for X in range(L):
+            row[X] = colsum[X]
+        for j in range(1, 2 * r + 1):
+            cs = colsum[j:j + L]
             for X in range(L):
-                row[X] = diff[X]
-            for j in range(1, 2 * r + 1):
-                for X in range(L):
-                    row[X] += diff[X + j]
+                row[X] += cs[X]
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def _best_shifts(D, W, S, K, m, out_dx, out_cost):
-    T = D.shape[0] + 1
+def _match_rows(P, W, h, r, S, K, m, rows0, rows1, out_dx, out_cost):
+    T, R = P.shape[0], P.shape[1]
     n = 2 * S + 1
+    L = W + 2 * m
+    pad = S + m + r
+    ring = np.empty((2 * K + 1, n, L), np.float32)
+    colsum = np.empty(L + 2 * r, np.float32)
     order = np.empty(n, np.int64)  # shifts by increasing |s|: ties keep the smaller motion
     order[0] = S
     for k in range(1, S + 1):
@@ -87,52 +102,113 @@ def _best_shifts(D, W, S, K, m, out_dx, out_cost):
     total = np.empty((n, W), np.float32)
     bc = np.empty(W, np.float32)
     best = np.empty(W, np.int64)
-    for t in range(T):
-        k0 = max(-K, -t)
-        k1 = min(K, T - 2 - t)
-        if k1 < k0:  # only with K = 0, last row: the pair before it, at constant velocity
-            k0 = -1
-            k1 = -1
-        inv = np.float32(1.0 / (k1 - k0 + 1))
-        for q in range(n):
-            s = q - S
-            row = total[q]
-            for x in range(W):
-                row[x] = 0.0
-            for k in range(k0, k1 + 1):
-                src = D[t + k, q]
-                o = m + k * s
+    nring = 2 * K + 1
+    for y in range(rows0, rows1):
+        y0 = max(0, y - h)
+        y1 = min(R, y + h + 1)
+        for tt in range(T + K):
+            if tt <= T - 2:  # produce pair tt; the ring holds pairs tt - 2K .. tt
+                _pair_cost(P, tt, y0, y1, r, S, m, pad, ring[tt % nring], colsum)
+            t = tt - K
+            if t < 0 or t >= T:
+                continue
+            k0 = max(-K, -t)
+            k1 = min(K, T - 2 - t)
+            if k1 < k0:  # only with K = 0, last row: the pair before it, at constant velocity
+                k0 = -1
+                k1 = -1
+            inv = np.float32(1.0 / (k1 - k0 + 1))
+            for q in range(n):
+                s = q - S
+                row = total[q]
                 for x in range(W):
-                    row[x] += src[x + o]
+                    row[x] = 0.0
+                for k in range(k0, k1 + 1):
+                    o = m + k * s
+                    src = ring[(t + k) % nring, q, o:o + W]
+                    for x in range(W):
+                        row[x] += src[x]
+                for x in range(W):
+                    row[x] *= inv
             for x in range(W):
-                row[x] *= inv
-        for x in range(W):
-            bc[x] = total[S, x]
-            best[x] = S
-        for i in range(1, n):
-            q = order[i]
-            row = total[q]
+                bc[x] = total[S, x]
+                best[x] = S
+            for i in range(1, n):
+                q = order[i]
+                row = total[q]
+                for x in range(W):
+                    better = row[x] < bc[x]
+                    bc[x] = row[x] if better else bc[x]
+                    best[x] = q if better else best[x]
             for x in range(W):
-                better = row[x] < bc[x]
-                bc[x] = row[x] if better else bc[x]
-                best[x] = q if better else best[x]
-        for x in range(W):
-            bi = best[x]
-            sub = 0.0
-            if 0 < bi < n - 1:
-                cm = total[bi - 1, x]
-                cp = total[bi + 1, x]
-                den = cm - 2.0 * bc[x] + cp
-                if den > 1e-12:
-                    sub = 0.5 * (cm - cp) / den
-                    sub = min(max(sub, -0.5), 0.5)
-            out_dx[t, x] = bi - S + sub
-            out_cost[t, x] = bc[x]
+                bi = best[x]
+                sub = 0.0
+                if 0 < bi < n - 1:
+                    cm = total[bi - 1, x]
+                    cp = total[bi + 1, x]
+                    den = cm - 2.0 * bc[x] + cp
+                    if den > 1e-12:
+                        sub = 0.5 * (cm - cp) / den
+                        sub = min(max(sub, -0.5), 0.5)
+                out_dx[t, y - rows0, x] = bi - S + sub
+                out_cost[t, y - rows0, x] = bc[x]
+
+
+def block_match_band(band, half_height: int = 2, radius: int = 3, max_shift: int = 10,
+                     temporal_support: int = 1, rows=None, color: bool = False):
+    """Block matching along the rows of a band of slices, with a ``(2h + 1) × (2r + 1)`` patch.
+
+    Parameters
+    ----------
+    band : (T, R, W) grey or (T, R, W, C) colour frames of ``R`` consecutive image rows
+        (for vertical slices: columns, transposed so that the slice runs along the last
+        axis), any numeric dtype (integers scaled to [0, 1]).
+    half_height : int >= 0, h: rows either side of a slice's row in the patch (clamped to
+        the band; pass ``h`` halo rows either side to avoid that). 0 is eq. 1's 1D window.
+    radius : int >= 1, the half-width r of the window along the slice, pixels.
+    max_shift : int >= 1, largest |x' - x| searched, pixels per frame.
+    temporal_support : int >= 0, K (module notes).
+    rows : ``(first, stop)`` band rows to match (default all); the others serve as halo.
+    color : bool, match all channels (default: ITU-R BT.601 luma, ~C times faster and as
+        accurate on our captures).
+
+    Returns
+    -------
+    dx : (T, stop - first, W) float32, ``x' - x`` in pixels (sub-pixel).
+    cost : (T, stop - first, W) float32, the mean SSD over the pairs at the best integer
+        shift (intensity² summed over the patch).
+    """
+    a = np.asarray(band)
+    if a.ndim == 3:
+        a = a[..., None]
+    if a.ndim != 4 or a.shape[3] not in (1, 3, 4):
+        raise ValueError(f"band must be (T, R, W) grey or (T, R, W, 3) colour, got shape {np.shape(band)}")
+    T, R, W = a.shape[:3]
+    radius, max_shift = _check_window(radius, max_shift)
+    K = _check_int(temporal_support, "temporal_support", "frame pairs")
+    h = _check_int(half_height, "half_height", "rows")
+    first, stop = (0, R) if rows is None else (int(rows[0]), int(rows[1]))
+    if not 0 <= first < stop <= R:
+        raise ValueError(f"rows {rows} must satisfy 0 <= first < stop <= {R} (the band's rows)")
+    if T < 2:
+        raise ValueError(f"block matching needs at least 2 frames, got shape {np.shape(band)}")
+    m = max_shift * max(K, 1)  # x margin the aggregation reads at x + k s
+    pad = max_shift + m + radius
+    C = a.shape[3] if color and a.shape[3] != 4 else (3 if color else 1)
+    planar = np.empty((T, R, C, W + 2 * pad), np.float32)
+    for t in range(T):  # frame by frame: no float copy of the whole band
+        planar[t, :, :, pad:pad + W] = slice_to_float(a[t], color=color).transpose(0, 2, 1)
+    planar[..., :pad] = planar[..., pad:pad + 1]  # edge padding along x
+    planar[..., pad + W:] = planar[..., pad + W - 1:pad + W]
+    dx = np.empty((T, stop - first, W), np.float32)
+    cost = np.empty((T, stop - first, W), np.float32)
+    _match_rows(planar, W, h, radius, max_shift, K, m, first, stop, dx, cost)
+    return dx, cost
 
 
 def block_match(slice_image, radius: int = 3, max_shift: int = 10, color: bool = True,
                 temporal_support: int = 1):
-    """1D block matching (eq. 1) between consecutive rows of a slice.
+    """Eq. 1 (1D block matching) between consecutive rows of one slice.
 
     Parameters
     ----------
@@ -149,23 +225,17 @@ def block_match(slice_image, radius: int = 3, max_shift: int = 10, color: bool =
     cost : (T, W) float32, the mean SSD over the pairs at the best integer shift
         (intensity² summed over the window).
     """
-    img = slice_to_float(slice_image, color=color)
-    radius, max_shift = _check_window(radius, max_shift)
-    if int(temporal_support) != temporal_support or temporal_support < 0:
-        raise ValueError(f"temporal_support must be an integer >= 0 (frame pairs), got {temporal_support}")
-    K = int(temporal_support)
-    T, W, _ = img.shape
-    if T < 2:
-        raise ValueError(f"a slice needs at least 2 frames (rows) to match, got shape {np.shape(slice_image)}")
-    m = max_shift * max(K, 1)  # x margin the aggregation reads at x + k s
-    pad = max_shift + m + radius
-    planar = np.ascontiguousarray(np.pad(img, ((0, 0), (pad, pad), (0, 0)), mode="edge").transpose(0, 2, 1))
-    D = np.empty((T - 1, 2 * max_shift + 1, W + 2 * m), np.float32)
-    _pair_costs(planar, radius, max_shift, m, D)
-    dx = np.empty((T, W), np.float32)
-    cost = np.empty((T, W), np.float32)
-    _best_shifts(D, W, max_shift, K, m, dx, cost)
-    return dx, cost
+    a = np.asarray(slice_image)
+    if a.ndim not in (2, 3):
+        raise ValueError(f"a slice must be (T, W) grey or (T, W, 3) colour, got shape {a.shape}")
+    dx, cost = block_match_band(a[:, None], 0, radius, max_shift, temporal_support, color=color)
+    return dx[:, 0], cost[:, 0]
+
+
+def _check_int(value, name, unit):
+    if int(value) != value or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0 ({unit}), got {value}")
+    return int(value)
 
 
 def _check_window(radius, max_shift):

@@ -36,10 +36,13 @@ Choices (the paper leaves them open):
   velocity), so that it has a confidence and paths can reach the last frame.
 * the Gabor response is ``|K_phi * I|`` on the grey slice (bright and dark strands alike, as
   :mod:`dynhair.orient`), computed per pixel at its own angle.
-* normalisation over the slice: ``conf = clip(R / max(P99(R > 0), floor), 0, 1)``, with
+* normalisation over the slice: ``conf = clip(R / max(P90(R > 0), floor), 0, 1)``, with
   ``floor = min_contrast × (response to a 1-px line of contrast 1)``. The percentile makes a
-  handful of very bright pixels harmless; the floor keeps a slice with no hair (only noise)
-  from being stretched to full confidence. The threshold sigma = 0.3 applies to ``conf``.
+  handful of very bright pixels harmless (silhouette strands against the backdrop,
+  highlights); 90 rather than 99 keeps the hair *inside* the silhouette above sigma (26 →
+  31 % coverage on the clean synthetic capture, errors unchanged). The floor keeps a slice
+  with no hair (only noise) from being stretched to full confidence. The threshold sigma = 0.3
+  applies to ``conf``.
 * refinement (our reading of Chai et al. 2012's outlier removal, in one cheap pass):
   compare each pixel's ``dx`` with the confidence-weighted mean ``dx`` of its neighbours
   *on the same trajectory* — its flanks ``x ± 1``, its successor in frame ``t + 1`` and
@@ -194,8 +197,9 @@ def refine_directions(dx, confidence, tol: float = 1.0, min_confidence: float = 
 # ----------------------------------------------------------------- the detector
 def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: float = 2.0,
                      lam: float = 4.0, *, color: bool = True, polarity: str = "abs",
-                     percentile: float = 99.0, min_contrast: float = 0.1, refine: bool = True,
-                     refine_tol: float = 1.0, gabor_method: str = "table", temporal_support: int = 1):
+                     percentile: float = 90.0, min_contrast: float = 0.1, refine: bool = True,
+                     refine_tol: float = 1.0, gabor_method: str = "table", temporal_support: int = 1,
+                     dx=None):
     """Hybrid direction detector of §4.1 on one motion-path slice.
 
     Parameters
@@ -214,6 +218,9 @@ def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: f
     gabor_method : "table" or "steerable", see :func:`direction_response`.
     temporal_support : int, frame pairs either side sharing the block-matching cost
         (:func:`dynhair.motion.blockmatch.block_match`; 0 = eq. 1 on one pair).
+    dx : None or (T, W) float, shifts already matched (e.g. with a 2D patch by
+        :func:`dynhair.motion.blockmatch.block_match_band`); then ``radius``, ``max_shift``,
+        ``color`` and ``temporal_support`` are unused.
 
     Returns
     -------
@@ -224,7 +231,7 @@ def slice_directions(slice_image, radius: int = 3, max_shift: int = 10, sigma: f
     dx, ridge = slice_ridges(slice_image, radius, max_shift, sigma, lam, color=color, polarity=polarity,
                              percentile=percentile, min_contrast=min_contrast, refine=refine,
                              refine_tol=refine_tol, gabor_method=gabor_method,
-                             temporal_support=temporal_support)
+                             temporal_support=temporal_support, dx=dx)
     conf = np.abs(ridge)
     return dx, np.minimum(conf, np.float32(1.0), out=conf)
 
@@ -233,7 +240,7 @@ def slice_ridges(slice_image, radius: int = 3, max_shift: int = 10, sigma: float
                  lam: float = 4.0, **options):
     """:func:`slice_directions` with a *signed*, unclipped confidence: the input of tracing.
 
-    ``|ridge|`` is the confidence before clipping at 1: above 1 (the top 1 % of the slice's
+    ``|ridge|`` is the confidence before clipping at 1: above 1 (the top 10 % of the slice's
     responses) the values keep their shape, so the tracing finds the sub-pixel centre of the
     brightest trajectories too. The sign is that of the Gabor response ``K * I`` (with
     ``polarity="abs"``; positive otherwise): a thin line's side lobes have the opposite sign
@@ -245,12 +252,15 @@ def slice_ridges(slice_image, radius: int = 3, max_shift: int = 10, sigma: float
 
 
 def _directions(slice_image, radius, max_shift, sigma, lam, *, color=True, polarity="abs",
-                percentile=99.0, min_contrast=0.1, refine=True, refine_tol=1.0, gabor_method="table",
-                temporal_support=1):
+                percentile=90.0, min_contrast=0.1, refine=True, refine_tol=1.0, gabor_method="table",
+                temporal_support=1, dx=None):
     img = slice_to_float(slice_image, color=True)
     grey = img[:, :, 0] if img.shape[2] == 1 else img @ np.array([0.299, 0.587, 0.114], np.float32)
-    dx, _ = block_match(img if color else grey, radius, max_shift, color=True,
-                        temporal_support=temporal_support)
+    if dx is None:
+        dx, _ = block_match(img if color else grey, radius, max_shift, color=True,
+                            temporal_support=temporal_support)
+    elif np.shape(dx) != grey.shape:
+        raise ValueError(f"dx must be (T, W) = {grey.shape} like the slice, got {np.shape(dx)}")
     if polarity == "abs":
         signed = direction_response(grey, dx, sigma, lam, polarity="signed", method=gabor_method)
         raw = np.abs(signed)

@@ -12,8 +12,9 @@ at a time, never the whole video), each slice goes through the hybrid detector
 With ``direction="vertical"`` the vertical paths are in ``paths.npz`` (its ``direction``
 says so). Read them back with :func:`load_view_paths`.
 
-Memory: ``rows_per_band · T · W · 3`` bytes of frames (set by ``memory_mb``) plus per-slice
-work arrays (~60 bytes per slice pixel). Decoding: the view is decoded once per band, so
+Memory: ``rows_per_band · T · W · 16`` bytes per band (frames, their luma, the shifts and
+costs; set by ``memory_mb``) plus per-slice work arrays (~60 bytes per slice pixel).
+Decoding: the view is decoded once per band, so
 long videos with many bands are first copied into a temporary
 :class:`~dynhair.capture.slices.SliceVolume` (one decode) when that saves passes
 (``slice_volume="auto"``: more than 8 bands).
@@ -50,19 +51,27 @@ class MotionPathsConfig:
     Attributes
     ----------
     sigma : confidence threshold for tracing (paper: 0.3).
-    radius : 1D block-matching half-window r, pixels (3, see :mod:`dynhair.motion.detector`).
+    radius : block-matching half-window r along the slice, pixels (3, see
+        :mod:`dynhair.motion.detector`).
+    patch_rows : image rows either side of a slice's row in the block-matching patch
+        (2: a 5 × 7 patch; 0 = eq. 1's 1D window), see :mod:`dynhair.motion.blockmatch`.
     max_shift : largest motion searched, pixels per frame (10).
     temporal_support : frame pairs either side of ``t`` whose eq.-1 costs are averaged along
         each candidate trajectory (1; 0 = eq. 1 alone), see :mod:`dynhair.motion.blockmatch`.
     gabor_sigma, gabor_lambda : eq. 2's sigma_u = sigma_v and lambda, pixels (paper: 2, 4).
     direction : "horizontal" (the paper's choice), "vertical" or "both".
-    color : block-match on RGB (eq. 1) rather than luma.
+    color : block-match on RGB rather than luma (False: as accurate here, ~3× faster).
     polarity : Gabor response "abs" (bright and dark strands), "bright" or "dark".
+    percentile : the slice's robust maximum response that maps to confidence 1 (90).
     min_contrast : confidence normalisation floor, as a line contrast in [0, 1].
     refine : one outlier-removal pass (Chai et al. 2012 style).
     recenter : pixels searched for the confidence ridge at each tracing step.
+    lobe : side-lobe test radius, pixels across the path (1.5; 0 = off), see
+        :mod:`dynhair.motion.tracing`.
     min_length : fewest frames a kept path spans (>= 2).
-    smooth : passes of ``[1, 2, 1] / 4`` along each traced path (1; 0 = raw ridge positions),
+    fuse : weight of the block-matching shifts against the ridge positions when the path
+        positions are solved (10; 0 = raw ridges), :func:`dynhair.motion.tracing.fuse_displacements`.
+    smooth : passes of ``[1, 2, 1] / 4`` along each traced path after that (0),
         see :func:`dynhair.motion.tracing.smooth_paths`.
     memory_mb : frames kept in memory per band, MB (sets the rows per band).
     slice_volume : "auto", "always" or "never": copy the view to a temporary on-disk
@@ -71,18 +80,22 @@ class MotionPathsConfig:
 
     sigma: float = 0.3
     radius: int = 3
+    patch_rows: int = 2
     max_shift: int = 10
     temporal_support: int = 1
     gabor_sigma: float = 2.0
     gabor_lambda: float = 4.0
     direction: str = "horizontal"
-    color: bool = True
+    color: bool = False
     polarity: str = "abs"
+    percentile: float = 90.0
     min_contrast: float = 0.1
     refine: bool = True
     recenter: int = 1
+    lobe: float = 1.5
     min_length: int = 2
-    smooth: int = 1
+    fuse: float = 10.0
+    smooth: int = 0
     memory_mb: int = 256
     slice_volume: str = "auto"
 
@@ -96,6 +109,12 @@ class MotionPathsConfig:
             problems.append(f"temporal_support={self.temporal_support}: an integer >= 0 (frame pairs)")
         if self.radius < 1 or self.max_shift < 1:
             problems.append(f"radius={self.radius}, max_shift={self.max_shift}: both integers >= 1 (pixels)")
+        if self.patch_rows < 0:
+            problems.append(f"patch_rows={self.patch_rows}: an integer >= 0 (rows either side)")
+        if not 0.0 < self.percentile <= 100.0:
+            problems.append(f"percentile={self.percentile}: in (0, 100]")
+        if self.lobe < 0 or self.fuse < 0:
+            problems.append(f"lobe={self.lobe}, fuse={self.fuse}: both >= 0")
         if self.gabor_sigma <= 0 or self.gabor_lambda <= 0:
             problems.append("gabor_sigma and gabor_lambda must be positive (paper: 2, 4 px)")
         if self.polarity not in ("abs", "bright", "dark"):
@@ -112,13 +131,16 @@ class MotionPathsConfig:
         return DIRECTIONS if self.direction == "both" else (self.direction,)
 
 
-def trace_slice_paths(slice_image, config: MotionPathsConfig = MotionPathsConfig()):
+def trace_slice_paths(slice_image, config: MotionPathsConfig = MotionPathsConfig(), dx=None):
     """Detector + tracing on one slice.
 
     Parameters
     ----------
     slice_image : (T, W[, C]) slice (uint8 or float in [0, 1]).
     config : MotionPathsConfig.
+    dx : None or (T, W) float, block-matching shifts already computed for this slice (with
+        the patch rows of :func:`dynhair.motion.blockmatch.block_match_band`); None matches
+        the slice alone (1D window, ``config.patch_rows`` unused).
 
     Returns
     -------
@@ -127,23 +149,28 @@ def trace_slice_paths(slice_image, config: MotionPathsConfig = MotionPathsConfig
     """
     dx, ridge = slice_ridges(slice_image, config.radius, config.max_shift, config.gabor_sigma,
                              config.gabor_lambda, color=config.color, polarity=config.polarity,
-                             min_contrast=config.min_contrast, refine=config.refine,
-                             temporal_support=config.temporal_support)
-    return trace_slice(dx, ridge, config.sigma, recenter=config.recenter, min_length=config.min_length,
-                       smooth=config.smooth)
+                             percentile=config.percentile, min_contrast=config.min_contrast,
+                             refine=config.refine, temporal_support=config.temporal_support, dx=dx)
+    return trace_slice(dx, ridge, config.sigma, recenter=config.recenter, lobe=config.lobe,
+                       min_length=config.min_length, smooth=config.smooth, fuse=config.fuse)
 
 
-def _iter_slices(source, direction, band, t0, t1):
-    from dynhair.capture.slices import iter_col_slices, iter_row_slices
+def _iter_slices(source, direction, band, t0, t1, config):
+    """``(index, slice (T, W, 3), dx (T, W))`` for every slice, matched band by band with
+    ``config.patch_rows`` halo rows so that the patches cross band borders."""
+    from dynhair.capture.slices import iter_slice_bands
 
-    if direction == "horizontal":
-        for y0, block in iter_row_slices(source, band, t0, t1):
-            for j in range(block.shape[1]):
-                yield y0 + j, block[:, j]
-    else:
-        for x0, block in iter_col_slices(source, band, t0, t1):
-            for j in range(block.shape[2]):
-                yield x0 + j, block[:, :, j]
+    from .blockmatch import block_match_band
+
+    h = int(config.patch_rows)
+    axis = "row" if direction == "horizontal" else "col"
+    for a0, a1, first, block in iter_slice_bands(source, axis, band, h, t0, t1):
+        if axis == "col":
+            block = block.transpose(0, 2, 1, 3)  # (T, columns, H, 3): slices along the last axis
+        dx, _ = block_match_band(block, h, config.radius, config.max_shift, config.temporal_support,
+                                 rows=(first, first + a1 - a0), color=config.color)
+        for j in range(a1 - a0):
+            yield a0 + j, block[:, first + j], dx[:, j]
 
 
 def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), direction: str = "horizontal",
@@ -171,7 +198,9 @@ def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), 
     if T < 2:
         return MotionPaths.empty(direction, w, h, n_frames)
     along, count = (w, h) if direction == "horizontal" else (h, w)
-    band = max(1, min(count, int(config.memory_mb * 2 ** 20 // max(T * along * 3, 1))))
+    # per band pixel: 3 B of frames + 4 of float luma + 8 of shifts and costs (+ halo rows)
+    fit = int(config.memory_mb * 2 ** 20 // max(T * along * 16, 1)) - 2 * config.patch_rows
+    band = max(1, min(count, fit))
     passes = math.ceil(count / band)
     tmp = None
     try:
@@ -183,8 +212,8 @@ def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), 
             layout = "row" if direction == "horizontal" else "col"
             source = SliceVolume.build(source, tmp / "volume.zarr", layouts=(layout,))
         parts = {k: [] for k in ("slice", "t", "x", "confidence", "length")}
-        for done, (index, sl) in enumerate(_iter_slices(source, direction, band, t0, t1)):
-            offsets, t, x, conf = trace_slice_paths(sl, config)
+        for done, (index, sl, dx) in enumerate(_iter_slices(source, direction, band, t0, t1, config)):
+            offsets, t, x, conf = trace_slice_paths(sl, config, dx)
             if len(t):
                 parts["slice"].append(np.full(len(t), index, np.int32))
                 parts["t"].append(t + np.int32(t0))

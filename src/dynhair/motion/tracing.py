@@ -20,14 +20,21 @@ Side lobes. With ``|K * I|`` confidence a thin line also has weaker (~0.6×) rid
 ``(lam / 2 + blur) · sqrt(1 + dx²)`` px along the row (6 px for a line moving 3 px per
 frame). When ``confidence`` is *signed* (the sign of ``K * I``, as
 :func:`dynhair.motion.detector.slice_ridges` returns it), a pixel with a stronger ridge of the
-other sign within ``±ceil(lobe · sqrt(1 + dx²))`` px (``lobe = 3 = lam / 2 + 1``) is not
-started from and ends a path, so lobes are not traced as parallel copies of their line;
-neighbouring strands of the same polarity are unaffected.
+other sign within ``±ceil(lobe · sqrt(1 + dx²))`` px is not started from and ends a path, so
+lobes are not traced as parallel copies of their line. ``lobe = 1.5`` (default) rejects
+the lobes of isolated lines; ``lobe = 3 = lam / 2 + 1`` rejects every lobe but also the dark
+gaps between dense bright strands, which are real trajectories too (they move with the
+hair): on our captures 3 → 1.5 raised coverage from 26 to 31 % (clean synthetic) and 32 to
+39 % (Blender), with the Δ = 1 error still below DIS's.
 
 A path is one sample per frame, consecutive frames, positions sub-pixel. Paths with a single
 sample (no step) are discarded.
 
-Temporal smoothing (:func:`smooth_paths`, ``smooth=1`` pass by default). Each sample's ridge
+Fusion with the block matching (:func:`fuse_displacements`, ``fuse = 10`` by default): the
+positions are re-solved per path so that frame-to-frame steps follow the block-matching
+shift where it agrees with the ridges.
+
+Temporal smoothing (:func:`smooth_paths`, off by default since the fusion does better). Each sample's ridge
 position carries its own sub-pixel error (noise, the kernel-table angle, the parabola), and
 the displacement between frames doubles it. One pass of ``[1, 2, 1] / 4`` along the path
 keeps straight (constant-velocity) stretches and the end samples exactly and divides the
@@ -53,7 +60,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["smooth_paths", "trace_slice"]
+__all__ = ["fuse_displacements", "smooth_paths", "trace_slice"]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -192,8 +199,91 @@ def smooth_paths(offsets, x, passes: int = 1) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _fuse(offsets, t, x, dx, weight, out):
+    W = dx.shape[1]
+    n = x.shape[0]
+    d = np.empty(n, np.float64)
+    for i in range(n):  # the block-matching shift at each sample, linear along the slice
+        xi = min(max(x[i], 0.0), W - 1.0)
+        x0 = min(int(xi), W - 2) if W > 1 else 0
+        f = xi - x0
+        row = dx[t[i]]
+        d[i] = row[x0] if W == 1 else (1.0 - f) * row[x0] + f * row[x0 + 1]
+    cp = np.empty(n, np.float64)
+    dp = np.empty(n, np.float64)
+    for p in range(offsets.shape[0] - 1):
+        a, b = offsets[p], offsets[p + 1]
+        for k in range(a, b):  # Thomas algorithm on (I + w D^T D) x = r + w D^T d
+            first = k == a
+            last = k == b - 1
+            diag = 1.0 + weight * ((0.0 if first else 1.0) + (0.0 if last else 1.0))
+            rhs = x[k] + weight * ((0.0 if first else d[k - 1]) - (0.0 if last else d[k]))
+            off = 0.0 if last else -weight
+            if not first:
+                denom = diag + weight * cp[k - 1]  # lower coefficient is -weight
+                cp[k] = off / denom
+                dp[k] = (rhs + weight * dp[k - 1]) / denom
+            else:
+                cp[k] = off / diag
+                dp[k] = rhs / diag
+        out[b - 1] = dp[b - 1]
+        for k in range(b - 2, a - 1, -1):
+            out[k] = dp[k] - cp[k] * out[k + 1]
+
+
+def fuse_displacements(offsets, t, x, dx, weight: float = 10.0) -> np.ndarray:
+    """Path positions that agree with both the ridge and the block-matching motion.
+
+    Tracing measures two things per sample: the trajectory's *position* (the sub-pixel
+    ridge of the Gabor response, ``r_k``) and its *motion* to the next frame (the
+    block-matching shift ``d_k = dx(t_k, r_k)``, interpolated along the slice). Each has its own
+    error: the ridge from the kernel-table angle, the parabola and noise in one row; the
+    shift from texture ambiguity. Per path, the positions minimise
+
+        ``sum_k (x_k - r_k)^2 + weight · sum_k (x_{k+1} - x_k - d_k)^2``
+
+    (a tridiagonal system, solved exactly per path), so the path's frame-to-frame
+    displacement follows the block matching where it is consistent with the ridges. On
+    the Blender capture this took the Δ = 1 error from 0.19 to 0.14 px (median point-to-curve),
+    against 0.15 for ``[1, 2, 1]`` smoothing alone.
+
+    Parameters
+    ----------
+    offsets : (N + 1,) int, path ``i`` is samples ``offsets[i]:offsets[i + 1]``.
+    t : (M,) int, slice row (frame) of each sample.
+    x : (M,) float, ridge positions along the slice, pixels.
+    dx : (T, W) float, block-matching shift to the next frame, pixels.
+    weight : float >= 0, trust in the shifts relative to the ridges (0: ``x`` unchanged).
+
+    Returns
+    -------
+    (M,) float32, a new array.
+
+    Examples
+    --------
+    >>> dx = np.full((3, 8), 1.0, np.float32)
+    >>> ridge = np.array([2.0, 3.3, 4.0])                 # the middle ridge is 0.3 px off
+    >>> [round(float(v), 2) for v in fuse_displacements(np.array([0, 3]), np.array([0, 1, 2]), ridge, dx, 1e6)]
+    [2.1, 3.1, 4.1]
+    """
+    o = np.ascontiguousarray(offsets, np.int64)
+    tt = np.ascontiguousarray(t, np.int64)
+    v = np.ascontiguousarray(x, np.float64)
+    d = np.ascontiguousarray(dx, np.float32)
+    if o.ndim != 1 or len(o) < 1 or o[-1] != len(v) or len(tt) != len(v) or d.ndim != 2 or weight < 0:
+        raise ValueError(f"need offsets (N + 1,) ending at len(x) = {len(v)}, t like x, dx (T, W) "
+                         f"and weight >= 0; got {o.shape}, {tt.shape}, {d.shape}, {weight}")
+    if len(v) and (tt.min() < 0 or tt.max() >= d.shape[0]):
+        raise ValueError(f"sample frames must lie in [0, {d.shape[0]}) (rows of dx)")
+    out = np.empty(len(v), np.float64)
+    if len(v):
+        _fuse(o, tt, v, d, float(weight), out)
+    return out.astype(np.float32)
+
+
 def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_snap: float = 2.0,
-                lobe: float = 3.0, min_length: int = 2, smooth: int = 1):
+                lobe: float = 1.5, min_length: int = 2, smooth: int = 0, fuse: float = 10.0):
     """Trace the motion paths of one slice.
 
     Parameters
@@ -212,7 +302,9 @@ def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_
     lobe : float, pixels perpendicular to the path searched for a stronger opposite-sign
         ridge (side-lobe test); 0 disables it.
     min_length : int >= 2, fewest samples a kept path has (2: at least one step).
-    smooth : int >= 0, passes of :func:`smooth_paths` over the positions (0: raw ridge positions).
+    smooth : int >= 0, passes of :func:`smooth_paths` over the positions (0: none).
+    fuse : float >= 0, weight of the block-matching shifts against the ridge positions
+        (:func:`fuse_displacements`, applied before smoothing; 0: raw ridge positions).
 
     Returns
     -------
@@ -227,15 +319,17 @@ def trace_slice(dx, confidence, sigma: float = 0.3, *, recenter: int = 1, start_
         raise ValueError(f"dx and confidence must both be (T, W); got {np.shape(dx)} and {np.shape(confidence)}")
     if not np.all(np.isfinite(d)):
         raise ValueError("dx contains NaN or inf")
-    if recenter < 0 or start_snap < 0 or lobe < 0 or min_length < 2 or smooth < 0:
-        raise ValueError(f"need recenter >= 0, start_snap >= 0, lobe >= 0, min_length >= 2, smooth >= 0; "
-                         f"got {recenter}, {start_snap}, {lobe}, {min_length}, {smooth}")
+    if recenter < 0 or start_snap < 0 or lobe < 0 or min_length < 2 or smooth < 0 or fuse < 0:
+        raise ValueError(f"need recenter >= 0, start_snap >= 0, lobe >= 0, min_length >= 2, smooth >= 0, "
+                         f"fuse >= 0; got {recenter}, {start_snap}, {lobe}, {min_length}, {smooth}, {fuse}")
     if d.size == 0:
         return np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32)
     mag = np.abs(c)
     sgn = (c < 0).astype(np.int8)
     offsets, t, x, conf = _trace(d, mag, sgn, np.float32(sigma), int(recenter), float(start_snap), float(lobe),
                                  int(min_length))
+    if fuse:
+        x = fuse_displacements(offsets, t, x, d, fuse)
     if smooth:
         x = smooth_paths(offsets, x, smooth)
     return offsets, t, x, conf
