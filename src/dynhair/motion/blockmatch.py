@@ -66,24 +66,45 @@ def _pair_cost(P, t, y0, y1, r, S, m, pad, out, colsum):
     L = out.shape[1]
     N = L + 2 * r
     a0 = pad - m - r  # P index of the first colsum sample
+    five = C == 1 and y1 - y0 == 5  # the default 5-row luma patch: one pass, not five
     for q in range(n):
         s = q - S
-        for k in range(N):
-            colsum[k] = 0.0
-        for y in range(y0, y1):
-            for c in range(C):
-                a = P[t, y, c, a0:a0 + N]
-                b = P[t + 1, y, c, a0 + s:a0 + s + N]
-                for k in range(N):
-                    d = a[k] - b[k]
-                    colsum[k] += d * d
-        row = out[q]  # window sums as 2r + 1 shifted adds: contiguous, SIMD
-        for X in range(L):
-            row[X] = colsum[X]
-        for j in range(1, 2 * r + 1):
-            cs = colsum[j:j + L]
+        if five:
+            a_0, b_0 = P[t, y0, 0, a0:a0 + N], P[t + 1, y0, 0, a0 + s:a0 + s + N]
+            a_1, b_1 = P[t, y0 + 1, 0, a0:a0 + N], P[t + 1, y0 + 1, 0, a0 + s:a0 + s + N]
+            a_2, b_2 = P[t, y0 + 2, 0, a0:a0 + N], P[t + 1, y0 + 2, 0, a0 + s:a0 + s + N]
+            a_3, b_3 = P[t, y0 + 3, 0, a0:a0 + N], P[t + 1, y0 + 3, 0, a0 + s:a0 + s + N]
+            a_4, b_4 = P[t, y0 + 4, 0, a0:a0 + N], P[t + 1, y0 + 4, 0, a0 + s:a0 + s + N]
+            for k in range(N):
+                d0 = a_0[k] - b_0[k]
+                d1 = a_1[k] - b_1[k]
+                d2 = a_2[k] - b_2[k]
+                d3 = a_3[k] - b_3[k]
+                d4 = a_4[k] - b_4[k]
+                colsum[k] = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4
+        else:
+            for k in range(N):
+                colsum[k] = 0.0
+            for y in range(y0, y1):
+                for c in range(C):
+                    a = P[t, y, c, a0:a0 + N]
+                    b = P[t + 1, y, c, a0 + s:a0 + s + N]
+                    for k in range(N):
+                        d = a[k] - b[k]
+                        colsum[k] += d * d
+        row = out[q]
+        if r == 3:  # the default 7-px window in one pass
+            c0, c1, c2, c3 = colsum[0:L], colsum[1:L + 1], colsum[2:L + 2], colsum[3:L + 3]
+            c4, c5, c6 = colsum[4:L + 4], colsum[5:L + 5], colsum[6:L + 6]
             for X in range(L):
-                row[X] += cs[X]
+                row[X] = ((c0[X] + c1[X]) + (c2[X] + c3[X])) + ((c4[X] + c5[X]) + c6[X])
+        else:  # window sums as 2r + 1 shifted adds: contiguous, SIMD
+            for X in range(L):
+                row[X] = colsum[X]
+            for j in range(1, 2 * r + 1):
+                cs = colsum[j:j + L]
+                for X in range(L):
+                    row[X] += cs[X]
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)

@@ -254,7 +254,7 @@ def slice_ridges(slice_image, radius: int = 3, max_shift: int = 10, sigma: float
 def _directions(slice_image, radius, max_shift, sigma, lam, *, color=True, polarity="abs",
                 percentile=90.0, min_contrast=0.1, refine=True, refine_tol=1.0, gabor_method="table",
                 temporal_support=1, dx=None):
-    img = slice_to_float(slice_image, color=True)
+    img = slice_to_float(slice_image, color=color and dx is None)  # with dx: only the luma is used
     grey = img[:, :, 0] if img.shape[2] == 1 else img @ np.array([0.299, 0.587, 0.114], np.float32)
     if dx is None:
         dx, _ = block_match(img if color else grey, radius, max_shift, color=True,

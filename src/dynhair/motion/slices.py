@@ -25,6 +25,7 @@ True
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 __all__ = ["DIRECTIONS", "col_slice", "line_slice", "row_slice", "slice_to_float", "slice_axis"]
@@ -118,6 +119,15 @@ def line_slice(frames, start, end, num: int | None = None) -> np.ndarray:
     return (top + fy * (bottom - top)).astype(np.float32)
 
 
+@numba.njit(cache=True, nogil=True)
+def _luma_u8(a, out):
+    """BT.601 luma in [0, 1] of (T, W, 3) uint8 into (T, W, 1) float32 (no float RGB copy)."""
+    wr, wg, wb = np.float32(0.299 / 255.0), np.float32(0.587 / 255.0), np.float32(0.114 / 255.0)
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[i, j, 0] = wr * np.float32(a[i, j, 0]) + wg * np.float32(a[i, j, 1]) + wb * np.float32(a[i, j, 2])
+
+
 def slice_to_float(slice_image, color: bool = True) -> np.ndarray:
     """A slice of any dtype → new contiguous float32 ``(T, W, C)`` array, integers scaled to [0, 1].
 
@@ -137,6 +147,10 @@ def slice_to_float(slice_image, color: bool = True) -> np.ndarray:
         raise ValueError(f"a slice must be (T, W) grey or (T, W, 3) colour, got shape {np.shape(slice_image)}")
     if a.shape[2] == 4:
         a = a[:, :, :3]
+    if a.dtype == np.uint8 and a.shape[2] == 3 and not color:  # the common case, in one pass
+        out = np.empty(a.shape[:2] + (1,), np.float32)
+        _luma_u8(a, out)
+        return out
     if np.issubdtype(a.dtype, np.integer):
         out = a.astype(np.float32) * np.float32(1.0 / np.iinfo(a.dtype).max)
     elif np.issubdtype(a.dtype, np.floating) or a.dtype == bool:

@@ -167,10 +167,15 @@ def _iter_slices(source, direction, band, t0, t1, config):
     for a0, a1, first, block in iter_slice_bands(source, axis, band, h, t0, t1):
         if axis == "col":
             block = block.transpose(0, 2, 1, 3)  # (T, columns, H, 3): slices along the last axis
-        dx, _ = block_match_band(block, h, config.radius, config.max_shift, config.temporal_support,
-                                 rows=(first, first + a1 - a0), color=config.color)
-        for j in range(a1 - a0):
-            yield a0 + j, block[:, first + j], dx[:, j]
+        # sub-bands of 16 rows: work arrays small enough for the allocator to reuse (fresh
+        # pages of ~100 MB arrays cost as much as the matching itself)
+        for s0 in range(first, first + a1 - a0, 16):
+            s1 = min(s0 + 16, first + a1 - a0)
+            lo, hi = max(0, s0 - h), min(block.shape[1], s1 + h)
+            dx, _ = block_match_band(block[:, lo:hi], h, config.radius, config.max_shift,
+                                     config.temporal_support, rows=(s0 - lo, s1 - lo), color=config.color)
+            for j in range(s1 - s0):
+                yield a0 + s0 - first + j, block[:, s0 + j], dx[:, j]
 
 
 def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), direction: str = "horizontal",
