@@ -81,3 +81,15 @@ def test_empty_index_and_shapes():
     assert q.nearest_path.tolist() == [-1, -1] and q.positions.shape == (2, 6, 2)
     with pytest.raises(ValueError, match="same length"):
         PathIndex.build(paths).query([1.0], [1.0, 2.0], [0, 0])
+
+
+def test_nearest_reaching_skips_a_nearer_path_that_ends():
+    # row 5: path 0 at x = 10.2 ends at frame 2; path 1 at x = 11.5 goes on to frame 5
+    paths = MotionPaths.from_lists([(5, 0, [10.0, 10.1, 10.2]), (5, 0, [11.0, 11.2, 11.5, 11.8, 12.1, 12.4])],
+                                   width=32, height=16, num_frames=6)
+    m = PathIndex.build(paths).query_all([10.3, 20.0], [5.0, 5.0], [2, 2], deltas=(-1, 1, 3), radius=2.0)
+    pick = m.nearest_reaching()
+    assert pick.shape == (2, 3) and np.all(pick[1] == -1)          # nothing near x = 20
+    assert m.path[pick[0, 0]] == 0                                  # both reach t - 1: the nearer
+    assert m.path[pick[0, 1]] == 1 and m.path[pick[0, 2]] == 1     # only path 1 reaches t + 1, t + 3
+    np.testing.assert_allclose(m.positions[pick[0, 2], 2], [12.4, 5.0])

@@ -196,24 +196,42 @@ def _predict(method: str, gt: GroundTruthMotion, deltas, index, flows, radius,
         best = np.full((p, len(deltas), 2), np.nan, np.float32)
         best_offset = np.full((p, len(deltas)), np.inf, np.float32)
         for idx in index:   # one index per slice direction: the nearest path reaching t+Δ wins
-            q = idx.query(gt.uv[:, 0], gt.uv[:, 1], np.full(p, gt.t, np.int32),
-                          deltas=tuple(deltas), radius=radius)
-            pos = np.asarray(q.positions, np.float32)
-            if pos.shape != (p, len(deltas), 2):
-                raise ValueError(f"PathIndex.query returned positions {pos.shape}, expected "
-                                 f"({p}, {len(deltas)}, 2)")
-            anchor = getattr(q, "anchor", None)
-            if transport and anchor is not None:
-                # carry the query point by the path's displacement rather than report the
-                # path's own position on its slice (up to `radius` px from the query)
-                pos = pos + (gt.uv - np.asarray(anchor, np.float32))[:, None]
-            offset = np.asarray(getattr(q, "offset", np.zeros(p)), np.float32)
-            offset = np.where(np.isfinite(pos[..., 0]), offset[:, None], np.inf)
+            pos, offset = _path_predictions(idx, gt, tuple(deltas), radius, transport)
             better = offset < best_offset
             best[better], best_offset[better] = pos[better], offset[better]
         return best
     chained = _flow.chain_flows(flows.get(method, gt.t, max(deltas)), gt.uv)
     return chained[:, [d - 1 for d in deltas]]
+
+
+def _path_predictions(idx, gt: GroundTruthMotion, deltas, radius, transport):
+    """``(P, D, 2)`` positions at ``t + Δ`` and ``(P, D)`` query-to-path distances (inf: none)
+    from one path index: for each Δ the nearest path within ``radius`` that reaches
+    ``t + Δ`` (:meth:`PathMatches.nearest_reaching`). Objects with only ``query`` (another
+    path source) answer with their nearest path."""
+    p, t = gt.num_points, np.full(gt.num_points, gt.t, np.int32)
+    if not hasattr(idx, "query_all"):
+        q = idx.query(gt.uv[:, 0], gt.uv[:, 1], t, deltas=deltas, radius=radius)
+        pos = np.asarray(q.positions, np.float32)
+        if pos.shape != (p, len(deltas), 2):
+            raise ValueError(f"query returned positions {pos.shape}, expected ({p}, {len(deltas)}, 2)")
+        anchor = getattr(q, "anchor", None)
+        if transport and anchor is not None:
+            pos = pos + (gt.uv - np.asarray(anchor, np.float32))[:, None]
+        offset = np.asarray(getattr(q, "offset", np.zeros(p)), np.float32)
+        return pos, np.where(np.isfinite(pos[..., 0]), offset[:, None], np.inf)
+    m = idx.query_all(gt.uv[:, 0], gt.uv[:, 1], t, deltas=deltas, radius=radius)
+    pick = m.nearest_reaching()
+    ok = pick >= 0
+    if not ok.any():
+        return np.full((p, len(deltas), 2), np.nan, np.float32), np.full((p, len(deltas)), np.inf, np.float32)
+    k = np.where(ok, pick, 0)
+    pos = np.where(ok[..., None], m.positions[k, np.arange(len(deltas))], np.nan)
+    if transport:
+        # carry the query point by the path's displacement rather than report the path's
+        # own position on its slice (up to `radius` px from the query)
+        pos = pos + (gt.uv[:, None] - idx.paths.image_xy()[m.sample[k]])
+    return pos.astype(np.float32), np.where(ok, m.distance[k], np.inf).astype(np.float32)
 
 
 class _FlowCache:

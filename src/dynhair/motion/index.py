@@ -106,6 +106,22 @@ class PathMatches:
         """(K,) int64 query index of every match."""
         return np.repeat(np.arange(len(self.offsets) - 1), np.diff(self.offsets))
 
+    def nearest_reaching(self) -> np.ndarray:
+        """(P, D) int64: for each query and offset, the match (index into ``path``,
+        ``positions``, ...) of the nearest path that reaches ``t + deltas[d]``; -1 if none.
+
+        The nearest path of all (:meth:`PathIndex.query`) may end before ``t + Δ`` while
+        another one within the radius goes on; this picks the one that does.
+        """
+        P, K = len(self.offsets) - 1, len(self.path)
+        out = np.full((P, len(self.deltas)), K, np.int64)
+        q = self.query_of()
+        for d in range(len(self.deltas)):  # matches are nearest first within each query
+            cand = np.where(np.isfinite(self.positions[:, d, 0]), np.arange(K), K)
+            np.minimum.at(out[:, d], q, cand)
+        out[out == K] = -1
+        return out
+
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _lower_bound(a, lo, hi, value):
