@@ -43,9 +43,10 @@ def test_table_response_matches_orient_response_at():
     rng = np.random.default_rng(2)
     grey = rng.random((20, 48)).astype(np.float32)
     dx = rng.uniform(-10, 10, (20, 48)).astype(np.float32)
-    fast = direction_response(grey, dx, method="table")
-    exact = direction_response(grey, dx, method="steerable")
-    assert np.max(np.abs(fast - exact)) < 0.01 * np.max(exact)
+    fast = direction_response(grey, dx, method="table")      # kernels cut at 2.5 sigma
+    exact = direction_response(grey, dx, method="steerable")  # full 3-sigma kernels, exact angles
+    assert np.max(np.abs(fast - exact)) < 0.03 * np.max(exact)
+    assert np.corrcoef(fast.ravel(), exact.ravel())[0, 1] > 0.999
 
 
 def test_path_angle_convention():

@@ -45,24 +45,24 @@ _LAYOUTS = ("row", "col")
 
 
 def _iter_bands(source: FrameSource, band: int, t0: int, t1: int | None,
-                axis: str, halo: int = 0) -> Iterator[tuple[int, int, int, np.ndarray]]:
+                axis: str, halo: int = 0, reuse: bool = False) -> Iterator[tuple[int, int, int, np.ndarray]]:
     t0, t1 = check_range(t0, t1, source.num_frames)
     band = int(band)
     if band < 1 or halo < 0:
         raise ValueError(f"need band >= 1 and halo >= 0, got {band}, {halo}")
     w, h = source.size
     extent = h if axis == "row" else w
+    buffer = None
     for a0 in range(0, extent, band):
         a1 = min(a0 + band, extent)
         b0, b1 = max(0, a0 - halo), min(extent, a1 + halo)
-        if axis == "row":
-            block = np.empty((t1 - t0, b1 - b0, w, 3), np.uint8)
-            for i, frame in enumerate(source.iter_frames(t0, t1)):
-                block[i] = frame[b0:b1]
-        else:
-            block = np.empty((t1 - t0, h, b1 - b0, 3), np.uint8)
-            for i, frame in enumerate(source.iter_frames(t0, t1)):
-                block[i] = frame[:, b0:b1]
+        shape = (t1 - t0, b1 - b0, w, 3) if axis == "row" else (t1 - t0, h, b1 - b0, 3)
+        if reuse and buffer is not None and buffer.size >= np.prod(shape):
+            block = buffer.reshape(-1)[:np.prod(shape)].reshape(shape)
+        else:  # fresh pages of a large array cost ~10 ns/pixel here: reuse them when allowed
+            block = buffer = np.empty(shape, np.uint8)
+        for i, frame in enumerate(source.iter_frames(t0, t1)):
+            block[i] = frame[b0:b1] if axis == "row" else frame[:, b0:b1]
         yield a0, a1, a0 - b0, block
 
 
@@ -75,11 +75,12 @@ def iter_slice_bands(source: FrameSource, axis: str = "row", band: int = 16, hal
     a0, a1 : int, the band's rows (columns) ``a0..a1-1``.
     first : int, index of row ``a0`` in ``block`` (``min(halo, a0)``).
     block : (t1-t0, rows, W, 3) uint8 for ``axis="row"`` (rows ``a0 - first .. min(a1 + halo, H)``),
-        (t1-t0, H, cols, 3) for ``axis="col"``.
+        (t1-t0, H, cols, 3) for ``axis="col"``. One buffer serves every band: the next band
+        overwrites it, so copy what you keep.
     """
     if axis not in ("row", "col"):
         raise ValueError(f'axis must be "row" or "col", got {axis!r}')
-    return _iter_bands(source, band, t0, t1, axis, int(halo))
+    return _iter_bands(source, band, t0, t1, axis, int(halo), reuse=True)
 
 
 def iter_row_slices(source: FrameSource, rows_per_band: int = 16, t0: int = 0,

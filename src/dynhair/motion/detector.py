@@ -39,8 +39,8 @@ Choices (the paper leaves them open):
 * normalisation over the slice: ``conf = clip(R / max(P90(R > 0), floor), 0, 1)``, with
   ``floor = min_contrast × (response to a 1-px line of contrast 1)``. The percentile makes a
   handful of very bright pixels harmless (silhouette strands against the backdrop,
-  highlights); 90 rather than 99 keeps the hair *inside* the silhouette above sigma (26 →
-  31 % coverage on the clean synthetic capture, errors unchanged). The floor keeps a slice
+  highlights); 90 rather than 99 keeps the hair *inside* the silhouette above sigma (about
+  8 points more coverage on the clean synthetic capture, median error within 0.01 px). The floor keeps a slice
   with no hair (only noise) from being stretched to full confidence. The threshold sigma = 0.3
   applies to ``conf``.
 * refinement (our reading of Chai et al. 2012's outlier removal, in one cheap pass):
@@ -53,14 +53,16 @@ Choices (the paper leaves them open):
   aliasing errors block matching avoids and cost 19 more FFTs per slice.
 
 Speed. Everything per pixel is a numba kernel: block matching costs ``(2 max_shift + 1)``
-running window sums per pixel (plus the ``2K + 1``-pair aggregation), the Gabor response one ``13 × 13`` dot product per pixel with the
-kernel for that pixel's angle taken from a table of ``n_angles = 720`` kernels (0.25° apart,
-built by :func:`dynhair.orient.strand_kernel`; at most 0.125° from the exact angle, a
-relative kernel change < 0.4 %). ``gabor_method="steerable"`` calls
-:func:`dynhair.orient.response_at` instead (exact angles by steering, 19 FFTs per slice,
-~15× slower on 120 × 1280 slices). Measured on one core, per 24-frame, 320-px slice of a
-synthetic capture: block matching (K = 1) 0.7 ms, Gabor 0.45, normalisation 0.2, refinement
-0.1, tracing 0.05 ms.
+patch sums per pixel (plus the ``2K + 1``-pair aggregation), the Gabor response one
+``11 × 11`` dot product per pixel (the eq.-2 kernel cut at 2.5 sigma: 10 % faster than
+3 sigma, the same paths on our captures) with the kernel for that pixel's angle taken
+from a table of ``n_angles = 720`` kernels (0.25° apart, built by
+:func:`dynhair.orient.strand_kernel`; at most 0.125° from the exact angle, a relative kernel
+change < 0.4 %). ``gabor_method="steerable"`` calls :func:`dynhair.orient.response_at`
+instead (exact angles by steering, full-size kernels, 19 FFTs per slice, ~15× slower on
+120 × 1280 slices). Measured on one core, per 120-frame, 1280-px slice (720p): block matching
+(5 × 7 patch, K = 1) 5 ms, Gabor 5 ms, refinement 1.2 ms, the rest ~3 ms; the whole view
+runs at about DIS's speed or faster (BENCHMARKS.md).
 
 Examples
 --------

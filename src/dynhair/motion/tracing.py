@@ -24,8 +24,8 @@ other sign within ``±ceil(lobe · sqrt(1 + dx²))`` px is not started from and 
 lobes are not traced as parallel copies of their line. ``lobe = 1.5`` (default) rejects
 the lobes of isolated lines; ``lobe = 3 = lam / 2 + 1`` rejects every lobe but also the dark
 gaps between dense bright strands, which are real trajectories too (they move with the
-hair): on our captures 3 → 1.5 raised coverage from 26 to 31 % (clean synthetic) and 32 to
-39 % (Blender), with the Δ = 1 error still below DIS's.
+hair): on our captures 3 → 1.5 raised coverage from about 27 to 31 % (clean synthetic)
+and 32 to 39 % (Blender), with the Δ = 1 error still below DIS's.
 
 A path is one sample per frame, consecutive frames, positions sub-pixel. Paths with a single
 sample (no step) are discarded.
@@ -245,8 +245,8 @@ def fuse_displacements(offsets, t, x, dx, weight: float = 10.0) -> np.ndarray:
 
     (a tridiagonal system, solved exactly per path), so the path's frame-to-frame
     displacement follows the block matching where it is consistent with the ridges. On
-    the Blender capture this took the Δ = 1 error from 0.19 to 0.14 px (median point-to-curve),
-    against 0.15 for ``[1, 2, 1]`` smoothing alone.
+    the Blender capture this took the Δ = 1 error from 0.19 px (one ``[1, 2, 1]`` smoothing
+    pass instead) to 0.14 px (median point-to-curve), the same coverage.
 
     Parameters
     ----------
