@@ -152,7 +152,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
         cap = load_capture(root)
         paths = compute_paths(cap)
         for roots in ("free", "head"):
-            res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3),
+            res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3), max_frames=4,
                                       max_strands=300 if quick else 2000, roots=roots)
             results[f"{name}, root {roots}"] = res
     sp = prediction_speed(n_strands=1000 if quick else 10000, points=25, views=12)
