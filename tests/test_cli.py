@@ -157,3 +157,26 @@ def test_help_is_fast_and_imports_nothing_heavy():
                                check=True).stdout
     for command in ("info", "run", "synth", "export"):
         assert command in help_text
+
+
+def test_paths_command_then_evaluate_paths_and_prediction(tmp_path):
+    from dynhair.capture.testing import make_tiny_capture
+
+    cap = make_tiny_capture(tmp_path / "cap", views=2, frames=8, size=(64, 48))  # Δ up to ±3
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--paths"])
+    assert result.exit_code == 2 and "dynhair paths" in result.output and "Traceback" not in result.output
+    result = runner.invoke(app, ["paths", str(cap), "-o", str(run), "--quiet"])
+    assert result.exit_code == 0, result.output
+    for v in ("cam00", "cam01"):
+        d = np.load(run / "paths" / v / "paths.npz")
+        assert str(d["direction"]) == "horizontal" and len(d["t"]) == len(d["x"])
+        assert (run / "figures" / f"paths_{v}_horizontal.png").stat().st_size > 0
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--paths"])
+    assert result.exit_code == 0, result.output
+    assert "| paths |" in result.output and "| dis |" in result.output
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--prediction"])
+    assert result.exit_code == 0, result.output
+    assert "| paths |" in result.output and "| zero |" in result.output
+    result = runner.invoke(app, ["paths", str(cap), "-o", str(run), "--direction", "diagonal"])
+    assert result.exit_code == 2 and "direction" in result.output

@@ -8,6 +8,10 @@
         [--stages a,b] [--force] [--quiet]
     dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
+    dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
+                                              motion paths of every view (§4.1) + figures
+    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--report R]
+                                              score against ground truth
     dynhair export SRC OUT [--format usd|hair|data|ply|npz]
                                               convert dynamic strands (.zarr or .npz)
 
@@ -179,19 +183,91 @@ if __name__ == "__main__":
 
 
 @app.command()
+def paths(
+    capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Run folder RUN/ (created; reused to resume)."),
+    direction: str = typer.Option("horizontal", help="Slices: horizontal (the paper's), vertical or both."),
+    workers: Optional[int] = typer.Option(None, min=1, help="Local workers, one view each (default: all CPUs)."),
+    figures: bool = typer.Option(True, help="Also draw each view's middle slice (Figs. 5–6 style) into RUN/figures/."),
+    force: bool = typer.Option(False, help="Recompute even if cached."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+):
+    """Trace the motion paths of every view (§4.1) into RUN/paths/<view>/paths.npz."""
+    from dynhair.capture import CaptureError, load_capture
+    from dynhair.motion import MotionPathsConfig
+    from dynhair.motion.figures import slice_figure_for_view
+    from dynhair.motion.stage import motion_stages
+    from dynhair.pipeline import PipelineError, make_executor, run_pipeline
+    from dynhair.preprocess.stages import preprocess_stages
+
+    try:
+        config = MotionPathsConfig(direction=direction)
+        cap = load_capture(capture)
+    except (CaptureError, ValueError) as exc:
+        raise _fail(str(exc)) from None
+    executor = make_executor(None, workers)
+    try:
+        summary = run_pipeline(capture, output, [*preprocess_stages(), *motion_stages(config)],
+                               executor=executor, only=["paths"], force=force, progress=not quiet)
+    except (PipelineError, ValueError) as exc:
+        raise _fail(str(exc), 1) from None
+    finally:
+        executor.close()
+    typer.echo(str(summary))
+    typer.echo(f"paths: {Path(output) / 'paths'}/<view>/paths.npz (format in the README)")
+    if figures:
+        for view in cap.views:
+            for d in config.directions:
+                extent = view.source.size[1] if d == "horizontal" else view.source.size[0]
+                png = Path(output) / "figures" / f"paths_{view.name}_{d}.png"
+                png.parent.mkdir(parents=True, exist_ok=True)
+                slice_figure_for_view(view.source, extent // 2, png, config, direction=d,
+                                      title=f"{view.name} {d} slice {extent // 2}: slice, direction, "
+                                            "confidence, paths")
+        typer.echo(f"figures: {Path(output) / 'figures'}/paths_<view>_<direction>.png")
+
+
+@app.command()
 def evaluate(
     capture: Path = typer.Argument(..., help="Capture folder with ground truth."),
-    run_dir: Path = typer.Argument(..., help="Run folder written by `dynhair run`."),
+    run_dir: Path = typer.Argument(..., help="Run folder written by `dynhair run` or `dynhair paths`."),
+    paths: bool = typer.Option(False, "--paths", help="Score the motion paths against GT motion and "
+                               "OpenCV Farneback / DIS flow (§4.1) instead of the preprocessing."),
+    prediction: bool = typer.Option(False, "--prediction", help="Score strand prediction along the "
+                                    "motion paths against no motion and DIS (§4.2)."),
     report: Optional[Path] = typer.Option(None, help="Also write a Markdown report with pictures here."),
 ):
-    """Score a run's stages against the capture's ground truth (prints JSON)."""
+    """Score a run's stages against the capture's ground truth (prints JSON, and tables for --paths/--prediction)."""
     from dynhair.capture import CaptureError, load_capture
-    from dynhair.evaluate.preprocess import evaluate_preprocessing
 
     try:
         cap = load_capture(capture)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
+    if cap.ground_truth is None:
+        raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or GT-annotated captures can be scored")
+    if (paths or prediction) and not (run_dir / "paths").is_dir():
+        raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
+    try:
+        if paths:
+            from dynhair.evaluate.motion_bench import format_motion_table
+            from dynhair.evaluate.motion_eval import evaluate_motion
+
+            res = evaluate_motion(cap, run_dir)
+            typer.echo(json.dumps(res, indent=1, default=float))
+            typer.echo(format_motion_table({"conditions": {cap.root.name: res}}))
+        if prediction:
+            from dynhair.evaluate.prediction import evaluate_prediction, format_prediction_table
+
+            res = evaluate_prediction(cap, run_dir, roots="head")
+            typer.echo(json.dumps(res, indent=1, default=float))
+            typer.echo(format_prediction_table(res, cap.root.name))
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        raise _fail(f"{capture}, {run_dir}: {exc}") from None
+    if paths or prediction:
+        return
+    from dynhair.evaluate.preprocess import evaluate_preprocessing
+
     missing = [s for s in ("chessboard", "head_tracking", "hair_masks") if not (run_dir / s).is_dir()]
     if missing:
         raise _fail(f"{run_dir}: no output of stage(s) {missing}; run `dynhair run {capture} -o {run_dir}` first")

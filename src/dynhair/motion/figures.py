@@ -134,17 +134,25 @@ def slice_figure_for_view(source, index: int, path, config=None, *, direction: s
     -------
     Path of the PNG.
     """
+    from .blockmatch import block_match_band
     from .slices import slice_axis
     from .stage import MotionPathsConfig
     from .tracing import trace_slice
 
     config = config or MotionPathsConfig()
-    sl = source.read_slice(index, t0, t1, axis=slice_axis(direction))
+    axis = slice_axis(direction)
+    extent = source.size[1] if axis == "row" else source.size[0]
+    h = int(config.patch_rows)  # the same detector as the paths stage: 2D patch over neighbouring slices
+    lo, hi = max(0, index - h), min(extent, index + h + 1)
+    band = np.stack([source.read_slice(i, t0, t1, axis=axis) for i in range(lo, hi)], axis=1)
+    sl = band[:, index - lo]
+    dx, _ = block_match_band(band, h, config.radius, config.max_shift, config.temporal_support,
+                             rows=(index - lo, index - lo + 1), color=config.color)
     dx, ridge = slice_ridges(sl, config.radius, config.max_shift, config.gabor_sigma, config.gabor_lambda,
-                             color=config.color, polarity=config.polarity, min_contrast=config.min_contrast,
-                             refine=config.refine)
-    offsets, t, x, _ = trace_slice(dx, ridge, config.sigma, recenter=config.recenter,
-                                   min_length=config.min_length)
+                             color=config.color, polarity=config.polarity, percentile=config.percentile,
+                             min_contrast=config.min_contrast, refine=config.refine, dx=dx[:, 0])
+    offsets, t, x, _ = trace_slice(dx, ridge, config.sigma, recenter=config.recenter, lobe=config.lobe,
+                                   min_length=config.min_length, smooth=config.smooth, fuse=config.fuse)
     conf = np.minimum(np.abs(ridge), 1.0)
     if crop is not None:  # cut the panels, keep the path samples inside, split paths at the edges
         a, b = int(crop[0]), int(crop[1])
