@@ -76,7 +76,7 @@ def run(
 ):
     """Run the reconstruction stages on a capture; re-run the same command to resume."""
     from dynhair.capture import CaptureError, load_capture
-    from dynhair.pipeline import PipelineError, make_executor, run_pipeline
+    from dynhair.pipeline import make_executor
     from dynhair.stages import default_stages
 
     registered = default_stages()
@@ -94,15 +94,23 @@ def run(
         executor = make_executor(scheduler, workers, processes=processes)
     except (ConnectionError, ValueError) as exc:
         raise _fail(str(exc)) from None
+    summary = _run_stages(capture, output, registered, executor, only, force, quiet)
+    typer.echo(f"outputs: {summary.run_dir}/<stage>/<item>/ (each stage's manifest.json lists them)")
+
+
+def _run_stages(capture, output, stages, executor, only, force: bool, quiet: bool):
+    """Run the pipeline, close the executor, print the summary; failures exit 1 without a traceback."""
+    from dynhair.pipeline import PipelineError, run_pipeline
+
     try:
-        summary = run_pipeline(capture, output, registered, executor=executor, only=only, force=force,
+        summary = run_pipeline(capture, output, stages, executor=executor, only=only, force=force,
                                progress=not quiet)
     except (PipelineError, ValueError) as exc:
         raise _fail(str(exc), 1) from None
     finally:
         executor.close()
     typer.echo(str(summary))
-    typer.echo(f"outputs: {summary.run_dir}/<stage>/<item>/ (each stage's manifest.json lists them)")
+    return summary
 
 
 def _parse_size(size: str) -> tuple[int, int]:
@@ -197,7 +205,7 @@ def paths(
     from dynhair.motion import MotionPathsConfig
     from dynhair.motion.figures import slice_figure_for_view
     from dynhair.motion.stage import motion_stages
-    from dynhair.pipeline import PipelineError, make_executor, run_pipeline
+    from dynhair.pipeline import make_executor
     from dynhair.preprocess.stages import preprocess_stages
 
     try:
@@ -205,15 +213,8 @@ def paths(
         cap = load_capture(capture)
     except (CaptureError, ValueError) as exc:
         raise _fail(str(exc)) from None
-    executor = make_executor(None, workers)
-    try:
-        summary = run_pipeline(capture, output, [*preprocess_stages(), *motion_stages(config)],
-                               executor=executor, only=["paths"], force=force, progress=not quiet)
-    except (PipelineError, ValueError) as exc:
-        raise _fail(str(exc), 1) from None
-    finally:
-        executor.close()
-    typer.echo(str(summary))
+    _run_stages(capture, output, [*preprocess_stages(), *motion_stages(config)],
+                make_executor(None, workers), ["paths"], force, quiet)
     typer.echo(f"paths: {Path(output) / 'paths'}/<view>/paths.npz (format in the README)")
     if figures:
         for view in cap.views:
