@@ -50,6 +50,8 @@ def test_head_roots_are_held(tiny_capture):
     assert res["roots"] == "head" and "dis" not in res["methods"]
     with pytest.raises(ValueError, match="roots"):
         evaluate_prediction(tiny_capture, {}, deltas=(1,), roots="fixed")
+    with pytest.raises(ValueError, match="unknown method"):
+        evaluate_prediction(tiny_capture, {}, deltas=(1,), methods=("zero", "flow"))
 
 
 def test_too_few_frames_is_a_clear_error(tiny_capture):
@@ -69,3 +71,22 @@ def test_triangulation_recovers_points_from_two_views():
     out, ok = triangulate_points(cams, uv, valid)
     assert not ok[:5].any() and np.isnan(out[:5]).all()
     np.testing.assert_allclose(out[5:], X[5:], atol=1e-9)
+
+
+def test_oracle_method_is_the_ceiling_of_noisy_paths(tiny_capture):
+    # paths = the oracle's crossings with 1.5 px of noise: the built-in oracle must do better
+    rng = np.random.default_rng(3)
+    noisy = {}
+    for v, idx in _oracle(tiny_capture).items():
+        p = idx.paths
+        from dynhair.motion.paths import MotionPaths
+
+        x = p.x + rng.normal(0, 1.5, p.x.shape).astype(np.float32)
+        noisy[v] = PathIndex.build(MotionPaths(p.path, p.slice, p.t, x, p.confidence, p.direction,
+                                               p.width, p.height, p.num_frames))
+    res = evaluate_prediction(tiny_capture, noisy, deltas=(-1, 1), max_strands=60, frames=[2],
+                              methods=("paths", "oracle", "zero"), roots="head")
+    for d in (-1, 1):
+        m = {k: res["methods"][k]["point"][d]["mean"] for k in ("paths", "oracle", "zero")}
+        assert m["oracle"] < m["paths"] and m["oracle"] < m["zero"], m
+    assert "| tiny | 1 | oracle |" in format_prediction_table(res, "tiny")

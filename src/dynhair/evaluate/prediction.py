@@ -8,7 +8,13 @@ GT visibility), and scores the 3D point error against GT at t + Δ (mm), togethe
 * ``dis`` — OpenCV DIS flow (preset medium) chained over |Δ| consecutive frames (backward
   flows for Δ < 0), each particle's 2D position advected in every view where it is visible
   at t, then triangulated (linear least squares, ≥ 2 views); particles seen by fewer than two
-  views keep their position (counted in ``dis_coverage``).
+  views keep their position (counted in ``dis_coverage``);
+* ``oracle`` — the same prediction as ``paths``, on *perfect* motion paths: the exact row
+  crossings of the sampled GT strands where they are visible (:func:`strand_crossing_paths`),
+  tracked from ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap
+  between ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
+  crossings of the strands not sampled changed nothing measurable on the head-shake and wind
+  captures, 31.2 % and 78.9 % of no motion both ways, and made the solve 10× slower.)
 
 Metrics per method and Δ: mean and 90th percentile of ‖x̂ − x_gt‖ (``point``) over every
 particle of the sampled strands, the same over the particles of strands the paths support
@@ -30,7 +36,7 @@ import numpy as np
 __all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
            "strand_crossing_paths", "triangulate_points"]
 
-METHODS = ("paths", "zero", "dis")
+METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
 
 # ----------------------------------------------------------------------------- oracle paths
@@ -133,6 +139,21 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, 
     t = np.nonzero(alive)[1]
     return MotionPaths(path, np.repeat(r0, length), t, xs[alive], np.ones(len(path), np.float32),
                        "horizontal", int(width), int(height), F)
+
+
+def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int):
+    """PathIndex of :func:`strand_crossing_paths` of the GT strands ``gt_all (T, N, K, 3)``
+    where they are visible in this view at t (``visible (N, K)``), tracked over frames ``min(t, t + Δ) .. max(t, t + Δ)`` (for Δ < 0 the paths start at
+    t + Δ on the segments visible at t: an approximation of a few frames)."""
+    from ..motion import PathIndex
+    from ..motion.paths import MotionPaths
+    from .motion import project_strands
+
+    t0, t1 = min(t, t + delta), max(t, t + delta)
+    uv = np.stack([project_strands(camera, gt_all[f])[0] for f in range(t0, t1 + 1)])
+    mp = strand_crossing_paths(uv, camera.width, camera.height, visible=visible)
+    return PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t + t0, mp.x, mp.confidence, "horizontal",
+                                       camera.width, camera.height, num_frames))
 
 
 # ----------------------------------------------------------------------------- flow baseline
@@ -251,7 +272,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     frames : query frames t (default ``max_frames`` spread over those with every t + Δ).
     max_frames : int.
     params : :class:`dynhair.motion.predict.PredictionParams` or None (defaults).
-    methods : subset of ``("paths", "zero", "dis")``.
+    methods : subset of ``("paths", "oracle", "zero", "dis")`` (default: all but the oracle,
+        whose dense perfect paths make it ~30 s per frame and Δ for 2000 strands × 8 views).
     roots : ``"free"`` (no root constraint) or ``"head"``: the root of each predicted strand
         is held at its position moved by the head's rigid motion from t to t + Δ
         (``capture.head_pose``), as §5.3's E-step holds it; the baselines are unchanged.
@@ -276,6 +298,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                          "prediction can only be scored on synthetic or GT-annotated captures")
     if roots not in ("free", "head"):
         raise ValueError(f"roots={roots!r}: use 'free' or 'head'")
+    unknown = sorted(set(methods) - {"paths", "oracle", "zero", "dis"})
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; use paths, oracle, zero or dis")
     params = params or PredictionParams()
     deltas = tuple(sorted(int(d) for d in deltas if int(d) != 0))
     lo, hi = max(0, -min(min(deltas), 0)), capture.num_frames - 1 - max(max(deltas), 0)
@@ -304,17 +329,21 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
             gt = gt_all[t + d, pick].astype(np.float64)
             preds = {}
             sup = None
+            fix = False
+            if roots == "head":
+                (R0, T0), (R1, T1) = capture.head_pose(t), capture.head_pose(t + d)
+                fix = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
             if "paths" in methods:
                 clock = time.perf_counter()
-                fix = False
-                if roots == "head":
-                    (R0, T0), (R1, T1) = capture.head_pose(t), capture.head_pose(t + d)
-                    fix = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
                 preds["paths"], sup = predict_strands(xi, t, t + d, cams, [index[v] for v in views],
                                                       vis, params, fix_root=fix)
                 seconds["paths"] += time.perf_counter() - clock
                 n_pred += len(xi)
                 supported[d].append(sup > 0)
+            if "oracle" in methods:
+                orc = [[_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames)]
+                       for vi, cam in enumerate(cams)]
+                preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params, fix_root=fix)
             if "zero" in methods:
                 preds["zero"] = xi
             if "dis" in methods:
