@@ -146,14 +146,14 @@ def test_extract_view_paths_same_across_band_borders():
     from dynhair.motion.stage import extract_view_paths
 
     rng = np.random.default_rng(1)
-    T, H, W = 8, 24, 48
-    tex = rng.random(300)
+    T, H, W = 8, 24, 1024
+    tex = rng.random(1100)
     xs = np.arange(W)[None, :] - 1.2 * np.arange(T)[:, None] + 50
-    img = np.interp(xs, np.arange(300), tex)[:, None, :] * (0.6 + 0.4 * np.linspace(0, 1, H))[None, :, None]
+    img = np.interp(xs, np.arange(1100), tex)[:, None, :] * (0.6 + 0.4 * np.linspace(0, 1, H))[None, :, None]
     frames = np.repeat((img * 255).astype(np.uint8)[..., None], 3, axis=3)
-    small = MotionPathsConfig(memory_mb=1)                       # 1 MB: several bands
+    small = MotionPathsConfig(memory_mb=1)   # 1 MB / (T · W · 16 B) - 2 · 2 halo rows = 4-row bands
     one = extract_view_paths(_InMemorySource(frames), MotionPathsConfig())
-    many = extract_view_paths(_InMemorySource(frames), MotionPathsConfig(memory_mb=1, patch_rows=2))
+    many = extract_view_paths(_InMemorySource(frames), small)
     assert one.num_samples > 100
     for k in ("slice", "t", "x"):
         np.testing.assert_array_equal(getattr(one, k), getattr(many, k))

@@ -230,7 +230,7 @@ def _path_predictions(idx, gt: GroundTruthMotion, deltas, radius, transport):
     if transport:
         # carry the query point by the path's displacement rather than report the path's
         # own position on its slice (up to `radius` px from the query)
-        pos = pos + (gt.uv[:, None] - idx.paths.image_xy()[m.sample[k]])
+        pos = pos + (gt.uv[:, None] - idx.paths.image_xy(m.sample[k]))  # only the matched samples
     return pos.astype(np.float32), np.where(ok, m.distance[k], np.inf).astype(np.float32)
 
 

@@ -41,24 +41,9 @@ METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of
 
 # ----------------------------------------------------------------------------- oracle paths
 @numba.njit(cache=True)
-def _crossings(uv, height, seg_ok):
-    """Where each polyline crosses integer rows: (strand, row, x) sorted by strand, row."""
+def _crossing_pass(uv, height, seg_ok, strand, row, x, fill):
+    """Count (``fill`` False) or write the row crossings of the polylines; returns the count."""
     N, K = uv.shape[0], uv.shape[1]
-    n = 0
-    for s in range(N):
-        for j in range(K - 1):
-            if not seg_ok[s, j]:
-                continue
-            y0, y1 = uv[s, j, 1], uv[s, j + 1, 1]
-            lo = max(int(np.ceil(min(y0, y1))), 0)
-            hi = min(int(np.floor(max(y0, y1))), height - 1)
-            if hi >= lo and y0 != y1:
-                for r in range(lo, hi + 1):
-                    if r != y1 or j == K - 2:     # a shared vertex on a row counts once
-                        n += 1
-    strand = np.empty(n, np.int64)
-    row = np.empty(n, np.int64)
-    x = np.empty(n, np.float64)
     k = 0
     for s in range(N):
         for j in range(K - 1):
@@ -69,13 +54,24 @@ def _crossings(uv, height, seg_ok):
             hi = min(int(np.floor(max(y0, y1))), height - 1)
             if hi >= lo and y0 != y1:
                 for r in range(lo, hi + 1):
-                    if r == y1 and j < K - 2:
+                    if r == y1 and j < K - 2:     # a shared vertex on a row counts once
                         continue
-                    a = (r - y0) / (y1 - y0)
-                    strand[k] = s
-                    row[k] = r
-                    x[k] = uv[s, j, 0] + a * (uv[s, j + 1, 0] - uv[s, j, 0])
+                    if fill:
+                        strand[k] = s
+                        row[k] = r
+                        x[k] = uv[s, j, 0] + (r - y0) / (y1 - y0) * (uv[s, j + 1, 0] - uv[s, j, 0])
                     k += 1
+    return k
+
+
+def _crossings(uv, height, seg_ok):
+    """Where each polyline crosses integer rows: (strand, row, x) sorted by strand, row."""
+    uv = np.ascontiguousarray(uv, np.float64)
+    seg_ok = np.ascontiguousarray(seg_ok, np.bool_)
+    none_i, none_x = np.empty(0, np.int64), np.empty(0, np.float64)
+    n = _crossing_pass(uv, int(height), seg_ok, none_i, none_i, none_x, False)
+    strand, row, x = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.float64)
+    _crossing_pass(uv, int(height), seg_ok, strand, row, x, True)
     return strand, row, x
 
 

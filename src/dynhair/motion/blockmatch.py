@@ -215,7 +215,7 @@ def block_match_band(band, half_height: int = 2, radius: int = 3, max_shift: int
         raise ValueError(f"block matching needs at least 2 frames, got shape {np.shape(band)}")
     m = max_shift * max(K, 1)  # x margin the aggregation reads at x + k s
     pad = max_shift + m + radius
-    C = a.shape[3] if color and a.shape[3] != 4 else (3 if color else 1)
+    C = min(a.shape[3], 3) if color else 1  # RGBA matches on RGB
     planar = np.empty((T, R, C, W + 2 * pad), np.float32)
     for t in range(T):  # frame by frame: no float copy of the whole band
         planar[t, :, :, pad:pad + W] = slice_to_float(a[t], color=color).transpose(0, 2, 1)

@@ -167,12 +167,13 @@ class MotionPaths:
         """(N,) int32 first frame of each path."""
         return self.t[self.offsets[:-1]]
 
-    def image_xy(self) -> np.ndarray:
-        """(M, 2) float32 image position (x, y) of every sample, pixels."""
-        along = self.x
-        across = self.slice.astype(np.float32)
+    def image_xy(self, samples=None) -> np.ndarray:
+        """(M, 2) float32 image position (x, y) of every sample, pixels; or (S..., 2) of the
+        samples at the indices ``samples`` only."""
+        along = self.x if samples is None else self.x[samples]
+        across = (self.slice if samples is None else self.slice[samples]).astype(np.float32)
         cols = (along, across) if self.direction == "horizontal" else (across, along)
-        return np.stack(cols, axis=1)
+        return np.stack(cols, axis=-1)
 
     def on_slice(self, index: int):
         """The paths of slice ``index``: ``(offsets (n + 1,), t (m,), x (m,))``, for figures."""

@@ -91,6 +91,17 @@ def _band_add(ab, bw, r, c, val):
     ab[r - c, c] += val
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rotate(R, v, D, rotate, out):
+    """``out[:D] = R v`` (the rest shape's edge or Laplacian rotated), or ``v`` if not ``rotate``."""
+    for c in range(D):
+        out[c] = v[c]
+        if rotate:
+            out[c] = 0.0
+            for c2 in range(D):
+                out[c] += R[c, c2] * v[c2]
+
+
 @numba.njit(cache=True, nogil=True)
 def _banded_cholesky_solve(ab, bw, b, n):
     """Solve A x = b in place (b ← x) for SPD banded A in lower storage ab[d, j] = A[j+d, j].
@@ -207,7 +218,6 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
         cp = np.empty(3)
         Y = np.empty(3)
         e0 = np.empty(D)
-        e1 = np.empty(D)
         rot = np.empty(D)
         g = np.empty(D)
         Rb = np.eye(D)
@@ -313,13 +323,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
             for i in range(K - 1):
                 for c in range(D):
                     e0[c] = rest[s_i, i + 1, c] - rest[s_i, i, c]
-                    e1[c] = X[i + 1, c] - X[i, c]
-                for c in range(D):
-                    rot[c] = e0[c]
-                    if rotate:
-                        rot[c] = 0.0
-                        for c2 in range(D):
-                            rot[c] += Rb[c, c2] * e0[c2]
+                _rotate(Rb, e0, D, rotate, rot)
                 for c in range(D):
                     u0 = i * D + c
                     u1 = (i + 1) * D + c
@@ -332,15 +336,8 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
             wd = alpha_lap * sc2
             for i in range(1, K - 1):
                 for c in range(D):
-                    e0[c] = rest[s_i, i + 1, c] - rest[s_i, i - 1, c]
-                    e1[c] = X[i + 1, c] - X[i - 1, c]
                     Y[c] = 2.0 * rest[s_i, i, c] - rest[s_i, i - 1, c] - rest[s_i, i + 1, c]
-                for c in range(D):
-                    rot[c] = Y[c]
-                    if rotate:
-                        rot[c] = 0.0
-                        for c2 in range(D):
-                            rot[c] += Rb[c, c2] * Y[c2]
+                _rotate(Rb, Y, D, rotate, rot)
                 for c in range(D):
                     um = (i - 1) * D + c
                     u = i * D + c
