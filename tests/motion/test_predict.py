@@ -190,11 +190,51 @@ def test_batched_equals_per_strand_loop():
     s0 = _strands3d(n=20, seed=3)
     s1 = _rigid(s0, deg=3.0) + 0.002 * np.sin(np.linspace(0, 3, 15))[None, :, None]
     idx = _indices(cams, [s0, s1])
-    batch, sup = predict_strands(s0, 0, 1, cams, idx)
+    alone = PredictionParams(coherence_sigma=0)       # the per-strand solve, no coupling
+    batch, sup = predict_strands(s0, 0, 1, cams, idx, params=alone)
     for i in range(20):
-        one, sup_i = predict_strands(s0[i:i + 1], 0, 1, cams, idx)
+        one, sup_i = predict_strands(s0[i:i + 1], 0, 1, cams, idx, params=alone)
         assert sup_i[0] == sup[i]
         np.testing.assert_allclose(one[0], batch[i], atol=1e-6)
+
+
+def test_coherence_moves_an_unsupported_strand_with_its_neighbours():
+    cams = _cameras()
+    s0 = _strands3d(n=12, seed=5)
+    s1 = _rigid(s0, deg=2.0, shift=(0.004, 0.0, 0.0))
+    idx = _indices(cams, [s0, s1])
+    vis = np.ones((3, 12, s0.shape[1]), bool)
+    vis[:, 0] = False                                  # strand 0 is hidden in every view
+    alone, sup = predict_strands(s0, 0, 1, cams, idx, vis, PredictionParams(coherence_sigma=0))
+    assert sup[0] == 0 and np.array_equal(alone[0], s0[0].astype(np.float32))
+    together, _ = predict_strands(s0, 0, 1, cams, idx, vis, PredictionParams(coherence_sigma=0.02))
+    before = np.linalg.norm(s0[0] - s1[0], axis=1).mean()
+    after = np.linalg.norm(together[0] - s1[0], axis=1).mean()
+    assert after < 0.5 * before, (before, after)
+    np.testing.assert_allclose(_length(together), _length(s0), rtol=1e-5)
+
+
+def test_coherence_reduces_error_from_noisy_paths():
+    from dynhair.motion import MotionPaths
+
+    cams = _cameras()
+    s0 = _strands3d(n=40, seed=7)
+    s1 = _rigid(s0, deg=3.0)
+    rng = np.random.default_rng(0)
+    idx = []
+    for c in cams:
+        uv = [c.project(f.reshape(-1, 3))[0].reshape(*f.shape[:2], 2) for f in (s0, s1)]
+        mp = strand_crossing_paths(np.stack(uv), W, H)
+        keep = np.repeat(rng.random(mp.num_paths) < 0.1, mp.lengths())     # sparse, like traced paths
+        x = mp.x[keep] + rng.normal(0, 0.4, keep.sum()).astype(np.float32)  # and noisy
+        path = np.cumsum(np.r_[0, np.diff(mp.path[keep])] != 0)
+        idx.append(PathIndex.build(MotionPaths(path, mp.slice[keep], mp.t[keep], x, mp.confidence[keep],
+                                               "horizontal", W, H, 2)))
+    err = {}
+    for sigma in (0.0, 0.01):
+        pred, _ = predict_strands(s0, 0, 1, cams, idx, params=PredictionParams(coherence_sigma=sigma))
+        err[sigma] = np.linalg.norm(pred - s1, axis=2).mean()
+    assert err[0.01] < 0.8 * err[0.0], err
 
 
 def test_solver_rejects_bad_shapes_and_inputs():

@@ -57,14 +57,22 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
   linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
 
-Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``) were
-chosen on the synthetic shake and wind captures (see :mod:`dynhair.evaluate.prediction`);
-``PredictionParams(alpha_length=1, alpha_laplacian=1, alpha_stay=0, robust_px=0,
-density_cap=0)`` is the paper's energy with the length/Laplacian terms made
-shape-preserving.
+Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
+coherence σ = 8 mm) were chosen on the synthetic shake and wind captures (see
+:mod:`dynhair.evaluate.prediction`); ``PredictionParams(alpha_length=1, alpha_laplacian=1,
+alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0)`` is the paper's energy with
+the length/Laplacian terms made shape-preserving.
 
-Strands with no supporting path stay where they are (returned unchanged, ``support = 0``);
-following neighbours is left to §5, which fuses predictions from several Δ.
+**Spatial coherence** (multi view, ``coherence_sigma`` > 0, the default): the per-strand
+solutions are then averaged over 3D neighbours (:mod:`dynhair.motion.coherence`), each
+strand weighted by its support, and their segment lengths restored. Paths are sparse (~50
+per strand over 8 views on the synthetic captures, most from neighbouring hair), so one
+strand's solution is noisy; hair millimetres apart moves alike. Measured (Δ = 1, root on
+the head, 2000 strands, 3 frames, % of the no-motion error): head shake 47.6 → 34.7,
+wind 117 → 95, ``blender_dev`` 94.5 → 58.2 with σ = 8 mm (4 mm: 35.9, 97, 63.9; 16 mm:
+34.0, 96, 54.9). The paper predicts each strand alone (``coherence_sigma=0``). A strand
+with no supporting path then follows its neighbours (``support = 0``, its own weight is 0);
+without coherence it stays where it is.
 
 Example
 -------
@@ -84,6 +92,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .coherence import smooth_strand_motion
 from .predict_solve import pack_cameras, solve_strands
 from .predict_targets import PathTargets, collect_targets
 
@@ -117,6 +126,12 @@ class PredictionParams:
     max_iterations : ICP / Gauss–Newton iterations at most.
     tolerance_px : stop when no particle moves more than this, px.
     min_support : fewest paths a strand needs to be moved (else it stays).
+    coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
+        all strands over 3D neighbours with a Gaussian of this σ, weighted by support
+        (:func:`dynhair.motion.coherence.smooth_strand_motion`; multi-view only; 0 = off,
+        the paper's per-strand prediction). Default 8 mm.
+    coherence_saturation : a strand with this many supporting paths counts fully in that
+        average; fewer, proportionally less (0 paths: it only follows its neighbours).
     """
 
     alpha_path: float = 300.0
@@ -134,6 +149,8 @@ class PredictionParams:
     max_iterations: int = 30
     tolerance_px: float = 1e-3
     min_support: int = 1
+    coherence_sigma: float = 0.008
+    coherence_saturation: float = 20.0
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
@@ -313,6 +330,10 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     fixed, roots = _roots(fix_root, s)
     out, _ = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots, fixed,
                            **params.solver_kwargs())
+    if params.coherence_sigma > 0:
+        weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
+        out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),
+                                   params.coherence_sigma, fixed_root=bool(fixed.all()))
     return out.astype(np.float32), support
 
 
