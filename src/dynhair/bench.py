@@ -126,6 +126,30 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
     return lines
 
 
+def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
+    """One row: % of no motion at Δ = 1 (root on the head) for per-strand, coherent, oracle
+    and DIS prediction."""
+    from .evaluate.prediction import evaluate_prediction
+    from .motion.predict import PredictionParams
+
+    def pct(r, m):
+        pt = r["methods"][m]["point"]
+        z = r["methods"]["zero"]["point"]
+        return 100 * pt[1]["mean"] / z[1]["mean"]
+
+    alone = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"], max_strands=n_strands,
+                                roots="head", methods=("paths", "zero"),
+                                params=PredictionParams(coherence_sigma=0))
+    orc = "–"
+    if oracle:
+        o = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
+                                max_strands=min(n_strands, 1000), roots="head",
+                                methods=("oracle", "zero"))
+        orc = f"{pct(o, 'oracle'):.1f} %"
+    return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | "
+            f"{pct(res, 'dis'):.1f} % |")
+
+
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     """§4.2: multi-view prediction along motion paths vs no motion and triangulated DIS."""
     from .evaluate.motion_bench import compute_paths
@@ -147,14 +171,17 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
         captures["blender_dev"] = blender_dev
     from .capture import load_capture
 
-    results = {}
+    results, ceiling = {}, []
+    n_strands = 300 if quick else 2000
     for name, root in captures.items():
         cap = load_capture(root)
         paths = compute_paths(cap)
         for roots in ("free", "head"):
             res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3), max_frames=4,
-                                      max_strands=300 if quick else 2000, roots=roots)
+                                      max_strands=n_strands, roots=roots)
             results[f"{name}, root {roots}"] = res
+        ceiling.append(_prediction_ceiling(name, cap, paths, results[f"{name}, root head"],
+                                           n_strands))
     sp = prediction_speed(n_strands=1000 if quick else 10000, points=25, views=12)
     return ["## Strand prediction along motion paths (§4.2)", "",
             "GT strands at t predicted to t + Δ from the motion paths of every view where they "
@@ -163,6 +190,14 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "particle. Root *free*, or *head*: held at its position moved by the head's rigid "
             "motion (as §5.3 does). 3D point error in mm:", "",
             format_prediction_table(results), "",
+            "What each part gives (Δ = 1, root on the head, % of the no-motion error): "
+            "*per strand* is the paper's prediction, each strand alone (`coherence_sigma=0`); "
+            "*paths* adds the spatial coherence over 3D neighbours (the default); *oracle* is "
+            "the same default solver on perfect motion paths (the exact row crossings of the "
+            "GT strands where visible; the middle 2 of the 4 frames, 1000 strands: slow), "
+            "the ceiling that better paths could reach; DIS is the flow baseline above.", "",
+            "| capture | per strand | paths | oracle | DIS |", "|---|---|---|---|---|",
+            *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "
             "paths from the strands' own crossings).", ""]
