@@ -129,7 +129,7 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand, coherent, oracle
     and DIS prediction."""
-    from .evaluate.prediction import evaluate_prediction
+    from .evaluate.prediction import evaluate_prediction, motion_incoherence
     from .motion.predict import PredictionParams
 
     def pct(r, m):
@@ -146,8 +146,11 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                                 max_strands=min(n_strands, 1000), roots="head",
                                 methods=("oracle", "zero"))
         orc = f"{pct(o, 'oracle'):.1f} %"
+    gt = cap.load_ground_truth()
+    t = res["frames"][len(res["frames"]) // 2]
+    incoherence = 100 * motion_incoherence(gt[t], gt[t + 1])
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | "
-            f"{pct(res, 'dis'):.1f} % |")
+            f"{pct(res, 'dis'):.1f} % | {incoherence:.0f} % |")
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
@@ -161,8 +164,10 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
         dict(views=8, width=320, height=240, frames=16, strands=3000)
     captures = {}
     for name, over in (("head shake", dict(motion="shake")),
-                       ("wind", dict(motion="still", wind=4.0))):
-        root = work / "prediction" / name.replace(" ", "_")
+                       ("wind", dict(motion="still", wind=4.0)),
+                       ("wind 10 m/s, hair friction",
+                        dict(motion="still", wind=10.0, hair_friction=50.0))):
+        root = work / "prediction" / name.replace(" ", "_").replace("/", "").replace(",", "")
         if not (root / "capture.json").exists():
             make_capture(root, preset="tiny", seed=0, progress=False, points=25,
                          hairstyle="straight_long", **size, **over)
@@ -195,8 +200,15 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "*paths* adds the spatial coherence over 3D neighbours (the default); *oracle* is "
             "the same default solver on perfect motion paths (the exact row crossings of the "
             "GT strands where visible; the middle 2 of the 4 frames, 1000 strands: slow), "
-            "the ceiling that better paths could reach; DIS is the flow baseline above.", "",
-            "| capture | per strand | paths | oracle | DIS |", "|---|---|---|---|---|",
+            "the ceiling that better paths could reach; DIS is the flow baseline above. "
+            "*Incoherence*: how differently neighbouring hair moves in the GT (error of "
+            "predicting a point's displacement by the mean of other strands' points within "
+            "2 mm, as a share of the displacement; `motion_incoherence`). Without hair–hair "
+            "friction our simulated strands under wind flutter on their own; the third "
+            "capture couples them (`hair_friction=50` /s, as the `wind` preset does) and "
+            "blows harder so that the hair still moves.", "",
+            "| capture | per strand | paths | oracle | DIS | incoherence |",
+            "|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

@@ -90,3 +90,16 @@ def test_oracle_method_is_the_ceiling_of_noisy_paths(tiny_capture):
         m = {k: res["methods"][k]["point"][d]["mean"] for k in ("paths", "oracle", "zero")}
         assert m["oracle"] < m["paths"] and m["oracle"] < m["zero"], m
     assert "| tiny | 1 | oracle |" in format_prediction_table(res, "tiny")
+
+
+def test_motion_incoherence_tells_wisps_from_independent_strands():
+    from dynhair.evaluate.prediction import motion_incoherence
+
+    rng = np.random.default_rng(0)
+    x = np.zeros((400, 6, 3))
+    x[..., 2] = np.linspace(0, 0.05, 6)
+    x[..., :2] += rng.uniform(0, 0.01, (400, 1, 2))
+    together = x + [0.002, 0.0, 0.001]                            # one wisp, one motion
+    alone = x + rng.normal(0, 0.002, (400, 1, 3))                 # every strand on its own
+    assert motion_incoherence(x, together) < 1e-9
+    assert motion_incoherence(x, alone) > 0.8

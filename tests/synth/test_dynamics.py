@@ -232,3 +232,44 @@ def test_turning_angle_metrics():
     assert mean_turning_angle(np.stack([zigzag, zigzag])) == pytest.approx(np.pi / 2)
     straight = np.stack([np.linspace(0, 1, 5), np.zeros(5), np.zeros(5)], 1)
     assert mean_turning_angle(straight) == pytest.approx(0.0, abs=1e-7)
+
+
+def _neighbour_spread(pos, calm, roots, radius=0.02):
+    """Mean difference of tip displacement between strands rooted within ``radius``."""
+    dist = np.linalg.norm(roots[:, None] - roots[None], axis=-1)
+    i, j = np.nonzero(np.triu(dist < radius, 1))
+    disp = pos[:, :, -1] - calm[:, :, -1]
+    return np.linalg.norm(disp[:, i] - disp[:, j], axis=-1).mean()
+
+
+def test_hair_friction_makes_neighbours_move_together(rest, sdf):
+    R, t = head_still(TIMES)
+    calm = simulate_hair(rest, TIMES, R, t, sdf)
+    wind = Wind(speed=4.0)
+    alone = simulate_hair(rest, TIMES, R, t, sdf, wind=wind)
+    together = simulate_hair(rest, TIMES, R, t, sdf, HairSimParams(hair_friction=100.0), wind=wind)
+    assert _neighbour_spread(together, calm, rest[:, 0]) < 0.7 * _neighbour_spread(alone, calm, rest[:, 0])
+    # still blown by the wind, still inextensible, roots still on the head
+    assert np.linalg.norm(together[-1, :, -1] - calm[-1, :, -1], axis=-1).mean() > 0.005
+    seg = np.linalg.norm(np.diff(together.astype(np.float64), axis=2), axis=-1)
+    rest_seg = np.linalg.norm(np.diff(rest.astype(np.float64), axis=1), axis=-1)
+    assert np.abs(seg / rest_seg - 1).max() < 1e-3
+    np.testing.assert_allclose(together[:, :, 0], calm[:, :, 0], atol=1e-6)
+
+
+def test_hair_friction_output_is_the_same_in_windows_and_on_one_thread(rest, sdf, monkeypatch):
+    import dynhair.synth.dynamics as dyn
+
+    R, t = head_shake(TIMES[:30])
+    params = HairSimParams(hair_friction=50.0)
+    expected = simulate_hair(rest, TIMES[:30], R, t, sdf, params, wind=Wind(speed=3.0))
+    monkeypatch.setattr(dyn, "_WINDOW_BYTES", rest.nbytes * 7)  # several windows
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        got = simulate_hair(rest, TIMES[:30], R, t, sdf, params, wind=Wind(speed=3.0))
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(got, expected)
+    with pytest.raises(ValueError, match="hair_friction_radius"):
+        HairSimParams(hair_friction=10.0, hair_friction_radius=0.0)

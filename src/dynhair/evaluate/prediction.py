@@ -33,7 +33,7 @@ import time
 import numba
 import numpy as np
 
-__all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
+__all__ = ["evaluate_prediction", "format_prediction_table", "motion_incoherence", "prediction_speed",
            "strand_crossing_paths", "triangulate_points"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
@@ -398,6 +398,41 @@ def format_prediction_table(results: dict, name: str = "") -> str:
 
 def _get(d, key):
     return d.get(key, d.get(str(key))) if isinstance(d, dict) else None
+
+
+def motion_incoherence(strands_t, strands_t1, radius: float = 0.002, samples: int = 5000,
+                       seed: int = 0) -> float:
+    """How differently neighbouring hair moves: the error of predicting a GT point's
+    displacement by the mean displacement of the *other* strands' points within ``radius``,
+    as a share of the mean displacement (0: neighbours move alike; ~1: unrelated).
+
+    Parameters
+    ----------
+    strands_t, strands_t1 : (N, K, 3) float, GT strands at two frames, metres.
+    radius : float, metres.
+    samples : int, points scored (seeded subset).
+
+    Returns
+    -------
+    float (NaN when no sampled point has a neighbour on another strand).
+    """
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(strands_t, np.float64)
+    N, K = x.shape[:2]
+    pts = x.reshape(-1, 3)
+    disp = (np.asarray(strands_t1, np.float64) - x).reshape(-1, 3)
+    strand = np.repeat(np.arange(N), K)
+    rng = np.random.default_rng(seed)
+    q = rng.choice(len(pts), size=min(samples, len(pts)), replace=False)
+    err = []
+    for i, near in zip(q, cKDTree(pts).query_ball_point(pts[q], radius)):
+        near = np.asarray(near, np.int64)
+        near = near[strand[near] != strand[i]]
+        if len(near):
+            err.append(np.linalg.norm(disp[near].mean(0) - disp[i]))
+    scale = np.linalg.norm(disp[q], axis=1).mean()
+    return float(np.mean(err) / scale) if err and scale > 0 else float("nan")
 
 
 # ----------------------------------------------------------------------------- speed

@@ -11,10 +11,8 @@ by how well each particle is supported, is a better estimate for each of them.
     D̄(x) = (G_σ * Σ_p c_p D_p δ_p)(x) / (G_σ * Σ_p c_p δ_p)(x)
 
 with ``D_p = X_p − ξ_p`` the predicted displacement of particle p, ``c_p`` its confidence,
-``δ_p`` a trilinear splat at ``ξ_p`` (the positions at t) and ``G_σ`` a separable Gaussian
-(:func:`scipy.ndimage.gaussian_filter`), sampled back trilinearly. It costs O(particles +
-voxels), so 50k strands × 25 particles take well under a second; a neighbour list within
-2σ in dense hair would hold ~10⁹ pairs. Afterwards each strand is put back to its
+``δ_p`` a splat at ``ξ_p`` (the positions at t), ``G_σ`` a Gaussian
+(:func:`dynhair.volume.neighbour_average`). Afterwards each strand is put back to its
 segment lengths at t (follow-the-leader from the root: directions kept, lengths restored),
 and roots given as fixed keep their displacement.
 
@@ -41,65 +39,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from scipy.ndimage import gaussian_filter
+
+from ..volume import neighbour_average
 
 __all__ = ["smooth_strand_motion", "restore_lengths"]
-
-_MAX_VOXELS = 8_000_000     # 128 MB of float32 (4 channels)
-
-
-@numba.njit(cache=True, nogil=True)
-def _splat(pts, val, w, origin, h, grid):
-    """Trilinear splat of w·val (4th channel: w) at pts into grid (X, Y, Z, 4)."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
-    for p in range(pts.shape[0]):
-        if w[p] <= 0.0:
-            continue
-        fx = (pts[p, 0] - origin[0]) / h
-        fy = (pts[p, 1] - origin[1]) / h
-        fz = (pts[p, 2] - origin[2]) / h
-        ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
-        ax, ay, az = fx - ix, fy - iy, fz - iz
-        for dx in range(2):
-            wx = ax if dx else 1.0 - ax
-            for dy in range(2):
-                wy = ay if dy else 1.0 - ay
-                for dz in range(2):
-                    wz = az if dz else 1.0 - az
-                    x, y, z = ix + dx, iy + dy, iz + dz
-                    if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
-                        continue
-                    ww = wx * wy * wz * w[p]
-                    for c in range(3):
-                        grid[x, y, z, c] += ww * val[p, c]
-                    grid[x, y, z, 3] += ww
-
-
-@numba.njit(cache=True, nogil=True)
-def _gather(pts, origin, h, grid, out):
-    """Trilinear sample of grid (X, Y, Z, 4) at pts → out (P, 4)."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
-    for p in range(pts.shape[0]):
-        fx = (pts[p, 0] - origin[0]) / h
-        fy = (pts[p, 1] - origin[1]) / h
-        fz = (pts[p, 2] - origin[2]) / h
-        ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
-        ax, ay, az = fx - ix, fy - iy, fz - iz
-        for c in range(4):
-            out[p, c] = 0.0
-        for dx in range(2):
-            wx = ax if dx else 1.0 - ax
-            for dy in range(2):
-                wy = ay if dy else 1.0 - ay
-                for dz in range(2):
-                    wz = az if dz else 1.0 - az
-                    x, y, z = ix + dx, iy + dy, iz + dz
-                    if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
-                        continue
-                    ww = wx * wy * wz
-                    for c in range(4):
-                        out[p, c] += ww * grid[x, y, z, c]
-
 
 @numba.njit(cache=True, nogil=True)
 def _restore_lengths(rest, X, out):
@@ -174,24 +117,9 @@ def smooth_strand_motion(strands, moved, confidence, sigma: float = 0.004,
         raise ValueError("sigma must be >= 0 metres and confidence finite and >= 0")
     if sigma == 0 or xi.size == 0:
         return X.copy()
-    pts = np.ascontiguousarray(xi.reshape(-1, 3))
-    disp = np.ascontiguousarray((X - xi).reshape(-1, 3))
-    pad = 3.0 * sigma
-    lo, hi = pts.min(0) - pad, pts.max(0) + pad
-    # voxels of sigma / cells_per_sigma; coarser where the extent is very large (memory)
-    h = max(sigma / cells_per_sigma, float(np.prod(hi - lo) / _MAX_VOXELS) ** (1 / 3))
-    shape = tuple(int(v) for v in np.ceil((hi - lo) / h).astype(int) + 2)
-    grid = np.zeros((*shape, 4), np.float32)
-    _splat(pts, disp, np.ascontiguousarray(c.ravel()), lo, h, grid)
-    for ch in range(4):
-        grid[..., ch] = gaussian_filter(grid[..., ch], sigma / h, mode="constant", truncate=3.0)
-    acc = np.empty((len(pts), 4), np.float64)
-    _gather(pts, lo, h, grid, acc)
-    den = acc[:, 3]
-    ok = den > 1e-9 * max(float(den.max()), 1e-300)
-    out = disp.copy()
-    out[ok] = acc[ok, :3] / den[ok, None]
-    out = xi + out.reshape(xi.shape)
+    avg, _ = neighbour_average(xi.reshape(-1, 3), (X - xi).reshape(-1, 3), c.ravel(), sigma,
+                               cells_per_sigma)
+    out = xi + avg.reshape(xi.shape)
     if fixed_root:
         out[:, 0] = X[:, 0]
     if preserve_length:

@@ -142,6 +142,7 @@ class PredictionParams:
     spacing: float = 1.0
     transport: bool = True
     rotate: bool = True
+    edge_length: bool = False
     robust_px: float = 0.5
     robust_factor: float = 2.0
     density_cap: float = 0.25
@@ -158,7 +159,7 @@ class PredictionParams:
                 "damping": self.damping,
                 "robust": self.robust_px, "robust_factor": self.robust_factor,
                 "density_cap": self.density_cap,
-                "rotate": self.rotate,
+                "rotate": self.rotate, "edge_length": self.edge_length,
                 "max_iter": self.max_iterations, "tol": self.tolerance_px}
 
 

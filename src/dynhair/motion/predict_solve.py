@@ -195,8 +195,8 @@ def _closest_on_polyline(q, K, px, py, out):
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
-           alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, max_iter, tol, out,
-           iters):
+           alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, edge_length, max_iter,
+           tol, out, iters):
     N, K, D = rest.shape
     n = K * D
     bw = 3 * D - 1
@@ -323,7 +323,21 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
             for i in range(K - 1):
                 for c in range(D):
                     e0[c] = rest[s_i, i + 1, c] - rest[s_i, i, c]
-                _rotate(Rb, e0, D, rotate, rot)
+                if edge_length:
+                    # inextensible: the edge keeps its current direction and its rest length
+                    L0 = 0.0
+                    L1 = 0.0
+                    for c in range(D):
+                        L0 += e0[c] * e0[c]
+                        L1 += (X[i + 1, c] - X[i, c]) ** 2
+                    L0, L1 = math.sqrt(L0), math.sqrt(L1)
+                    if L1 > 1e-12:
+                        for c in range(D):
+                            rot[c] = L0 * (X[i + 1, c] - X[i, c]) / L1
+                    else:
+                        _rotate(Rb, e0, D, rotate, rot)
+                else:
+                    _rotate(Rb, e0, D, rotate, rot)
                 for c in range(D):
                     u0 = i * D + c
                     u1 = (i + 1) * D + c
@@ -388,7 +402,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
 def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=None, fixed=None,
                   alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
                   robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0,
-                  alpha_stay=0.0):
+                  alpha_stay=0.0, edge_length=False):
     """Minimise eq. 4 for a batch of strands (see the module docstring).
 
     Parameters
@@ -441,7 +455,7 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
         path_weight *= np.minimum(1.0, density_cap * K / np.maximum(counts, 1))
     _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight,
            float(alpha_len), float(alpha_lap), float(alpha_stay), float(damping), float(robust),
-           float(robust_factor), bool(rotate),
+           float(robust_factor), bool(rotate), bool(edge_length),
            int(max_iter), float(tol), out, iters)
     return out, iters
 

@@ -119,7 +119,7 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
 
     from ..capture.format import write_capture_json, write_ground_truth
     from ..capture.head import write_head_motion_json, write_obj, write_scalp_json
-    from .dynamics import simulate_hair, simulation_report
+    from .dynamics import HairSimParams, simulate_hair, simulation_report
     from .hairstyle import make_hairstyle
     from .head import make_head
     from .motion import head_motion
@@ -164,7 +164,8 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
                                             mode="w+", dtype=np.float32,
                                             shape=(len(all_times), *rest.shape))
         bar.update(task, description="simulating hair", total=len(all_times), completed=0)
-        simulate_hair(rest, all_times, all_R, all_t, head.sdf, wind=wind, seed=int(seeds[3]),
+        simulate_hair(rest, all_times, all_R, all_t, head.sdf,
+                      HairSimParams(hair_friction=cfg.hair_friction), wind=wind, seed=int(seeds[3]),
                       out=samples, progress=lambda done, total: bar.update(task, completed=done))
         samples.flush()
         centre = np.arange(cfg.frames) * s + s // 2

@@ -28,8 +28,14 @@ with a small position-based strand simulator (world coordinates, fixed internal 
   friction.
 * **Roots ride on the head** — the root point and the first segment are rigid with it.
 
-There are no hair–hair collisions: strands are independent, so the kernel runs in
-parallel over strands and the result does not depend on the number of threads.
+* **Hair–hair friction** (``hair_friction`` > 0; off by default): between kernel calls,
+  every 1/240 s, each point's velocity relaxes toward the mean velocity of the hair
+  within a few millimetres (Petrovic et al. 2005's volumetric friction,
+  :func:`dynhair.volume.neighbour_average`), so hair moves in wisps. Without it strands
+  are independent, and neighbours under wind flutter on their own.
+
+There are no hair–hair collisions; the kernel runs in parallel over strands, the
+interaction step is serial, and the result does not depend on the number of threads.
 Randomness (the wind's modes, a small per-strand variation of stiffness and drag) comes
 from ``seed`` only. Segments are assumed near-uniform (unit point masses).
 
@@ -60,6 +66,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..volume import neighbour_average
 from ._strand_step import advance_strands
 from .sdf import SDFGrid
 from .wind import Wind, WindField, wind_field, wind_gain
@@ -102,6 +109,15 @@ class HairSimParams:
         under gravity (0 = first frame is exactly the rest shape).
     settle_damping : float, 1/s, global damping during the pre-roll.
     wind_update_hz : float, how often the wind is re-evaluated at each point.
+    hair_friction : float, 1/s, hair–hair interaction (0 = strands independent): the rate
+        at which each point's velocity relaxes toward the mean velocity of the hair around
+        it (a Gaussian of ``hair_friction_radius``), the volumetric friction of Petrovic,
+        Henne & Anderson 2005 ("Volumetric methods for simulation and rendering of hair").
+        It makes hair move in coherent wisps, as real hair does through contact, instead
+        of each strand fluttering on its own.
+    hair_friction_radius : float, metres, σ of that neighbourhood.
+    hair_friction_hz : float, how often the interaction is applied (it couples all
+        strands, so it runs between calls of the per-strand kernel).
     """
 
     max_dt: float = 1.0 / 960.0
@@ -121,6 +137,9 @@ class HairSimParams:
     settle_s: float = 0.2
     settle_damping: float = 30.0
     wind_update_hz: float = 240.0
+    hair_friction: float = 0.0
+    hair_friction_radius: float = 0.005
+    hair_friction_hz: float = 240.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -133,6 +152,9 @@ class HairSimParams:
                                  f"got {getattr(self, f.name)}")
         if not self.max_dt > 0:
             raise ValueError("HairSimParams.max_dt must be > 0 seconds")
+        if self.hair_friction > 0 and not (self.hair_friction_radius > 0 and self.hair_friction_hz > 0):
+            raise ValueError("HairSimParams: hair_friction needs hair_friction_radius > 0 metres "
+                             "and hair_friction_hz > 0")
         if not 0.9 <= self.ftl_damping <= 1.0:
             raise ValueError(f"HairSimParams.ftl_damping must lie in [0.9, 1] (stability), "
                              f"got {self.ftl_damping}")
@@ -310,6 +332,9 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
     v = np.zeros_like(x)
     w = np.zeros_like(x)
     window = max(1, int(_WINDOW_BYTES // max(1, n * k * 12)))
+    stride = n_steps + 1          # steps per kernel call: all of a window, unless strands interact
+    if params.hair_friction > 0:
+        stride = max(1, int(round(1.0 / (params.hair_friction_hz * params.max_dt))))
     chunks = getattr(out, "chunks", None)
     if chunks and window >= chunks[0]:
         window -= window % chunks[0]  # whole output chunks per write (zarr)
@@ -317,11 +342,18 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
         f1 = min(n_out, f0 + window)
         s0 = 0 if f0 == 0 else int(out_step[f0 - 1])
         buf = np.empty((f1 - f0, n, k, 3), np.float32)
-        advance_strands(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain, step_damp,
-                 s0, int(out_step[f1 - 1]), out_step[:f1], f0, buf, mean, modes, has_wind,
-                 wind_stride, np.asarray(params.gravity, np.float64), params.strand_smoothing,
-                 params.ftl_damping, params.friction, int(params.iterations), sdf.values,
-                 sdf.origin, sdf.spacing)
+        s_end = int(out_step[f1 - 1])
+        for a in range(s0, s_end, stride) or [s0]:     # [s0]: a window of no steps
+            b = min(a + stride, s_end)
+            # first output still due from step a on (earlier ones are written already)
+            j = max(f0, int(np.searchsorted(out_step[:f1], a)))
+            advance_strands(x, v, w, *consts, step_R, step_t, step_dt, step_time, step_gain,
+                            step_damp, a, b, out_step[:f1], j, buf[j - f0:], mean, modes,
+                            has_wind, wind_stride, np.asarray(params.gravity, np.float64),
+                            params.strand_smoothing, params.ftl_damping, params.friction,
+                            int(params.iterations), sdf.values, sdf.origin, sdf.spacing)
+            if params.hair_friction > 0:
+                _hair_friction(x, v, float(step_dt[a:b].sum()), params)
         if not np.all(np.isfinite(buf)):
             raise FloatingPointError(
                 f"hair simulation diverged before t = {times[f1 - 1]:.3f} s; lower "
@@ -330,6 +362,17 @@ def simulate_hair(rest, times, head_R, head_t, sdf: SDFGrid,
         if progress is not None:
             progress(f1, n_out)
     return out
+
+
+def _hair_friction(x, v, dt: float, params: HairSimParams) -> None:
+    """Relax the velocities ``v`` (N, K, 3) of the free points (not the root and first
+    segment, which ride on the head) toward the mean velocity of the hair around them (in
+    place), at rate ``params.hair_friction`` over ``dt`` s."""
+    n, k = x.shape[:2]
+    mean, _ = neighbour_average(x.reshape(-1, 3), v.reshape(-1, 3), np.ones(n * k),
+                                params.hair_friction_radius)
+    a = 1.0 - math.exp(-params.hair_friction * dt)
+    v[:, 2:] += a * (mean.reshape(n, k, 3)[:, 2:] - v[:, 2:])
 
 
 # --------------------------------------------------------------------------- checks

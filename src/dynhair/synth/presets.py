@@ -32,6 +32,8 @@ class SynthConfig:
     noise : sensor noise standard deviation (fraction of full scale).
     distortion : radial distortion k1 (0 for an ideal pinhole).
     masks : number of "painted" GT hair masks written for background-removal training.
+    hair_friction : hair–hair interaction rate, 1/s (0 = independent strands), see
+        :class:`dynhair.synth.dynamics.HairSimParams`.
     lead_in : seconds simulated before the first frame (head motion and wind ease in from
         rest at time 0, so without a lead-in the first frames barely move). None: half a
         period of the head motion, so frame 0 shows the head in its rest pose (the pose the
@@ -58,6 +60,7 @@ class SynthConfig:
     distortion: float = 0.0
     masks: int = 2
     lead_in: float | None = None
+    hair_friction: float = 0.0
 
     def __post_init__(self):
         problems = []
@@ -73,6 +76,8 @@ class SynthConfig:
             problems.append(f"shutter={self.shutter}: a fraction of the frame interval, 0..1")
         if self.lead_in is not None and self.lead_in < 0:
             problems.append("lead_in must be ≥ 0 seconds")
+        if not self.hair_friction >= 0:
+            problems.append(f"hair_friction={self.hair_friction}: a rate in 1/s, ≥ 0")
         if self.frame_step < 1:
             problems.append("frame_step must be ≥ 1")
         if self.motion not in ("shake", "nod", "still"):
@@ -109,7 +114,8 @@ PRESETS: dict[str, SynthConfig] = {
                         hairstyle="straight_short", blur_samples=1, shutter=0.0, masks=1),
     # The speed bar: 12 views, 60 frames, 640×480, 10k strands.
     "standard": SynthConfig(points=25),
-    "wind": SynthConfig(motion="still", wind=4.0, hairstyle="straight_long"),
+    # hair–hair friction: without it neighbouring strands flutter independently in wind
+    "wind": SynthConfig(motion="still", wind=4.0, hairstyle="straight_long", hair_friction=50.0),
     "curly": SynthConfig(hairstyle="curly_long", motion="nod"),
     "ponytail": SynthConfig(hairstyle="ponytail", motion="shake"),
     # The paper's scale.
