@@ -116,6 +116,11 @@ class PredictionParams:
         (:mod:`dynhair.motion.predict_targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
         (module docstring; False: the regularisers are on the displacement field X − ξ_t).
+    edge_length : E_len pulls each edge to its rest *length* along its current direction
+        (a linearised inextensibility constraint) instead of to the rotated rest edge
+        (False). With perfect paths of the strand alone it recovers the sliding of a
+        non-rigidly moving strand better (wind, 10 m/s: 42 → 34 % of the no-motion error);
+        with traced paths it did not help (head shake 34.7 → 37.3 %, blender_dev 58 → 65 %).
     robust_px : floor of the Cauchy scale of the IRLS weights, px; 0 = plain least squares
         (the paper).
     robust_factor : the scale is ``max(robust_px, robust_factor × median distance)`` of the

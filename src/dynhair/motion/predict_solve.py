@@ -423,6 +423,8 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     robust_factor : c = max(robust, robust_factor × median target distance) per strand and
         iteration.
     rotate : rotate the rest edges / Laplacians by the best rigid rotation each iteration.
+    edge_length : the length term's target for each edge is its rest length along its
+        current direction (re-estimated each iteration) rather than the rotated rest edge.
     max_iter : int; tol : float, pixels.
     density_cap : > 0: each target of a strand with M targets weighs
         ``alpha_path · min(1, density_cap · K / M)`` (dense paths count as at most
