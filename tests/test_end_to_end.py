@@ -24,7 +24,9 @@ def test_demo_end_to_end(tmp_path):
     ht = scores["head_tracking"]
     assert ht["source"] == "chessboard" and ht["frames_ok"] == ht["frames"] == 4
     assert ht["rotation_deg"]["max"] < 2.0 and ht["translation_mm"]["max"] < 5.0
-    assert (folder / "report.md").read_text().count("![") >= 3
+    report = (folder / "report.md").read_text()
+    assert report.count("![") >= 4 and "Strand prediction along motion paths" in report
+    assert (folder / "figures" / "prediction.png").exists()
 
     from pxr import Usd, UsdGeom
 

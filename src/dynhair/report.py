@@ -116,6 +116,35 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     return lines
 
 
+def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
+    """§4.2: GT strands predicted one frame ahead, scored; and a picture (Δ = 3, so that the
+    motion shows)."""
+    from .evaluate.prediction import evaluate_prediction
+    from .evaluate.prediction_figure import prediction_figure
+
+    res = evaluate_prediction(cap, run_dir, deltas=(1,), max_frames=2, max_strands=500,
+                              roots="head")
+    lines = ["## Strand prediction along motion paths (§4.2)", "",
+             f"GT strands at t moved to t + 1 by the motion paths of every view "
+             f"({res['num_strands']} strands, frames {res['frames']}, root held on the head); "
+             "3D point error in mm:", "",
+             "| method | mean | p90 | % of no motion |", "|---|---|---|---|"]
+    zero = res["methods"]["zero"]["point"][1]["mean"]
+    for m, r in res["methods"].items():
+        p = r["point"][1]
+        lines.append(f"| {m} | {_fmt(p['mean'])} | {_fmt(p['p90'])} | "
+                     f"{_fmt(100 * p['mean'] / zero, 1)} % |")
+    t = min(cap.num_frames // 2, cap.num_frames - 4)
+    if t >= 0:
+        fig = prediction_figure(cap, run_dir, view, t, figs / "prediction.png", delta=3)
+        lines += ["", "![prediction](figures/prediction.png)", "",
+                  f"{view}, {fig['strands']} strands visible there: grey at frame {t}, green "
+                  f"where they are at frame {t + 3}, red where the motion paths put them "
+                  f"(mean error {_fmt(fig['paths_mm'])} mm; {_fmt(fig['zero_mm'])} mm had they "
+                  "not moved).", ""]
+    return lines
+
+
 def write_report(capture_path, run_dir, out_dir) -> Path:
     """Score the run against ground truth and write ``out_dir/report.md`` with figures.
 
@@ -183,9 +212,11 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
                   "flagged visible fall on rendered hair.", ""]
     lines += _motion_section(cap, run_dir, figs, facing[0])
+    if cap.ground_truth is not None and (run_dir / "paths").is_dir():
+        lines += _prediction_section(cap, run_dir, figs, back)
     lines += ["## What is not built yet", "",
-              "Strand prediction along motion paths (§4.2), directed ribbons (§3), spacetime "
-              "optimization (§5): see the project's open issues.", ""]
+              "Directed ribbons (§3), spacetime optimization (§5): see the project's open "
+              "issues.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -103,3 +103,25 @@ def test_motion_incoherence_tells_wisps_from_independent_strands():
     alone = x + rng.normal(0, 0.002, (400, 1, 3))                 # every strand on its own
     assert motion_incoherence(x, together) < 1e-9
     assert motion_incoherence(x, alone) > 0.8
+
+
+def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_path):
+    import cv2
+
+    from dynhair.evaluate.prediction_figure import prediction_figure
+
+    view = tiny_capture.view_names[0]
+    out = tmp_path / "fig" / "prediction.png"
+    res = prediction_figure(tiny_capture, _oracle(tiny_capture), view, 1, out, delta=2, draw=10,
+                            width=400)
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[1] == 400
+    assert res["strands"] == 10 and res["paths_mm"] < res["zero_mm"]   # oracle paths help
+    # the three colours are there: grey start, green truth, red prediction
+    b, g, r = (img[..., c].astype(int) for c in range(3))
+    assert ((g > 150) & (r < 120) & (b < 120)).sum() > 100
+    assert ((r > 150) & (g < 120) & (b < 120)).sum() > 100
+    with pytest.raises(KeyError, match="no motion paths"):
+        prediction_figure(tiny_capture, {}, view, 1, out)
+    with pytest.raises(ValueError, match="must lie in"):
+        prediction_figure(tiny_capture, _oracle(tiny_capture), view, 3, out, delta=3)
