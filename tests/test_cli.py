@@ -175,8 +175,12 @@ def test_paths_command_then_evaluate_paths_and_prediction(tmp_path):
     result = runner.invoke(app, ["evaluate", str(cap), str(run), "--paths"])
     assert result.exit_code == 0, result.output
     assert "| paths |" in result.output and "| dis |" in result.output
-    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--prediction"])
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--prediction",
+                                 "--report", str(tmp_path / "rep")])
     assert result.exit_code == 0, result.output
     assert "| paths |" in result.output and "| zero |" in result.output
+    # 4 strands on a 64 × 48 image: maybe none is visible enough to draw, which is said
+    drawn = (tmp_path / "rep" / "prediction_cam01.png").exists()
+    assert ("figure:" in result.output) if drawn else ("no prediction figure" in result.output)
     result = runner.invoke(app, ["paths", str(cap), "-o", str(run), "--direction", "diagonal"])
     assert result.exit_code == 2 and "direction" in result.output

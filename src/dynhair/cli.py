@@ -236,7 +236,8 @@ def evaluate(
                                "OpenCV Farneback / DIS flow (§4.1) instead of the preprocessing."),
     prediction: bool = typer.Option(False, "--prediction", help="Score strand prediction along the "
                                     "motion paths against no motion and DIS (§4.2)."),
-    report: Optional[Path] = typer.Option(None, help="Also write a Markdown report with pictures here."),
+    report: Optional[Path] = typer.Option(None, help="Also write a Markdown report with pictures here "
+                                          "(with --prediction: a picture of predicted strands)."),
 ):
     """Score a run's stages against the capture's ground truth (prints JSON, and tables for --paths/--prediction)."""
     from dynhair.capture import CaptureError, load_capture
@@ -263,6 +264,17 @@ def evaluate(
             res = evaluate_prediction(cap, run_dir, roots="head")
             typer.echo(json.dumps(res, indent=1, default=float))
             typer.echo(format_prediction_table(res, cap.root.name))
+            if report is not None:
+                from dynhair.evaluate.prediction_figure import prediction_figure
+
+                view = cap.view_names[len(cap.view_names) // 2]
+                t = max(0, min(cap.num_frames // 2, cap.num_frames - 2))
+                png = Path(report) / f"prediction_{view}.png"
+                try:
+                    prediction_figure(cap, run_dir, view, t, png, delta=1)
+                    typer.echo(f"figure: {png} (grey: frame {t}, green: GT at {t + 1}, red: predicted)")
+                except ValueError as exc:          # e.g. no strand visible enough to draw
+                    typer.echo(f"no prediction figure: {exc}")
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise _fail(f"{capture}, {run_dir}: {exc}") from None
     if paths or prediction:
