@@ -127,8 +127,8 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 
 
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
-    """One row: % of no motion at Δ = 1 (root on the head) for per-strand, coherent, oracle
-    and DIS prediction."""
+    """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
+    prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
     from .evaluate.prediction import evaluate_prediction, motion_incoherence
     from .motion.predict import PredictionParams
 
@@ -137,9 +137,12 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
         z = r["methods"]["zero"]["point"]
         return 100 * pt[1]["mean"] / z[1]["mean"]
 
-    alone = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"], max_strands=n_strands,
-                                roots="head", methods=("paths", "zero"),
-                                params=PredictionParams(coherence_sigma=0))
+    rows = {v: [i for i in idx if i.paths.direction == "horizontal"] for v, idx in paths.items()}
+    alone, coherent = (evaluate_prediction(cap, rows, deltas=(1,), frames=res["frames"],
+                                           max_strands=n_strands, roots="head",
+                                           methods=("paths", "zero"),
+                                           params=PredictionParams(coherence_sigma=sigma))
+                       for sigma in (0.0, PredictionParams().coherence_sigma))
     orc = "–"
     if oracle:
         o = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
@@ -149,8 +152,8 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     gt = cap.load_ground_truth()
     t = res["frames"][len(res["frames"]) // 2]
     incoherence = 100 * motion_incoherence(gt[t], gt[t + 1])
-    return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | "
-            f"{pct(res, 'dis'):.1f} % | {incoherence:.0f} % |")
+    return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
+            f"{pct(res, 'paths'):.1f} % | {orc} | {pct(res, 'dis'):.1f} % | {incoherence:.0f} % |")
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
@@ -180,7 +183,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     n_strands = 300 if quick else 2000
     for name, root in captures.items():
         cap = load_capture(root)
-        paths = compute_paths(cap)
+        paths = compute_paths(cap, direction="both")
         for roots in ("free", "head"):
             res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3), max_frames=4,
                                       max_strands=n_strands, roots=roots)
@@ -191,14 +194,19 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     return ["## Strand prediction along motion paths (§4.2)", "",
             "GT strands at t predicted to t + Δ from the motion paths of every view where they "
             "are visible (Gauss–Newton over the projections, length and Laplacian terms "
-            "relative to ξ_t); baselines: no motion, and DIS flow (chained) triangulated per "
-            "particle. Root *free*, or *head*: held at its position moved by the head's rigid "
-            "motion (as §5.3 does). 3D point error in mm:", "",
+            "relative to ξ_t, then spatial coherence over 3D neighbours); baselines: no "
+            "motion, and DIS flow (chained) triangulated per particle. Paths of row *and* "
+            "column slices (`direction=\"both\"`), each strand using the slices that cross it "
+            "best (rows where its projection is steeper than 45°, columns elsewhere: the "
+            "paper's remedy of §6 / Fig. 11 for hair lifted by wind). Root *free*, or *head*: "
+            "held at its position moved by the head's rigid motion (as §5.3 does). 3D point "
+            "error in mm:", "",
             format_prediction_table(results), "",
             "What each part gives (Δ = 1, root on the head, % of the no-motion error): "
-            "*per strand* is the paper's prediction, each strand alone (`coherence_sigma=0`); "
-            "*paths* adds the spatial coherence over 3D neighbours (the default); *oracle* is "
-            "the same default solver on perfect motion paths (the exact row crossings of the "
+            "*per strand, rows* is the paper's prediction: row slices (its choice), each "
+            "strand alone (`coherence_sigma=0`); *coherent, rows* adds the spatial coherence "
+            "over 3D neighbours; *rows + columns* also uses column slices (the table above); "
+            "*oracle* is the same solver on perfect motion paths (the exact row crossings of the "
             "GT strands where visible; the middle 2 of the 4 frames, 1000 strands: slow), "
             "the ceiling that better paths could reach; DIS is the flow baseline above. "
             "*Incoherence*: how differently neighbouring hair moves in the GT (error of "
@@ -207,8 +215,9 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "friction our simulated strands under wind flutter on their own; the third "
             "capture couples them (`hair_friction=50` /s, as the `wind` preset does) and "
             "blows harder so that the hair still moves.", "",
-            "| capture | per strand | paths | oracle | DIS | incoherence |",
-            "|---|---|---|---|---|---|",
+            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | DIS | "
+            "incoherence |",
+            "|---|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

@@ -250,3 +250,32 @@ def test_solver_rejects_bad_shapes_and_inputs():
         predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s0]), np.ones((2, 1, 15), bool))
     with pytest.raises(ValueError, match="fix_root"):
         predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s0]), fix_root=np.zeros((2, 3)))
+
+
+def _column_index(frames_uv, w=W, h=H):
+    """Oracle paths of column slices: row crossings of the transposed image."""
+    from dynhair.motion import MotionPaths
+
+    mp = strand_crossing_paths(np.stack(frames_uv)[..., ::-1], h, w)
+    return PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t, mp.x, mp.confidence, "vertical",
+                                       w, h, mp.num_frames))
+
+
+def test_slices_are_chosen_by_the_strands_orientation():
+    flat = np.stack([np.linspace(20, 80, 11), np.full(11, 40.3)], 1)[None]      # lifted hair
+    flat_moved = flat + [0.0, 2.0]
+    rows, cols = _index([flat, flat_moved]), _column_index([flat, flat_moved])
+    pred, support = predict_strands_2d(flat, 0, 1, [rows, cols])
+    assert support[0] >= 40                                   # the column paths cross it
+    assert np.abs(pred[0, :, 1] - 42.3).max() < 0.05
+    _, rows_only = predict_strands_2d(flat, 0, 1, [rows])
+    assert rows_only[0] == 0                                  # rows run along it: nothing
+    steep = np.stack([np.linspace(47.5, 52.5, 11), np.linspace(20, 70, 11)], 1)[None]
+    steep_moved = steep + [0.0, 2.0]                          # columns cross it in both frames
+    both = [_index([steep, steep_moved]), _column_index([steep, steep_moved])]
+    _, chosen = predict_strands_2d(steep, 0, 1, both)
+    _, rows_alone = predict_strands_2d(steep, 0, 1, both[:1])
+    assert chosen[0] == rows_alone[0] > 0                     # its columns are not asked
+    from dynhair.motion.predict_targets import collect_targets
+    every = collect_targets(steep, None, 0, 1, both, select_slices=False)
+    assert every.counts[0] > chosen[0]

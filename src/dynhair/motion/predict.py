@@ -63,6 +63,12 @@ coherence σ = 8 mm) were chosen on the synthetic shake and wind captures (see
 alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0)`` is the paper's energy with
 the length/Laplacian terms made shape-preserving.
 
+**Slice directions**: given row and column paths of a view (``direction="both"``), each part
+of a strand collects the paths of the slices that cross it best (rows where its projection
+is steeper than 45°, columns elsewhere; :func:`dynhair.motion.predict_targets.collect_targets`),
+the paper's remedy (§6, Fig. 11) for slices that run along the hair. Coherent wind at
+10 m/s: 91.6 → 74.7 % of the no-motion error; head shake unchanged (34.7 → 34.5 %).
+
 **Spatial coherence** (multi view, ``coherence_sigma`` > 0, the default): the per-strand
 solutions are then averaged over 3D neighbours (:mod:`dynhair.motion.coherence`), each
 strand weighted by its support, and their segment lengths restored. Paths are sparse (~50

@@ -65,7 +65,8 @@ def sample_polylines(uv, segment_ok, spacing: float):
 
     Returns
     -------
-    x, y : (S,) float64 pixels; strand : (S,) int64 (non-decreasing).
+    x, y : (S,) float64 pixels; strand : (S,) int64 (non-decreasing); steep : (S,) bool,
+    the sample's segment is at least as vertical as horizontal (``|dy| >= |dx|``).
     """
     uv = np.asarray(uv, np.float64)
     p0, p1 = uv[:, :-1], uv[:, 1:]
@@ -78,7 +79,8 @@ def sample_polylines(uv, segment_ok, spacing: float):
     u = (np.arange(total) - start[seg] + 0.5) / n[seg]
     a, b = p0.reshape(-1, 2)[seg], p1.reshape(-1, 2)[seg]
     pts = a + u[:, None] * (b - a)
-    return pts[:, 0].copy(), pts[:, 1].copy(), seg // (uv.shape[1] - 1)
+    steep = np.abs(b[:, 1] - a[:, 1]) >= np.abs(b[:, 0] - a[:, 0])
+    return pts[:, 0].copy(), pts[:, 1].copy(), seg // (uv.shape[1] - 1), steep
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -126,7 +128,8 @@ def _closest_on_strands(uv, segment_ok, strand, pts, out_c, out_d):
 
 
 def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float = 2.0,
-                    spacing: float = 1.0, transport: bool = True) -> PathTargets:
+                    spacing: float = 1.0, transport: bool = True,
+                    select_slices: bool = True) -> PathTargets:
     """The motion paths crossing each of N projected strands and their targets at t′.
 
     Parameters
@@ -140,6 +143,10 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     radius : float, px, how near a path must pass to the polyline (paper: 2).
     spacing : float, px, sampling step along the polyline.
     transport : bool, carry targets by the path's offset from the strand (module docstring).
+    select_slices : with both a horizontal and a vertical index, query each only along the
+        parts of the strand it crosses best: row slices where the projected segment is
+        steeper than 45°, column slices elsewhere (the paper's remedy for slices running
+        along the strand, §6 and Fig. 11). False: both everywhere.
 
     Returns
     -------
@@ -156,13 +163,21 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
         raise ValueError(f"radius and spacing must be > 0 px, got {radius}, {spacing}")
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
     delta = int(t_prime) - int(t)
-    qx, qy, qs = sample_polylines(uv, seg_ok, spacing)
+    qx, qy, qs, steep = sample_polylines(uv, seg_ok, spacing)
+    directions = {getattr(getattr(i, "paths", None), "direction", None) for i in indices}
+    by_orientation = select_slices and directions == {"horizontal", "vertical"}
     parts = []
     for k, index in enumerate(indices):
-        if len(qx) == 0:
-            break
-        pm = index.query_all(qx, qy, int(t), deltas=(0, delta), radius=radius + 0.5 * spacing)
-        strand = qs[pm.query_of()]
+        use = np.ones(len(qx), bool)
+        if by_orientation:
+            # the slices most across the strand here (paper §6, Fig. 11): rows for steep
+            # segments, columns for flat ones
+            use = steep if index.paths.direction == "horizontal" else ~steep
+        if not use.any():
+            continue
+        sx, sy, ss = qx[use], qy[use], qs[use]
+        pm = index.query_all(sx, sy, int(t), deltas=(0, delta), radius=radius + 0.5 * spacing)
+        strand = ss[pm.query_of()]
         path = pm.path + (k << 40)
         bounds = np.searchsorted(strand, np.arange(N + 1))
         keep = np.zeros(len(path), np.bool_)
