@@ -34,57 +34,63 @@ __all__ = ["neighbour_average"]
 _MAX_VOXELS = 8_000_000     # 128 MB of float32 (4 channels)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _corners(pts, p, origin, h, shape, cell, weight):
+    """The voxels around point p and their trilinear weights → ``cell (8, 3)``, ``weight
+    (8,)`` (0 for corners outside the grid)."""
+    fx = (pts[p, 0] - origin[0]) / h
+    fy = (pts[p, 1] - origin[1]) / h
+    fz = (pts[p, 2] - origin[2]) / h
+    ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
+    ax, ay, az = fx - ix, fy - iy, fz - iz
+    k = 0
+    for dx in range(2):
+        wx = ax if dx else 1.0 - ax
+        for dy in range(2):
+            wy = ay if dy else 1.0 - ay
+            for dz in range(2):
+                wz = az if dz else 1.0 - az
+                x, y, z = ix + dx, iy + dy, iz + dz
+                inside = 0 <= x < shape[0] and 0 <= y < shape[1] and 0 <= z < shape[2]
+                cell[k, 0], cell[k, 1], cell[k, 2] = x, y, z
+                weight[k] = wx * wy * wz if inside else 0.0
+                k += 1
+
+
 @numba.njit(cache=True, nogil=True)
 def _splat(pts, val, w, origin, h, grid):
     """Trilinear splat of w·val (4th channel: w) at pts into grid (X, Y, Z, 4)."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    cell = np.empty((8, 3), np.int64)
+    weight = np.empty(8)
     for p in range(pts.shape[0]):
         if w[p] <= 0.0:
             continue
-        fx = (pts[p, 0] - origin[0]) / h
-        fy = (pts[p, 1] - origin[1]) / h
-        fz = (pts[p, 2] - origin[2]) / h
-        ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
-        ax, ay, az = fx - ix, fy - iy, fz - iz
-        for dx in range(2):
-            wx = ax if dx else 1.0 - ax
-            for dy in range(2):
-                wy = ay if dy else 1.0 - ay
-                for dz in range(2):
-                    wz = az if dz else 1.0 - az
-                    x, y, z = ix + dx, iy + dy, iz + dz
-                    if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
-                        continue
-                    ww = wx * wy * wz * w[p]
-                    for c in range(3):
-                        grid[x, y, z, c] += ww * val[p, c]
-                    grid[x, y, z, 3] += ww
+        _corners(pts, p, origin, h, grid.shape, cell, weight)
+        for k in range(8):
+            if weight[k] == 0.0:
+                continue
+            x, y, z = cell[k, 0], cell[k, 1], cell[k, 2]
+            ww = weight[k] * w[p]
+            for c in range(3):
+                grid[x, y, z, c] += ww * val[p, c]
+            grid[x, y, z, 3] += ww
 
 
 @numba.njit(cache=True, nogil=True)
 def _gather(pts, origin, h, grid, out):
     """Trilinear sample of grid (X, Y, Z, 4) at pts → out (P, 4)."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    cell = np.empty((8, 3), np.int64)
+    weight = np.empty(8)
     for p in range(pts.shape[0]):
-        fx = (pts[p, 0] - origin[0]) / h
-        fy = (pts[p, 1] - origin[1]) / h
-        fz = (pts[p, 2] - origin[2]) / h
-        ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
-        ax, ay, az = fx - ix, fy - iy, fz - iz
+        _corners(pts, p, origin, h, grid.shape, cell, weight)
         for c in range(4):
             out[p, c] = 0.0
-        for dx in range(2):
-            wx = ax if dx else 1.0 - ax
-            for dy in range(2):
-                wy = ay if dy else 1.0 - ay
-                for dz in range(2):
-                    wz = az if dz else 1.0 - az
-                    x, y, z = ix + dx, iy + dy, iz + dz
-                    if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
-                        continue
-                    ww = wx * wy * wz
-                    for c in range(4):
-                        out[p, c] += ww * grid[x, y, z, c]
+        for k in range(8):
+            if weight[k] == 0.0:
+                continue
+            x, y, z = cell[k, 0], cell[k, 1], cell[k, 2]
+            for c in range(4):
+                out[p, c] += weight[k] * grid[x, y, z, c]
 
 
 def neighbour_average(points, values, weights, sigma: float, cells_per_sigma: float = 1.5):
