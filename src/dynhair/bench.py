@@ -129,13 +129,11 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
-    from .evaluate.prediction import evaluate_prediction, motion_incoherence
+    from .evaluate.prediction import evaluate_prediction, motion_incoherence, share_of_no_motion
     from .motion.predict import PredictionParams
 
     def pct(r, m):
-        pt = r["methods"][m]["point"]
-        z = r["methods"]["zero"]["point"]
-        return 100 * pt[1]["mean"] / z[1]["mean"]
+        return 100 * share_of_no_motion(r, m, 1)
 
     rows = {v: [i for i in idx if i.paths.direction == "horizontal"] for v, idx in paths.items()}
     alone, coherent = (evaluate_prediction(cap, rows, deltas=(1,), frames=res["frames"],
@@ -149,9 +147,8 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                                 max_strands=min(n_strands, 1000), roots="head",
                                 methods=("oracle", "zero"))
         orc = f"{pct(o, 'oracle'):.1f} %"
-    gt = cap.load_ground_truth()
     t = res["frames"][len(res["frames"]) // 2]
-    incoherence = 100 * motion_incoherence(gt[t], gt[t + 1])
+    incoherence = 100 * motion_incoherence(*cap.load_ground_truth(t, t + 2))
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
             f"{pct(res, 'paths'):.1f} % | {orc} | {pct(res, 'dis'):.1f} % | {incoherence:.0f} % |")
 

@@ -119,7 +119,7 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
 def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     """§4.2: GT strands predicted one frame ahead, scored; and a picture (Δ = 3, so that the
     motion shows)."""
-    from .evaluate.prediction import evaluate_prediction
+    from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_figure import prediction_figure
 
     res = evaluate_prediction(cap, run_dir, deltas=(1,), max_frames=2, max_strands=500,
@@ -129,11 +129,10 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
              f"({res['num_strands']} strands, frames {res['frames']}, root held on the head); "
              "3D point error in mm:", "",
              "| method | mean | p90 | % of no motion |", "|---|---|---|---|"]
-    zero = res["methods"]["zero"]["point"][1]["mean"]
     for m, r in res["methods"].items():
         p = r["point"][1]
         lines.append(f"| {m} | {_fmt(p['mean'])} | {_fmt(p['p90'])} | "
-                     f"{_fmt(100 * p['mean'] / zero, 1)} % |")
+                     f"{_fmt(100 * share_of_no_motion(res, m, 1), 1)} % |")
     t = min(cap.num_frames // 2, cap.num_frames - 4)
     if t >= 0:
         fig = prediction_figure(cap, run_dir, view, t, figs / "prediction.png", delta=3)

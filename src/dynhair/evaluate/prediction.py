@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 __all__ = ["evaluate_prediction", "format_prediction_table", "motion_incoherence", "prediction_speed",
-           "strand_crossing_paths", "triangulate_points"]
+           "share_of_no_motion", "strand_crossing_paths", "triangulate_points"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -378,10 +378,9 @@ def format_prediction_table(results: dict, name: str = "") -> str:
     f = lambda x: "–" if x is None or not np.isfinite(x) else f"{x:.2f}"  # noqa: E731
     for cname, res in many.items():
         for d in res["deltas"]:
-            z = _get(_get(res["methods"].get("zero", {}), "point") or {}, d)
             for m, r in res["methods"].items():
                 p, ps, c = _get(r["point"], d), _get(r["point_supported"], d), _get(r["curve"], d)
-                ratio = p["mean"] / z["mean"] if z and z["mean"] > 0 else float("nan")
+                ratio = share_of_no_motion(res, m, d)
                 lines.append(f"| {cname} | {d} | {m} | {f(p['mean'])} | {f(p['p90'])} | "
                              f"{f(ps['mean'])} | {f(ps['p90'])} | {f(c['mean'])} | {f(c['p90'])} | "
                              f"{f(100 * ratio)} % |")
@@ -398,6 +397,14 @@ def format_prediction_table(results: dict, name: str = "") -> str:
 
 def _get(d, key):
     return d.get(key, d.get(str(key))) if isinstance(d, dict) else None
+
+
+def share_of_no_motion(result: dict, method: str, delta: int) -> float:
+    """Mean point error of ``method`` at Δ as a share of the no-motion method's (NaN without
+    a ``zero`` method); ``result`` from :func:`evaluate_prediction` (or its JSON)."""
+    point = lambda m: _get(_get(result["methods"].get(m, {}), "point") or {}, delta)  # noqa: E731
+    p, z = point(method), point("zero")
+    return p["mean"] / z["mean"] if p and z and z["mean"] > 0 else float("nan")
 
 
 def motion_incoherence(strands_t, strands_t1, radius: float = 0.002, samples: int = 5000,

@@ -50,7 +50,9 @@ def prediction_figure(capture, paths, view: str, frame: int, out_png, delta: int
     t1 = frame + delta
     if not (0 <= frame < capture.num_frames and 0 <= t1 < capture.num_frames):
         raise ValueError(f"frames {frame} and {t1} must lie in [0, {capture.num_frames})")
-    gt = capture.load_ground_truth()
+    lo = min(frame, t1)                            # read only the frames between t and t + Δ
+    span = capture.load_ground_truth(lo, max(frame, t1) + 1)
+    gt_t, gt_t1 = span[frame - lo], span[t1 - lo]
     vis = np.stack([load_view_visibility(capture, v, [frame])[0] for v in views])
     here = vis[views.index(view)]
     rng = np.random.default_rng(seed)
@@ -59,13 +61,13 @@ def prediction_figure(capture, paths, view: str, frame: int, out_png, delta: int
         raise ValueError(f"no strand is half visible in {view} at frame {frame}")
     chosen = np.sort(rng.choice(seen, size=min(predict, len(seen)), replace=False))
     shown = np.sort(rng.choice(len(chosen), size=min(draw, len(chosen)), replace=False))
-    xi = gt[frame, chosen].astype(np.float64)
+    xi = gt_t[chosen].astype(np.float64)
     (R0, T0), (R1, T1) = capture.head_pose(frame), capture.head_pose(t1)
     roots = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
     cams = [capture.view(v).camera for v in views]
     pred, _ = predict_strands(xi, frame, t1, cams, [_path_index(paths, v) for v in views],
                               vis[:, chosen], params or PredictionParams(), fix_root=roots)
-    truth = gt[t1, chosen].astype(np.float64)
+    truth = gt_t1[chosen].astype(np.float64)
 
     cam = capture.view(view).camera
     proj = lambda s: cam.project(s.reshape(-1, 3))[0].reshape(*s.shape[:2], 2)  # noqa: E731

@@ -44,6 +44,7 @@ from ..volume import neighbour_average
 
 __all__ = ["smooth_strand_motion", "restore_lengths"]
 
+
 @numba.njit(cache=True, nogil=True)
 def _restore_lengths(rest, X, out):
     N, K = rest.shape[0], rest.shape[1]

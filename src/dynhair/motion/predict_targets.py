@@ -164,7 +164,7 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
     delta = int(t_prime) - int(t)
     qx, qy, qs, steep = sample_polylines(uv, seg_ok, spacing)
-    directions = {getattr(getattr(i, "paths", None), "direction", None) for i in indices}
+    directions = {index.paths.direction for index in indices}
     by_orientation = select_slices and directions == {"horizontal", "vertical"}
     parts = []
     for k, index in enumerate(indices):
