@@ -129,7 +129,9 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
-    from .evaluate.prediction import evaluate_prediction, motion_incoherence, share_of_no_motion
+    from .evaluate.prediction import (along_strand_ceiling, constant_velocity_error,
+                                      evaluate_prediction, motion_incoherence,
+                                      share_of_no_motion)
     from .motion.predict import PredictionParams
 
     def pct(r, m):
@@ -149,8 +151,15 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
         orc = f"{pct(o, 'oracle'):.1f} %"
     t = res["frames"][len(res["frames"]) // 2]
     incoherence = 100 * motion_incoherence(*cap.load_ground_truth(t, t + 2))
+    ideal, velocity = [], []
+    for f in res["frames"]:
+        gt = cap.load_ground_truth(max(f - 1, 0), f + 2)
+        ideal.append(along_strand_ceiling(gt[-2], gt[-1]))
+        if f > 0:
+            velocity.append(constant_velocity_error(*gt))
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
-            f"{pct(res, 'paths'):.1f} % | {orc} | {pct(res, 'dis'):.1f} % | {incoherence:.0f} % |")
+            f"{pct(res, 'paths'):.1f} % | {orc} | {100 * np.mean(ideal):.1f} % | "
+            f"{pct(res, 'dis'):.1f} % | {100 * np.mean(velocity):.1f} % | {incoherence:.0f} % |")
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
@@ -203,18 +212,27 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "*per strand, rows* is the paper's prediction: row slices (its choice), each "
             "strand alone (`coherence_sigma=0`); *coherent, rows* adds the spatial coherence "
             "over 3D neighbours; *rows + columns* also uses column slices (the table above); "
-            "*oracle* is the same solver on perfect motion paths (the exact row crossings of the "
-            "GT strands where visible; the middle 2 of the 4 frames, 1000 strands: slow), "
-            "the ceiling that better paths could reach; DIS is the flow baseline above. "
+            "*oracle* is the same solver on perfect motion paths (the exact row and column "
+            "crossings of the GT strands where visible, slices chosen as for the paths; the "
+            "middle 2 of the 4 frames, 1000 strands: slow), the ceiling that better paths "
+            "could reach; *ideal* is what perfect image measurements could give at all: the "
+            "exact GT motion less its component along the strand (no view sees a strand "
+            "slide along itself), lengths restored from the root as the prediction does "
+            "(`along_strand_ceiling`; `blender_dev`'s strands stretch by ~1 % per frame, so "
+            "restoring lengths costs there); DIS is the flow baseline above; *constant "
+            "velocity* extrapolates each GT strand's motion of the frame before "
+            "(`constant_velocity_error`): a tracker with an exact history would get it "
+            "without the images — a reference for §5, which has a history, though a "
+            "reconstructed one whose errors the extrapolation doubles. "
             "*Incoherence*: how differently neighbouring hair moves in the GT (error of "
             "predicting a point's displacement by the mean of other strands' points within "
             "2 mm, as a share of the displacement; `motion_incoherence`). Without hair–hair "
             "friction our simulated strands under wind flutter on their own; the third "
             "capture couples them (`hair_friction=50` /s, as the `wind` preset does) and "
             "blows harder so that the hair still moves.", "",
-            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | DIS | "
-            "incoherence |",
-            "|---|---|---|---|---|---|---|",
+            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | ideal | "
+            "DIS | constant velocity | incoherence |",
+            "|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

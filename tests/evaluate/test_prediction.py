@@ -105,6 +105,55 @@ def test_motion_incoherence_tells_wisps_from_independent_strands():
     assert motion_incoherence(x, alone) > 0.8
 
 
+def test_oracle_has_column_paths_that_see_a_flat_strand_move():
+    from dynhair.evaluate.prediction import _oracle_index
+
+    cam = Camera.look_at([0, -1, 0], [0, 0, 0], [0, 0, 1], 120, 90, 50.0)
+    flat = np.stack([np.linspace(-0.1, 0.1, 9), np.zeros(9), np.zeros(9)], 1)
+    gt = np.stack([flat, flat + [0, 0, -0.01]])[:, None]           # (2, 1, 9, 3): moves down
+    rows, cols = _oracle_index(cam, gt, np.ones((1, 9), bool), 0, 1, 2)
+    assert (rows.paths.direction, cols.paths.direction) == ("horizontal", "vertical")
+    assert rows.paths.num_paths == 0 and cols.paths.num_paths > 20     # one per column
+    y = cols.paths.x.reshape(-1, 2)                                # (path, frame) image y
+    uv = cam.project(gt[:, 0].reshape(-1, 3))[0].reshape(2, 9, 2)
+    assert np.allclose(y[:, 0], uv[0, :, 1].mean(), atol=0.05)     # on the strand at t
+    assert np.allclose(y[:, 1], uv[1, :, 1].mean(), atol=0.05)     # and where it is at t + 1
+
+
+def test_along_strand_ceiling_recovers_lifting_and_not_sliding():
+    from dynhair.evaluate.prediction import along_strand_ceiling
+
+    # a strand along the scalp that bends round and hangs down; lifting the scalp part pulls
+    # the hanging part up *along itself* (no view sees that), yet its lengths from the root
+    # tell where it went
+    th = np.linspace(0, np.pi / 2, 8)[1:-1]
+    s = np.r_[np.c_[np.linspace(0, 0.05, 6), np.zeros(6), np.zeros(6)],
+              np.c_[0.05 + 0.01 * np.sin(th), np.zeros(6), -0.01 + 0.01 * np.cos(th)],
+              np.c_[np.full(6, 0.06), np.zeros(6), -np.linspace(0.01, 0.06, 6)]][None]
+    a = 0.05
+    R = np.array([[np.cos(a), 0, -np.sin(a)], [0, 1, 0], [np.sin(a), 0, np.cos(a)]])
+    lift = s.copy()
+    lift[0, :6] = s[0, :6] @ R.T
+    lift[0, 6:] = s[0, 6:] + (lift[0, 5] - s[0, 5])              # the rest follows rigidly
+    assert along_strand_ceiling(s, lift) < 0.15
+    # a circular arc sliding along its own circle: nothing across, nothing to recover
+    th = np.linspace(0, np.pi / 2, 12)
+    arc = 0.05 * np.c_[np.cos(th), np.sin(th), np.zeros(12)][None]
+    th2 = th + 0.1
+    slid = 0.05 * np.c_[np.cos(th2), np.sin(th2), np.zeros(12)][None]
+    assert along_strand_ceiling(arc, slid) > 0.3
+
+
+def test_constant_velocity_error_of_uniform_acceleration():
+    from dynhair.evaluate.prediction import constant_velocity_error
+
+    x = np.zeros((3, 2, 4, 3))
+    for i, t in enumerate((0.5, 1.5, 2.5)):                        # x = a t² / 2, a = 2 mm
+        x[i, ..., 0] = 0.002 * t * t / 2
+    # |2x(t) - x(t-1) - x(t+1)| = a; no motion: x(t+1) - x(t) = a (t + 1/2) = 2a
+    assert constant_velocity_error(*x) == pytest.approx(0.5)
+
+
 def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_path):
     import cv2
 

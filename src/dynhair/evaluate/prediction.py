@@ -10,8 +10,8 @@ GT visibility), and scores the 3D point error against GT at t + Δ (mm), togethe
   at t, then triangulated (linear least squares, ≥ 2 views); particles seen by fewer than two
   views keep their position (counted in ``dis_coverage``);
 * ``oracle`` — the same prediction as ``paths``, on *perfect* motion paths: the exact row
-  crossings of the sampled GT strands where they are visible (:func:`strand_crossing_paths`),
-  tracked from ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap
+  crossings (and column crossings, where the paths have column slices) of the sampled GT
+  strands where they are visible (:func:`strand_crossing_paths`), tracked from ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap
   between ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
   crossings of the strands not sampled changed nothing measurable on the head-shake and wind
   captures, 31.2 % and 78.9 % of no motion both ways, and made the solve 10× slower.)
@@ -20,6 +20,9 @@ Metrics per method and Δ: mean and 90th percentile of ‖x̂ − x_gt‖ (``poi
 particle of the sampled strands, the same over the particles of strands the paths support
 (``point_supported``), and the distance to the GT polyline (``curve``: what image motion can
 observe — sliding along the strand is invisible, the barber pole of §4).
+
+:func:`along_strand_ceiling` bounds any image-based predictor from below on a capture: the
+exact 3D motion less its component along the strand, lengths restored from the root.
 
 :func:`strand_crossing_paths` makes *oracle* motion paths from GT strands (where each strand
 crosses each image row, tracked over frames) — for tests and the speed measurement
@@ -33,7 +36,7 @@ import time
 import numba
 import numpy as np
 
-__all__ = ["evaluate_prediction", "format_prediction_table", "motion_incoherence", "prediction_speed",
+__all__ = ["along_strand_ceiling", "constant_velocity_error", "evaluate_prediction", "format_prediction_table", "motion_incoherence", "prediction_speed",
            "share_of_no_motion", "strand_crossing_paths", "triangulate_points"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
@@ -137,19 +140,100 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, 
                        "horizontal", int(width), int(height), F)
 
 
-def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int):
-    """PathIndex of :func:`strand_crossing_paths` of the GT strands ``gt_all (T, N, K, 3)``
-    where they are visible in this view at t (``visible (N, K)``), tracked over frames ``min(t, t + Δ) .. max(t, t + Δ)`` (for Δ < 0 the paths start at
-    t + Δ on the segments visible at t: an approximation of a few frames)."""
+def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
+                  directions=("horizontal", "vertical")) -> list:
+    """PathIndexes (one per slice direction) of :func:`strand_crossing_paths` of the GT
+    strands ``gt_all (T, N, K, 3)`` where they are visible in this view at t (``visible (N,
+    K)``), tracked over frames ``min(t, t + Δ) .. max(t, t + Δ)`` (for Δ < 0 the paths start
+    at t + Δ on the segments visible at t: an approximation of a few frames). Column paths
+    are the row crossings of the transposed image."""
     from ..motion import PathIndex
     from ..motion.paths import MotionPaths
     from .motion import project_strands
 
     t0, t1 = min(t, t + delta), max(t, t + delta)
     uv = np.stack([project_strands(camera, gt_all[f])[0] for f in range(t0, t1 + 1)])
-    mp = strand_crossing_paths(uv, camera.width, camera.height, visible=visible)
-    return PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t + t0, mp.x, mp.confidence, "horizontal",
-                                       camera.width, camera.height, num_frames))
+    out = []
+    for direction in directions:
+        w, h = camera.width, camera.height
+        if direction == "vertical":
+            uv, w, h = uv[..., ::-1], h, w
+        mp = strand_crossing_paths(uv, w, h, visible=visible)
+        out.append(PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t + t0, mp.x,
+                                               mp.confidence, direction, camera.width,
+                                               camera.height, num_frames)))
+        if direction == "vertical":
+            uv = uv[..., ::-1]
+    return out
+
+
+def along_strand_ceiling(strands_t, strands_t1) -> float:
+    """What perfect image measurements could give: the 3D point error of predicting
+    ``strands_t1`` from ``strands_t`` by their exact displacement *less its component along
+    the strand* (the barber pole: no view sees a strand slide along itself), the root at its
+    true place (the head holds it), then the segment lengths restored from the root
+    (:func:`dynhair.motion.coherence.restore_lengths`, as the prediction does), as a share
+    of the no-motion error. Inextensible strands recover most of their sliding this way;
+    what remains no image can tell.
+
+    Parameters
+    ----------
+    strands_t, strands_t1 : (N, K, 3) float, GT strands at two frames, metres.
+
+    Returns
+    -------
+    float (0: everything is observable; NaN when nothing moves).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.stack([np.zeros(5), np.zeros(5), np.linspace(0, 0.1, 5)], 1)[None]
+    >>> c, d = np.cos(0.1), np.sin(0.1)          # rigid swing about the root: all across
+    >>> swung = s @ np.array([[1, 0, 0], [0, c, -d], [0, d, c]]).T
+    >>> round(along_strand_ceiling(s, swung), 2)
+    0.0
+    """
+    from ..motion.coherence import restore_lengths
+
+    x = np.asarray(strands_t, np.float64)
+    y = np.asarray(strands_t1, np.float64)
+    tangent = np.gradient(x, axis=1)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
+    d = y - x
+    moved = x + d - (d * tangent).sum(2, keepdims=True) * tangent
+    moved[:, 0] = y[:, 0]                      # the root is known (held on the head)
+    moved = restore_lengths(x, moved)
+    zero = np.linalg.norm(d, axis=2).mean()
+    return float(np.linalg.norm(moved - y, axis=2).mean() / zero) if zero > 0 else float("nan")
+
+
+def constant_velocity_error(strands_prev, strands_t, strands_next) -> float:
+    """The error of extrapolating the GT motion of the frame before,
+    ``x̂(t + 1) = 2 x(t) − x(t − 1)``, as a share of the no-motion error: what a tracker with
+    an *exact* history of each strand would get from a constant-velocity model, without
+    looking at the images (a reference, not a baseline: a reconstruction's history carries
+    its own errors, doubled by the extrapolation).
+
+    Parameters
+    ----------
+    strands_prev, strands_t, strands_next : (N, K, 3) float, GT strands at t − 1, t, t + 1.
+
+    Returns
+    -------
+    float (NaN when nothing moves).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.random.default_rng(0).normal(size=(4, 5, 3))
+    >>> v = np.array([0.01, 0.0, 0.0])                      # uniform motion: exact
+    >>> constant_velocity_error(x - v, x, x + v)
+    0.0
+    """
+    p, x, n = (np.asarray(a, np.float64) for a in (strands_prev, strands_t, strands_next))
+    zero = np.linalg.norm(n - x, axis=2).mean()
+    err = np.linalg.norm(2 * x - p - n, axis=2).mean()
+    return float(err / zero) if zero > 0 else float("nan")
 
 
 # ----------------------------------------------------------------------------- flow baseline
@@ -307,7 +391,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     frames = [int(f) for f in frames]
     views = list(paths) if isinstance(paths, dict) else capture.view_names
     cams = [capture.view(v).camera for v in views]
-    index = {v: _path_index(paths, v) for v in views} if "paths" in methods else None
+    # the oracle reads the slice directions of the paths (rows, or rows and columns)
+    index = ({v: _path_index(paths, v) for v in views}
+             if {"paths", "oracle"} & set(methods) else None)
     flows = [_Flows(capture.view(v).source) for v in views] if "dis" in methods else None
     gt_all = capture.load_ground_truth()
     N, K = gt_all.shape[1:3]
@@ -337,7 +423,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                 n_pred += len(xi)
                 supported[d].append(sup > 0)
             if "oracle" in methods:
-                orc = [[_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames)]
+                orc = [_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames,
+                                     [i.paths.direction for i in index[views[vi]]])
                        for vi, cam in enumerate(cams)]
                 preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params, fix_root=fix)
             if "zero" in methods:
