@@ -129,9 +129,10 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
-    from .evaluate.prediction import (along_strand_ceiling, constant_velocity_error,
-                                      evaluate_prediction, motion_incoherence,
-                                      share_of_no_motion)
+    from .evaluate.motion_eval import load_view_visibility
+    from .evaluate.prediction import evaluate_prediction, share_of_no_motion
+    from .evaluate.prediction_limits import (along_strand_ceiling, constant_velocity_error,
+                                             image_motion_incoherence, motion_incoherence)
     from .motion.predict import PredictionParams
 
     def pct(r, m):
@@ -150,7 +151,11 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                                 methods=("oracle", "zero"))
         orc = f"{pct(o, 'oracle'):.1f} %"
     t = res["frames"][len(res["frames"]) // 2]
-    incoherence = 100 * motion_incoherence(*cap.load_ground_truth(t, t + 2))
+    pair = cap.load_ground_truth(t, t + 2)
+    incoherence = 100 * motion_incoherence(*pair)
+    across = 100 * np.nanmean([image_motion_incoherence(cap.view(v).camera, *pair,
+                                                        load_view_visibility(cap, v, [t])[0])
+                               for v in cap.view_names])
     ideal, velocity = [], []
     for f in res["frames"]:
         gt = cap.load_ground_truth(max(f - 1, 0), f + 2)
@@ -159,7 +164,8 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
             velocity.append(constant_velocity_error(*gt))
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
             f"{pct(res, 'paths'):.1f} % | {orc} | {100 * np.mean(ideal):.1f} % | "
-            f"{pct(res, 'dis'):.1f} % | {100 * np.mean(velocity):.1f} % | {incoherence:.0f} % |")
+            f"{pct(res, 'dis'):.1f} % | {100 * np.mean(velocity):.1f} % | {incoherence:.0f} % | "
+            f"{across:.0f} % |")
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
@@ -175,7 +181,11 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     for name, over in (("head shake", dict(motion="shake")),
                        ("wind", dict(motion="still", wind=4.0)),
                        ("wind 10 m/s, hair friction",
-                        dict(motion="still", wind=10.0, hair_friction=50.0))):
+                        dict(motion="still", wind=10.0, hair_friction=50.0)),
+                       # the same wind blowing for 1.5 s before the first frame: the hair
+                       # flutters, lifted, instead of peeling off the scalp
+                       ("steady wind 10 m/s, hair friction",
+                        dict(motion="still", wind=10.0, hair_friction=50.0, lead_in=1.5))):
         root = work / "prediction" / name.replace(" ", "_").replace("/", "").replace(",", "")
         if not (root / "capture.json").exists():
             make_capture(root, preset="tiny", seed=0, progress=False, points=25,
@@ -218,21 +228,25 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "could reach; *ideal* is what perfect image measurements could give at all: the "
             "exact GT motion less its component along the strand (no view sees a strand "
             "slide along itself), lengths restored from the root as the prediction does "
-            "(`along_strand_ceiling`; `blender_dev`'s strands stretch by ~1 % per frame, so "
-            "restoring lengths costs there); DIS is the flow baseline above; *constant "
+            "(`along_strand_ceiling`); DIS is the flow baseline above; *constant "
             "velocity* extrapolates each GT strand's motion of the frame before "
             "(`constant_velocity_error`): a tracker with an exact history would get it "
             "without the images — a reference for §5, which has a history, though a "
             "reconstructed one whose errors the extrapolation doubles. "
-            "*Incoherence*: how differently neighbouring hair moves in the GT (error of "
+            "*Incoherence, 3D*: how differently neighbouring hair moves in the GT (error of "
             "predicting a point's displacement by the mean of other strands' points within "
-            "2 mm, as a share of the displacement; `motion_incoherence`). Without hair–hair "
-            "friction our simulated strands under wind flutter on their own; the third "
-            "capture couples them (`hair_friction=50` /s, as the `wind` preset does) and "
-            "blows harder so that the hair still moves.", "",
+            "2 mm, as a share of the displacement; `motion_incoherence`); *across, 2D*: the "
+            "same in each view's image for the motion across the strand, over the visible "
+            "hair within 2 px (`image_motion_incoherence`; what even perfect paths near a "
+            "strand say about that strand). Without hair–hair friction our simulated strands "
+            "under wind flutter on their own; the third capture couples them "
+            "(`hair_friction=50` /s, as the `wind` preset does) and blows harder so that the "
+            "hair still moves. Both wind captures start as the wind reaches full strength "
+            "(0.3 s lead-in): the hair is peeling off the scalp and sliding along itself. "
+            "The *steady* one has blown for 1.5 s: the hair flutters, lifted.", "",
             "| capture | per strand, rows | coherent, rows | rows + columns | oracle | ideal | "
-            "DIS | constant velocity | incoherence |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "DIS | constant velocity | incoherence, 3D | across, 2D |",
+            "|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

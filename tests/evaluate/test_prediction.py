@@ -93,7 +93,7 @@ def test_oracle_method_is_the_ceiling_of_noisy_paths(tiny_capture):
 
 
 def test_motion_incoherence_tells_wisps_from_independent_strands():
-    from dynhair.evaluate.prediction import motion_incoherence
+    from dynhair.evaluate.prediction_limits import motion_incoherence
 
     rng = np.random.default_rng(0)
     x = np.zeros((400, 6, 3))
@@ -121,7 +121,7 @@ def test_oracle_has_column_paths_that_see_a_flat_strand_move():
 
 
 def test_along_strand_ceiling_recovers_lifting_and_not_sliding():
-    from dynhair.evaluate.prediction import along_strand_ceiling
+    from dynhair.evaluate.prediction_limits import along_strand_ceiling
 
     # a strand along the scalp that bends round and hangs down; lifting the scalp part pulls
     # the hanging part up *along itself* (no view sees that), yet its lengths from the root
@@ -144,8 +144,30 @@ def test_along_strand_ceiling_recovers_lifting_and_not_sliding():
     assert along_strand_ceiling(arc, slid) > 0.3
 
 
+def test_image_motion_incoherence_counts_motion_across_strands_only():
+    from dynhair.evaluate.prediction_limits import image_motion_incoherence
+
+    cam = Camera.look_at([0, -1, 0], [0, 0, 0], [0, 0, 1], 200, 200, 40.0)
+    rng = np.random.default_rng(0)
+    x = np.zeros((60, 8, 3))
+    x[..., 0] = rng.uniform(-0.02, 0.02, (60, 1))                # vertical strands
+    x[..., 2] = np.linspace(-0.03, 0.03, 8)
+    seen = np.ones((60, 8), bool)
+    slide = np.zeros_like(x)
+    slide[..., 2] = rng.normal(0, 0.003, (60, 1))                  # each slides its own way
+    across = np.zeros_like(x)
+    across[..., 0] = 0.001
+    assert image_motion_incoherence(cam, x, x + across + slide, seen) < 1e-6
+    alone = np.zeros_like(x)
+    alone[..., 0] = rng.normal(0, 0.001, (60, 1))                  # each moves across alone
+    assert image_motion_incoherence(cam, x, x + alone, seen) > 0.8
+    hidden = seen.copy()
+    hidden[:30] = False                                            # only visible hair counts
+    assert np.isfinite(image_motion_incoherence(cam, x, x + alone, hidden))
+
+
 def test_constant_velocity_error_of_uniform_acceleration():
-    from dynhair.evaluate.prediction import constant_velocity_error
+    from dynhair.evaluate.prediction_limits import constant_velocity_error
 
     x = np.zeros((3, 2, 4, 3))
     for i, t in enumerate((0.5, 1.5, 2.5)):                        # x = a t² / 2, a = 2 mm

@@ -21,8 +21,8 @@ particle of the sampled strands, the same over the particles of strands the path
 (``point_supported``), and the distance to the GT polyline (``curve``: what image motion can
 observe — sliding along the strand is invisible, the barber pole of §4).
 
-:func:`along_strand_ceiling` bounds any image-based predictor from below on a capture: the
-exact 3D motion less its component along the strand, lengths restored from the root.
+What limits any predictor on a capture, from its GT alone, is measured by
+:mod:`dynhair.evaluate.prediction_limits`.
 
 :func:`strand_crossing_paths` makes *oracle* motion paths from GT strands (where each strand
 crosses each image row, tracked over frames) — for tests and the speed measurement
@@ -36,7 +36,7 @@ import time
 import numba
 import numpy as np
 
-__all__ = ["along_strand_ceiling", "constant_velocity_error", "evaluate_prediction", "format_prediction_table", "motion_incoherence", "prediction_speed",
+__all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
            "share_of_no_motion", "strand_crossing_paths", "triangulate_points"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
@@ -165,75 +165,6 @@ def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
         if direction == "vertical":
             uv = uv[..., ::-1]
     return out
-
-
-def along_strand_ceiling(strands_t, strands_t1) -> float:
-    """What perfect image measurements could give: the 3D point error of predicting
-    ``strands_t1`` from ``strands_t`` by their exact displacement *less its component along
-    the strand* (the barber pole: no view sees a strand slide along itself), the root at its
-    true place (the head holds it), then the segment lengths restored from the root
-    (:func:`dynhair.motion.coherence.restore_lengths`, as the prediction does), as a share
-    of the no-motion error. Inextensible strands recover most of their sliding this way;
-    what remains no image can tell.
-
-    Parameters
-    ----------
-    strands_t, strands_t1 : (N, K, 3) float, GT strands at two frames, metres.
-
-    Returns
-    -------
-    float (0: everything is observable; NaN when nothing moves).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> s = np.stack([np.zeros(5), np.zeros(5), np.linspace(0, 0.1, 5)], 1)[None]
-    >>> c, d = np.cos(0.1), np.sin(0.1)          # rigid swing about the root: all across
-    >>> swung = s @ np.array([[1, 0, 0], [0, c, -d], [0, d, c]]).T
-    >>> round(along_strand_ceiling(s, swung), 2)
-    0.0
-    """
-    from ..motion.coherence import restore_lengths
-
-    x = np.asarray(strands_t, np.float64)
-    y = np.asarray(strands_t1, np.float64)
-    tangent = np.gradient(x, axis=1)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
-    d = y - x
-    moved = x + d - (d * tangent).sum(2, keepdims=True) * tangent
-    moved[:, 0] = y[:, 0]                      # the root is known (held on the head)
-    moved = restore_lengths(x, moved)
-    zero = np.linalg.norm(d, axis=2).mean()
-    return float(np.linalg.norm(moved - y, axis=2).mean() / zero) if zero > 0 else float("nan")
-
-
-def constant_velocity_error(strands_prev, strands_t, strands_next) -> float:
-    """The error of extrapolating the GT motion of the frame before,
-    ``x̂(t + 1) = 2 x(t) − x(t − 1)``, as a share of the no-motion error: what a tracker with
-    an *exact* history of each strand would get from a constant-velocity model, without
-    looking at the images (a reference, not a baseline: a reconstruction's history carries
-    its own errors, doubled by the extrapolation).
-
-    Parameters
-    ----------
-    strands_prev, strands_t, strands_next : (N, K, 3) float, GT strands at t − 1, t, t + 1.
-
-    Returns
-    -------
-    float (NaN when nothing moves).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> x = np.random.default_rng(0).normal(size=(4, 5, 3))
-    >>> v = np.array([0.01, 0.0, 0.0])                      # uniform motion: exact
-    >>> constant_velocity_error(x - v, x, x + v)
-    0.0
-    """
-    p, x, n = (np.asarray(a, np.float64) for a in (strands_prev, strands_t, strands_next))
-    zero = np.linalg.norm(n - x, axis=2).mean()
-    err = np.linalg.norm(2 * x - p - n, axis=2).mean()
-    return float(err / zero) if zero > 0 else float("nan")
 
 
 # ----------------------------------------------------------------------------- flow baseline
@@ -492,41 +423,6 @@ def share_of_no_motion(result: dict, method: str, delta: int) -> float:
     point = lambda m: _get(_get(result["methods"].get(m, {}), "point") or {}, delta)  # noqa: E731
     p, z = point(method), point("zero")
     return p["mean"] / z["mean"] if p and z and z["mean"] > 0 else float("nan")
-
-
-def motion_incoherence(strands_t, strands_t1, radius: float = 0.002, samples: int = 5000,
-                       seed: int = 0) -> float:
-    """How differently neighbouring hair moves: the error of predicting a GT point's
-    displacement by the mean displacement of the *other* strands' points within ``radius``,
-    as a share of the mean displacement (0: neighbours move alike; ~1: unrelated).
-
-    Parameters
-    ----------
-    strands_t, strands_t1 : (N, K, 3) float, GT strands at two frames, metres.
-    radius : float, metres.
-    samples : int, points scored (seeded subset).
-
-    Returns
-    -------
-    float (NaN when no sampled point has a neighbour on another strand).
-    """
-    from scipy.spatial import cKDTree
-
-    x = np.asarray(strands_t, np.float64)
-    N, K = x.shape[:2]
-    pts = x.reshape(-1, 3)
-    disp = (np.asarray(strands_t1, np.float64) - x).reshape(-1, 3)
-    strand = np.repeat(np.arange(N), K)
-    rng = np.random.default_rng(seed)
-    q = rng.choice(len(pts), size=min(samples, len(pts)), replace=False)
-    err = []
-    for i, near in zip(q, cKDTree(pts).query_ball_point(pts[q], radius)):
-        near = np.asarray(near, np.int64)
-        near = near[strand[near] != strand[i]]
-        if len(near):
-            err.append(np.linalg.norm(disp[near].mean(0) - disp[i]))
-    scale = np.linalg.norm(disp[q], axis=1).mean()
-    return float(np.mean(err) / scale) if err and scale > 0 else float("nan")
 
 
 # ----------------------------------------------------------------------------- speed
