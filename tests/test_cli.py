@@ -179,6 +179,7 @@ def test_paths_command_then_evaluate_paths_and_prediction(tmp_path):
                                  "--report", str(tmp_path / "rep")])
     assert result.exit_code == 0, result.output
     assert "| paths |" in result.output and "| zero |" in result.output
+    assert "What this capture allows" in result.output and '"limits"' in result.output
     # 4 strands on a 64 × 48 image: maybe none is visible enough to draw, which is said
     drawn = (tmp_path / "rep" / "prediction_cam01.png").exists()
     assert ("figure:" in result.output) if drawn else ("no prediction figure" in result.output)

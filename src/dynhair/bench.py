@@ -129,10 +129,8 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
-    from .evaluate.motion_eval import load_view_visibility
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
-    from .evaluate.prediction_limits import (along_strand_ceiling, constant_velocity_error,
-                                             image_motion_incoherence, motion_incoherence)
+    from .evaluate.prediction_limits import capture_limits
     from .motion.predict import PredictionParams
 
     def pct(r, m):
@@ -150,22 +148,11 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                                 max_strands=min(n_strands, 1000), roots="head",
                                 methods=("oracle", "zero"))
         orc = f"{pct(o, 'oracle'):.1f} %"
-    t = res["frames"][len(res["frames"]) // 2]
-    pair = cap.load_ground_truth(t, t + 2)
-    incoherence = 100 * motion_incoherence(*pair)
-    across = 100 * np.nanmean([image_motion_incoherence(cap.view(v).camera, *pair,
-                                                        load_view_visibility(cap, v, [t])[0])
-                               for v in cap.view_names])
-    ideal, velocity = [], []
-    for f in res["frames"]:
-        gt = cap.load_ground_truth(max(f - 1, 0), f + 2)
-        ideal.append(along_strand_ceiling(gt[-2], gt[-1]))
-        if f > 0:
-            velocity.append(constant_velocity_error(*gt))
+    lim = {k: 100 * v for k, v in capture_limits(cap, res["frames"]).items()}
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
-            f"{pct(res, 'paths'):.1f} % | {orc} | {100 * np.mean(ideal):.1f} % | "
-            f"{pct(res, 'dis'):.1f} % | {100 * np.mean(velocity):.1f} % | {incoherence:.0f} % | "
-            f"{across:.0f} % |")
+            f"{pct(res, 'paths'):.1f} % | {orc} | {lim['ideal']:.1f} % | "
+            f"{pct(res, 'dis'):.1f} % | {lim['constant_velocity']:.1f} % | "
+            f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |")
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:

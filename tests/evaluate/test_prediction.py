@@ -166,6 +166,16 @@ def test_image_motion_incoherence_counts_motion_across_strands_only():
     assert np.isfinite(image_motion_incoherence(cam, x, x + alone, hidden))
 
 
+def test_capture_limits_of_a_synthetic_capture(tiny_capture):
+    from dynhair.evaluate.prediction_limits import capture_limits
+
+    lim = capture_limits(tiny_capture, [1, 2])
+    assert set(lim) == {"ideal", "constant_velocity", "incoherence_3d", "across_2d"}
+    assert 0 <= lim["ideal"] < 1 and 0 <= lim["constant_velocity"] < 1, lim
+    with pytest.raises(ValueError, match="frames"):
+        capture_limits(tiny_capture, [tiny_capture.num_frames - 1])
+
+
 def test_constant_velocity_error_of_uniform_acceleration():
     from dynhair.evaluate.prediction_limits import constant_velocity_error
 

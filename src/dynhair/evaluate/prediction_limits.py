@@ -11,15 +11,17 @@ to the "% of no motion" figures of :func:`dynhair.evaluate.prediction.evaluate_p
   say about the strand itself;
 * :func:`motion_incoherence` — how differently hair within millimetres moves, in 3D;
 * :func:`constant_velocity_error` — what an exact history of each strand gives by
-  extrapolation, without the images.
+  extrapolation, without the images;
+* :func:`capture_limits` — all four for a capture (the bench and ``dynhair evaluate
+  --prediction`` print them).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["along_strand_ceiling", "constant_velocity_error", "image_motion_incoherence",
-           "motion_incoherence"]
+__all__ = ["along_strand_ceiling", "capture_limits", "constant_velocity_error",
+           "image_motion_incoherence", "motion_incoherence"]
 
 
 def along_strand_ceiling(strands_t, strands_t1) -> float:
@@ -178,3 +180,39 @@ def constant_velocity_error(strands_prev, strands_t, strands_next) -> float:
     zero = np.linalg.norm(n - x, axis=2).mean()
     err = np.linalg.norm(2 * x - p - n, axis=2).mean()
     return float(err / zero) if zero > 0 else float("nan")
+
+
+def capture_limits(capture, frames) -> dict:
+    """The four measures above for a synthetic capture at Δ = 1, as shares.
+
+    ``ideal`` and ``constant_velocity`` are averaged over ``frames`` (t → t + 1; the latter
+    over the frames t ≥ 1), the two incoherences are taken at the middle one (``across_2d``
+    averaged over the views, with the capture's GT visibility).
+
+    Parameters
+    ----------
+    capture : Capture with ground truth; frames : frame numbers t (t + 1 must exist).
+
+    Returns
+    -------
+    dict: ``ideal``, ``constant_velocity``, ``incoherence_3d``, ``across_2d`` (floats).
+    """
+    from .motion_eval import load_view_visibility
+
+    frames = [int(f) for f in frames]
+    if not frames or min(frames) < 0 or max(frames) + 1 >= capture.num_frames:
+        raise ValueError(f"frames {frames}: need 0 <= t and t + 1 < {capture.num_frames}")
+    ideal, velocity = [], []
+    for f in frames:
+        gt = capture.load_ground_truth(max(f - 1, 0), f + 2)
+        ideal.append(along_strand_ceiling(gt[-2], gt[-1]))
+        if f > 0:
+            velocity.append(constant_velocity_error(*gt))
+    t = frames[len(frames) // 2]
+    pair = capture.load_ground_truth(t, t + 2)
+    across = [a for a in (image_motion_incoherence(capture.view(v).camera, *pair,
+                                                   load_view_visibility(capture, v, [t])[0])
+                          for v in capture.view_names) if np.isfinite(a)]
+    return {"ideal": float(np.mean(ideal)),
+            "constant_velocity": float(np.mean(velocity)) if velocity else float("nan"),
+            "incoherence_3d": motion_incoherence(*pair), "across_2d": float(np.mean(across)) if across else float("nan")}
