@@ -264,7 +264,8 @@ def evaluate(
             from dynhair.evaluate.prediction_limits import capture_limits
 
             res = evaluate_prediction(cap, run_dir, roots="head")
-            res["limits"] = capture_limits(cap, [f for f in res["frames"] if f + 1 < cap.num_frames])
+            res["limits"] = capture_limits(cap, [f for f in res["frames"]
+                                                 if f + 1 < cap.num_frames])
             typer.echo(json.dumps(res, indent=1, default=float))
             typer.echo(format_prediction_table(res, cap.root.name))
             lim = {k: 100 * v for k, v in res["limits"].items()}

@@ -11,8 +11,9 @@ GT visibility), and scores the 3D point error against GT at t + Δ (mm), togethe
   views keep their position (counted in ``dis_coverage``);
 * ``oracle`` — the same prediction as ``paths``, on *perfect* motion paths: the exact row
   crossings (and column crossings, where the paths have column slices) of the sampled GT
-  strands where they are visible (:func:`strand_crossing_paths`), tracked from ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap
-  between ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
+  strands where they are visible (:func:`strand_crossing_paths`), tracked from
+  ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap between
+  ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
   crossings of the strands not sampled changed nothing measurable on the head-shake and wind
   captures, 31.2 % and 78.9 % of no motion both ways, and made the solve 10× slower.)
 
@@ -157,13 +158,11 @@ def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
     for direction in directions:
         w, h = camera.width, camera.height
         if direction == "vertical":
-            uv, w, h = uv[..., ::-1], h, w
-        mp = strand_crossing_paths(uv, w, h, visible=visible)
+            mp = strand_crossing_paths(uv[..., ::-1], h, w, visible=visible)
+        else:
+            mp = strand_crossing_paths(uv, w, h, visible=visible)
         out.append(PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t + t0, mp.x,
-                                               mp.confidence, direction, camera.width,
-                                               camera.height, num_frames)))
-        if direction == "vertical":
-            uv = uv[..., ::-1]
+                                               mp.confidence, direction, w, h, num_frames)))
     return out
 
 

@@ -215,4 +215,5 @@ def capture_limits(capture, frames) -> dict:
                           for v in capture.view_names) if np.isfinite(a)]
     return {"ideal": float(np.mean(ideal)),
             "constant_velocity": float(np.mean(velocity)) if velocity else float("nan"),
-            "incoherence_3d": motion_incoherence(*pair), "across_2d": float(np.mean(across)) if across else float("nan")}
+            "incoherence_3d": motion_incoherence(*pair),
+            "across_2d": float(np.mean(across)) if across else float("nan")}
