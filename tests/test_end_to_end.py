@@ -26,6 +26,7 @@ def test_demo_end_to_end(tmp_path):
     assert ht["rotation_deg"]["max"] < 2.0 and ht["translation_mm"]["max"] < 5.0
     report = (folder / "report.md").read_text()
     assert report.count("![") >= 4 and "Strand prediction along motion paths" in report
+    assert "What this capture allows" in report
     assert (folder / "figures" / "prediction.png").exists()
 
     from pxr import Usd, UsdGeom
