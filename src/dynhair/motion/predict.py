@@ -4,7 +4,7 @@ Single view (:func:`predict_strands_2d`): for a projected strand ξ_t^V (K parti
 collect the paths Φ^V passing within 2 px of it (:mod:`dynhair.motion.predict_targets`), and
 find ξ_t′^V minimising eq. 4, ``E = α_Φ E_Φ + α_len E_len + α_Δ E_Δ`` (α = 300, 1, 1), by ICP:
 closest points on the current estimate, then one sparse (banded) linear solve, repeated until
-no particle moves more than ``tolerance_px``. Multi view (:func:`predict_strands`): the same
+no particle moves more than ``tolerance_px`` (or ``max_iterations`` times). Multi view (:func:`predict_strands`): the same
 E_Φ summed over every view where the strand is visible, solved for the 3D particles by
 Gauss–Newton on the perspective projection (linearised at the closest point each iteration).
 
@@ -134,7 +134,12 @@ class PredictionParams:
     density_cap : a strand with M targets (over all views) weighs each
         ``α_Φ · min(1, density_cap · K / M)``; 0 = α_Φ each (the paper's literal sum).
     damping : Levenberg–Marquardt μ.
-    max_iterations : ICP / Gauss–Newton iterations at most.
+    max_iterations : ICP / Gauss–Newton iterations at most (10). Measured (Δ = −1, 1, 3, root
+        on the head, 4 frames × 2000 strands): 10 instead of 30 left the error within ±0.3
+        points of the no-motion share on the shake and the coherent wind and lowered it by ~1
+        point on ``blender_dev``, at 1.4–2× the speed. On the shake, 29 % of the strands
+        still moved by more than ``tolerance_px`` after 30 iterations; the extra iterations
+        did not make them better.
     tolerance_px : stop when no particle moves more than this, px.
     min_support : fewest paths a strand needs to be moved (else it stays).
     coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
@@ -158,7 +163,7 @@ class PredictionParams:
     robust_factor: float = 2.0
     density_cap: float = 0.25
     damping: float = 1e-3
-    max_iterations: int = 30
+    max_iterations: int = 10
     tolerance_px: float = 1e-3
     min_support: int = 1
     coherence_sigma: float = 0.008
