@@ -128,7 +128,8 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
 
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
-    prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS."""
+    prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS, and
+    what the capture allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`)."""
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_limits import capture_limits
     from .motion.predict import PredictionParams

@@ -260,20 +260,13 @@ def evaluate(
             typer.echo(format_motion_table({"conditions": {cap.root.name: res}}))
         if prediction:
             from dynhair.evaluate.prediction import evaluate_prediction, format_prediction_table
-
-            from dynhair.evaluate.prediction_limits import capture_limits
+            from dynhair.evaluate.prediction_limits import capture_limits, describe_limits
 
             res = evaluate_prediction(cap, run_dir, roots="head")
-            res["limits"] = capture_limits(cap, [f for f in res["frames"]
-                                                 if f + 1 < cap.num_frames])
+            res["limits"] = capture_limits(cap, res["frames"])   # every frame has a t + Δ > 0
             typer.echo(json.dumps(res, indent=1, default=float))
             typer.echo(format_prediction_table(res, cap.root.name))
-            lim = {k: 100 * v for k, v in res["limits"].items()}
-            typer.echo(f"What this capture allows at Δ = 1 (% of no motion): perfect image "
-                       f"measurements {lim['ideal']:.1f} %, an exact history's constant velocity "
-                       f"{lim['constant_velocity']:.1f} %; the visible hair within 2 px moves "
-                       f"across a strand {lim['across_2d']:.0f} % otherwise than it "
-                       "(dynhair.evaluate.prediction_limits)")
+            typer.echo(describe_limits(res["limits"]))
             if report is not None:
                 from dynhair.evaluate.prediction_figure import prediction_figure
 

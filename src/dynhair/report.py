@@ -121,7 +121,7 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     motion shows)."""
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_figure import prediction_figure
-    from .evaluate.prediction_limits import capture_limits
+    from .evaluate.prediction_limits import capture_limits, describe_limits
 
     res = evaluate_prediction(cap, run_dir, deltas=(1,), max_frames=2, max_strands=500,
                               roots="head")
@@ -134,14 +134,7 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
         p = r["point"][1]
         lines.append(f"| {m} | {_fmt(p['mean'])} | {_fmt(p['p90'])} | "
                      f"{_fmt(100 * share_of_no_motion(res, m, 1), 1)} % |")
-    lim = capture_limits(cap, res["frames"])
-    lines += ["", f"What this capture allows (`dynhair.evaluate.prediction_limits`): perfect "
-                  f"image measurements of each strand would give "
-                  f"{_fmt(100 * lim['ideal'], 1)} % of the no-motion error; the visible hair "
-                  f"within 2 px of a strand moves across it "
-                  f"{_fmt(100 * lim['across_2d'], 0)} % otherwise than the strand does (what "
-                  f"the paths near a strand can say about it); an exact history extrapolated "
-                  f"at constant velocity gives {_fmt(100 * lim['constant_velocity'], 1)} %."]
+    lines += ["", describe_limits(capture_limits(cap, res["frames"]))]
     t = min(cap.num_frames // 2, cap.num_frames - 4)
     if t >= 0:
         fig = prediction_figure(cap, run_dir, view, t, figs / "prediction.png", delta=3)

@@ -21,7 +21,13 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["along_strand_ceiling", "capture_limits", "constant_velocity_error",
-           "image_motion_incoherence", "motion_incoherence"]
+           "describe_limits", "image_motion_incoherence", "motion_incoherence"]
+
+
+def _unit_tangents(polylines) -> np.ndarray:
+    """(N, K, D) unit tangents of N polylines (central differences, one-sided at the ends)."""
+    tangent = np.gradient(polylines, axis=1)
+    return tangent / np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
 
 
 def along_strand_ceiling(strands_t, strands_t1) -> float:
@@ -54,8 +60,7 @@ def along_strand_ceiling(strands_t, strands_t1) -> float:
 
     x = np.asarray(strands_t, np.float64)
     y = np.asarray(strands_t1, np.float64)
-    tangent = np.gradient(x, axis=1)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
+    tangent = _unit_tangents(x)
     d = y - x
     moved = x + d - (d * tangent).sum(2, keepdims=True) * tangent
     moved[:, 0] = y[:, 0]                      # the root is known (held on the head)
@@ -101,8 +106,7 @@ def image_motion_incoherence(camera, strands_t, strands_t1, visible,
     n, k = vis.shape
     uv0, uv1 = (camera.project(np.asarray(s, np.float64).reshape(-1, 3))[0].reshape(n, k, 2)
                 for s in (strands_t, strands_t1))
-    tangent = np.gradient(uv0, axis=1)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
+    tangent = _unit_tangents(uv0)
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], -1)[vis]
     disp = (uv1 - uv0)[vis]
     strand = np.broadcast_to(np.arange(n)[:, None], (n, k))[vis]
@@ -217,3 +221,15 @@ def capture_limits(capture, frames) -> dict:
             "constant_velocity": float(np.mean(velocity)) if velocity else float("nan"),
             "incoherence_3d": motion_incoherence(*pair),
             "across_2d": float(np.mean(across)) if across else float("nan")}
+
+
+def describe_limits(limits: dict) -> str:
+    """One sentence for people: what :func:`capture_limits` found (the report and
+    ``dynhair evaluate --prediction`` print it)."""
+    pct = {k: f"{100 * v:.1f}" if np.isfinite(v) else "n/a" for k, v in limits.items()}
+    return (f"What this capture allows at Δ = 1 (`dynhair.evaluate.prediction_limits`): "
+            f"perfect image measurements of each strand would give {pct['ideal']} % of the "
+            f"no-motion error; the visible hair within 2 px of a strand moves across it "
+            f"{pct['across_2d']} % otherwise than the strand does (what the paths near a strand "
+            f"can say about it); an exact history extrapolated at constant velocity gives "
+            f"{pct['constant_velocity']} %.")

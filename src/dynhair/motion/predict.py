@@ -4,9 +4,10 @@ Single view (:func:`predict_strands_2d`): for a projected strand ξ_t^V (K parti
 collect the paths Φ^V passing within 2 px of it (:mod:`dynhair.motion.predict_targets`), and
 find ξ_t′^V minimising eq. 4, ``E = α_Φ E_Φ + α_len E_len + α_Δ E_Δ`` (α = 300, 1, 1), by ICP:
 closest points on the current estimate, then one sparse (banded) linear solve, repeated until
-no particle moves more than ``tolerance_px`` (or ``max_iterations`` times). Multi view (:func:`predict_strands`): the same
-E_Φ summed over every view where the strand is visible, solved for the 3D particles by
-Gauss–Newton on the perspective projection (linearised at the closest point each iteration).
+no particle moves more than ``tolerance_px`` (or ``max_iterations`` times). Multi view
+(:func:`predict_strands`): the same E_Φ summed over every view where the strand is visible,
+solved for the 3D particles by Gauss–Newton on the perspective projection (linearised at the
+closest point each iteration).
 
 Exact discretisation (ξ = the strand at t, X = the unknown strand at t′, i = 0..K−1, all
 image terms in pixels, 3D terms multiplied by s² to be pixels too)::
