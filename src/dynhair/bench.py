@@ -97,7 +97,7 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
 
 
 def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
-    """§4.1: motion paths vs Farneback/DIS under four conditions (+ blender_dev), and speed
+    """§4.1: motion paths vs Farneback/DIS under five conditions (+ blender_dev), and speed
     on one 720p view over 120 frames."""
     from .capture import load_capture
     from .evaluate.motion_bench import motion_benchmark, time_paths_vs_dis
@@ -107,7 +107,8 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
                            captures={"blender_dev": blender_dev} if blender_dev else None)
     lines = ["## Motion paths (§4.1) against OpenCV optical flow", "",
              "Synthetic conditions (same seed; see `dynhair.evaluate.motion_bench.CONDITIONS`): "
-             "clean, sensor noise, motion blur, temporal aliasing (dropped frames), plus the "
+             "clean, sensor noise, motion blur, temporal aliasing (dropped frames), wind "
+             "instead of the head shake (10 m/s, hair friction; clean imaging), plus the "
              "Blender render. Predictions of where a visible GT strand point is Δ frames later, "
              "scored by the distance to the GT projected strand (point-to-curve, px).", "",
              res["table"]]

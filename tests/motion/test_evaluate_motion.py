@@ -227,3 +227,14 @@ def test_speed_timing_and_condition_names(tmp_path):
     assert sp["dis_fps"] > 0 and sp["paths_fps"] > 0 and sp["dis_over_paths"] > 0
     with pytest.raises(ValueError, match="unknown condition"):
         build_condition_captures(tmp_path, ["fog"])
+
+
+def test_every_condition_is_a_valid_capture_config_and_wind_changes_only_the_motion():
+    from dynhair.evaluate.motion_bench import BASE_CONFIG, CONDITIONS
+    from dynhair.synth import get_preset
+
+    cfgs = {name: get_preset("demo").with_overrides(**{**BASE_CONFIG, **over}).to_dict()
+            for name, over in CONDITIONS.items()}
+    differ = {k for k in cfgs["clean"] if cfgs["clean"][k] != cfgs["wind"][k]}
+    assert differ == {"motion", "wind", "hair_friction"}
+    assert cfgs["wind"]["motion"] == "still" and cfgs["wind"]["wind"] > 0

@@ -14,7 +14,11 @@ Conditions (:data:`CONDITIONS`), each a set of :class:`dynhair.synth.SynthConfig
   (100 % makes a frame's last sample coincide with the next frame's first, which the
   simulator rejects as non-increasing times);
 * ``aliasing`` — the camera keeps every 4th simulated frame (``frame_step = 4``): hair
-  moves several of its widths per frame.
+  moves several of its widths per frame;
+* ``wind`` — ``clean`` imaging, but a still head in a 10 m/s gusty wind with hair–hair
+  friction (the "coherent wind" of the §4.2 benchmark) instead of the head shake:
+  neighbouring strands flutter differently, and the tips move a pixel or more per frame
+  while the roots hardly move.
 
 Other captures with ground truth (e.g. one rendered by Blender) are added with ``captures=``.
 """
@@ -42,6 +46,8 @@ CONDITIONS: dict[str, dict] = {
     "noise": {"noise": 0.03, "shutter": 0.0, "blur_samples": 1},
     "blur": {"noise": 0.0, "shutter": 0.95, "blur_samples": 5},
     "aliasing": {"noise": 0.0, "shutter": 0.0, "blur_samples": 1, "frame_step": 4},
+    "wind": {"noise": 0.0, "shutter": 0.0, "blur_samples": 1, "motion": "still", "wind": 10.0,
+             "hair_friction": 50.0},
 }
 
 
