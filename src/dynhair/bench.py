@@ -169,6 +169,8 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     captures = {}
     for name, over in (("head shake", dict(motion="shake")),
                        ("wind", dict(motion="still", wind=4.0)),
+                       # what `dynhair synth --preset wind` makes (4 m/s, hair friction)
+                       ("wind preset", dict(motion="still", wind=4.0, hair_friction=50.0)),
                        ("wind 10 m/s, hair friction",
                         dict(motion="still", wind=10.0, hair_friction=50.0)),
                        # the same wind blowing for 1.5 s before the first frame: the hair
@@ -228,11 +230,12 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "same in each view's image for the motion across the strand, over the visible "
             "hair within 2 px (`image_motion_incoherence`; what even perfect paths near a "
             "strand say about that strand). Without hair–hair friction our simulated strands "
-            "under wind flutter on their own; the third capture couples them "
-            "(`hair_friction=50` /s, as the `wind` preset does) and blows harder so that the "
-            "hair still moves. Both wind captures start as the wind reaches full strength "
-            "(0.3 s lead-in): the hair is peeling off the scalp and sliding along itself. "
-            "The *steady* one has blown for 1.5 s: the hair flutters, lifted.", "",
+            "under wind flutter on their own (*wind*); *wind preset* couples them "
+            "(`hair_friction=50` /s, what `dynhair synth --preset wind` makes); *wind 10 m/s* "
+            "couples them and blows harder so that the hair still moves. These three start as "
+            "the wind reaches full strength (0.3 s lead-in): the hair is peeling off the scalp "
+            "and sliding along itself. The *steady* one has blown for 1.5 s: the hair "
+            "flutters, lifted.", "",
             "| capture | per strand, rows | coherent, rows | rows + columns | oracle | ideal | "
             "DIS | constant velocity | incoherence, 3D | across, 2D |",
             "|---|---|---|---|---|---|---|---|---|---|",
