@@ -169,7 +169,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     captures = {}
     for name, over in (("head shake", dict(motion="shake")),
                        ("wind", dict(motion="still", wind=4.0)),
-                       # what `dynhair synth --preset wind` makes (4 m/s, hair friction)
+                       # the `wind` preset's motion (4 m/s, hair friction) at this size
                        ("wind preset", dict(motion="still", wind=4.0, hair_friction=50.0)),
                        ("wind 10 m/s, hair friction",
                         dict(motion="still", wind=10.0, hair_friction=50.0)),
@@ -231,7 +231,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "hair within 2 px (`image_motion_incoherence`; what even perfect paths near a "
             "strand say about that strand). Without hair–hair friction our simulated strands "
             "under wind flutter on their own (*wind*); *wind preset* couples them "
-            "(`hair_friction=50` /s, what `dynhair synth --preset wind` makes); *wind 10 m/s* "
+            "(`hair_friction=50` /s: the motion of the `wind` preset); *wind 10 m/s* "
             "couples them and blows harder so that the hair still moves. These three start as "
             "the wind reaches full strength (0.3 s lead-in): the hair is peeling off the scalp "
             "and sliding along itself. The *steady* one has blown for 1.5 s: the hair "
