@@ -253,12 +253,8 @@ def test_solver_rejects_bad_shapes_and_inputs():
 
 
 def _column_index(frames_uv, w=W, h=H):
-    """Oracle paths of column slices: row crossings of the transposed image."""
-    from dynhair.motion import MotionPaths
-
-    mp = strand_crossing_paths(np.stack(frames_uv)[..., ::-1], h, w)
-    return PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t, mp.x, mp.confidence, "vertical",
-                                       w, h, mp.num_frames))
+    """Oracle paths of column slices."""
+    return PathIndex.build(strand_crossing_paths(np.stack(frames_uv), w, h, direction="vertical"))
 
 
 def test_slices_are_chosen_by_the_strands_orientation():

@@ -41,13 +41,13 @@ BASE_CONFIG = {"views": 4, "width": 320, "height": 240, "frames": 24, "strands":
                "hairstyle": "straight_long", "motion": "shake", "masks": 1}
 QUICK_CONFIG = {**BASE_CONFIG, "views": 2, "width": 160, "height": 120, "frames": 8,
                 "strands": 600}
+_CLEAN = {"noise": 0.0, "shutter": 0.0, "blur_samples": 1}   # no noise, no motion blur
 CONDITIONS: dict[str, dict] = {
-    "clean": {"noise": 0.0, "shutter": 0.0, "blur_samples": 1},
+    "clean": _CLEAN,
     "noise": {"noise": 0.03, "shutter": 0.0, "blur_samples": 1},
     "blur": {"noise": 0.0, "shutter": 0.95, "blur_samples": 5},
-    "aliasing": {"noise": 0.0, "shutter": 0.0, "blur_samples": 1, "frame_step": 4},
-    "wind": {"noise": 0.0, "shutter": 0.0, "blur_samples": 1, "motion": "still", "wind": 10.0,
-             "hair_friction": 50.0},
+    "aliasing": {**_CLEAN, "frame_step": 4},
+    "wind": {**_CLEAN, "motion": "still", "wind": 10.0, "hair_friction": 50.0},
 }
 
 

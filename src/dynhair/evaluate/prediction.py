@@ -96,8 +96,9 @@ def _track(akey, ax, bkey, bx, max_shift):
     return out
 
 
-def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, visible=None):
-    """Oracle horizontal motion paths: each strand's crossing of each image row, tracked.
+def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, visible=None,
+                          direction: str = "horizontal"):
+    """Oracle motion paths: each strand's crossing of each image row (or column), tracked.
 
     A path starts at every crossing in frame 0 and follows, frame by frame, the nearest
     crossing of the same strand with the same row (within ``max_shift`` px); it is what a
@@ -110,27 +111,34 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, 
     max_shift : float, px per frame.
     visible : (N, K) bool or None; paths start only on segments visible (both ends) in
         frame 0, as a tracer sees only the front hair.
+    direction : ``"horizontal"`` (row slices) or ``"vertical"`` (column slices: the row
+        crossings of the transposed image).
 
     Returns
     -------
-    MotionPaths (horizontal, ``num_frames = F``).
+    MotionPaths (``direction``, ``num_frames = F``).
     """
     from ..motion.paths import MotionPaths
 
+    if direction not in ("horizontal", "vertical"):
+        raise ValueError(f'direction={direction!r}: use "horizontal" or "vertical"')
     uv = np.asarray(uv, np.float64)
+    along, slices = (width, height) if direction == "horizontal" else (height, width)
+    if direction == "vertical":
+        uv = uv[..., ::-1]
     F, N, K = uv.shape[:3]
     every = np.ones((N, K - 1), np.bool_)
     seg0 = every if visible is None else np.asarray(visible, bool)[:, :-1] & np.asarray(visible, bool)[:, 1:]
-    s0, r0, x0 = _crossings(uv[0], int(height), seg0)
-    key0 = s0 * height + r0
+    s0, r0, x0 = _crossings(uv[0], int(slices), seg0)
+    key0 = s0 * slices + r0
     xs = np.full((len(key0), F), np.nan)
     xs[:, 0] = x0
     for f in range(1, F):
-        s1, r1, x1 = _crossings(uv[f], int(height), every)
-        key1 = s1 * height + r1
+        s1, r1, x1 = _crossings(uv[f], int(slices), every)
+        key1 = s1 * slices + r1
         order = np.argsort(key1, kind="stable")
         xs[:, f] = _track(key0, xs[:, f - 1], key1[order], x1[order], float(max_shift))
-    inside = np.isfinite(xs) & (xs > -0.5) & (xs < width - 0.5)
+    inside = np.isfinite(xs) & (xs > -0.5) & (xs < along - 0.5)
     alive = np.cumprod(inside, axis=1).astype(bool)
     length = alive.sum(1)
     keep = length >= 2
@@ -138,7 +146,7 @@ def strand_crossing_paths(uv, width: int, height: int, max_shift: float = 10.0, 
     path = np.repeat(np.arange(len(xs)), length)
     t = np.nonzero(alive)[1]
     return MotionPaths(path, np.repeat(r0, length), t, xs[alive], np.ones(len(path), np.float32),
-                       "horizontal", int(width), int(height), F)
+                       direction, int(width), int(height), F)
 
 
 def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
@@ -156,13 +164,11 @@ def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
     uv = np.stack([project_strands(camera, gt_all[f])[0] for f in range(t0, t1 + 1)])
     out = []
     for direction in directions:
-        w, h = camera.width, camera.height
-        if direction == "vertical":
-            mp = strand_crossing_paths(uv[..., ::-1], h, w, visible=visible)
-        else:
-            mp = strand_crossing_paths(uv, w, h, visible=visible)
+        mp = strand_crossing_paths(uv, camera.width, camera.height, visible=visible,
+                                   direction=direction)
         out.append(PathIndex.build(MotionPaths(mp.path, mp.slice, mp.t + t0, mp.x,
-                                               mp.confidence, direction, w, h, num_frames)))
+                                               mp.confidence, direction, mp.width, mp.height,
+                                               num_frames)))
     return out
 
 
