@@ -127,6 +127,15 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
     return lines
 
 
+def _own_crossings_params():
+    """§4.2 given perfect paths *and* their assignment: only paths passing within 0.05 px
+    of a strand at t (its own crossings), plain least squares (no robust weights, no
+    density cap, no coherence), lengths restored."""
+    from .motion.predict import PredictionParams
+
+    return PredictionParams(radius=0.05, density_cap=0.0, robust_px=0.0, coherence_sigma=0.0)
+
+
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS, and
@@ -144,15 +153,18 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                                            methods=("paths", "zero"),
                                            params=PredictionParams(coherence_sigma=sigma))
                        for sigma in (0.0, PredictionParams().coherence_sigma))
-    orc = "–"
+    orc = own = "–"
     if oracle:
-        o = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
+        # the oracle as §4.2 collects paths (all within 2 px), and with each strand's own
+        # crossings only (paths within 0.05 px of it at t) solved by plain least squares
+        orc, own = (f"{pct(o, 'oracle'):.1f} %" for o in (
+            evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
                                 max_strands=min(n_strands, 1000), roots="head",
-                                methods=("oracle", "zero"))
-        orc = f"{pct(o, 'oracle'):.1f} %"
+                                methods=("oracle", "zero"), params=params)
+            for params in (PredictionParams(), _own_crossings_params())))
     lim = {k: 100 * v for k, v in capture_limits(cap, res["frames"]).items()}
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
-            f"{pct(res, 'paths'):.1f} % | {orc} | {lim['ideal']:.1f} % | "
+            f"{pct(res, 'paths'):.1f} % | {orc} | {own} | {lim['ideal']:.1f} % | "
             f"{pct(res, 'dis'):.1f} % | {lim['constant_velocity']:.1f} % | "
             f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |")
 
@@ -211,12 +223,17 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             format_prediction_table(results), "",
             "What each part gives (Δ = 1, root on the head, % of the no-motion error): "
             "*per strand, rows* is the paper's prediction: row slices (its choice), each "
-            "strand alone (`coherence_sigma=0`); *coherent, rows* adds the spatial coherence "
+            "strand alone (`coherence_sigma=0`, its segment lengths restored afterwards); "
+            "*coherent, rows* adds the spatial coherence "
             "over 3D neighbours; *rows + columns* also uses column slices (the table above); "
             "*oracle* is the same solver on perfect motion paths (the exact row and column "
             "crossings of the GT strands where visible, slices chosen as for the paths; the "
             "middle 2 of the 4 frames, 1000 strands: slow), the ceiling that better paths "
-            "could reach; *ideal* is what perfect image measurements could give at all: the "
+            "could reach; *own crossings* is that oracle with each strand given only its "
+            "own crossings (the paths within 0.05 px of it at t) and solved by plain least "
+            "squares (no robust weights, density cap or coherence, which only help against "
+            "paths of other hair): the ceiling with a perfect assignment of paths to strands "
+            "too; *ideal* is what perfect image measurements could give at all: the "
             "exact GT motion less its component along the strand (no view sees a strand "
             "slide along itself), lengths restored from the root as the prediction does "
             "(`along_strand_ceiling`); DIS is the flow baseline above; *constant "
@@ -236,9 +253,9 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "the wind reaches full strength (0.3 s lead-in): the hair is peeling off the scalp "
             "and sliding along itself. The *steady* one has blown for 1.5 s: the hair "
             "flutters, lifted.", "",
-            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | ideal | "
-            "DIS | constant velocity | incoherence, 3D | across, 2D |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | "
+            "own crossings | ideal | DIS | constant velocity | incoherence, 3D | across, 2D |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

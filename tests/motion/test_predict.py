@@ -172,6 +172,34 @@ def test_multi_view_preserves_3d_length():
     np.testing.assert_allclose(_length(pred), _length(s0), rtol=0.01)
 
 
+def _curled(strands, deg=25.0):
+    """Each edge turned about z by an angle growing from 0 at the root to ``deg`` at the tip:
+    the strand bends (not rigidly) and keeps every segment length."""
+    e = np.diff(strands, axis=1)
+    a = np.radians(deg) * np.linspace(0, 1, e.shape[1])
+    c, s = np.cos(a)[None, :], np.sin(a)[None, :]
+    turned = np.stack([c * e[..., 0] - s * e[..., 1], s * e[..., 0] + c * e[..., 1], e[..., 2]], -1)
+    return np.concatenate([strands[:, :1], strands[:, :1] + np.cumsum(turned, axis=1)], axis=1)
+
+
+def test_restoring_lengths_keeps_a_bent_strand_from_stretching_along_itself():
+    # many paths pull the strand into its new shape; E_len alone is soft, so it stretches and
+    # its tip drifts along it — restoring the lengths at t takes that drift back
+    cams = _cameras()
+    s0 = _strands3d(n=4, seed=2)
+    s1 = _curled(s0)
+    np.testing.assert_allclose(_length(s1), _length(s0), rtol=1e-9)
+    idx = _indices(cams, [s0, s1])
+    kw = dict(coherence_sigma=0, density_cap=0, robust_px=0)
+    soft, _ = predict_strands(s0, 0, 1, cams, idx, params=PredictionParams(**kw, restore_lengths=False),
+                              fix_root=s1[:, 0])
+    hard, _ = predict_strands(s0, 0, 1, cams, idx, params=PredictionParams(**kw), fix_root=s1[:, 0])
+    np.testing.assert_allclose(_length(hard), _length(s0), rtol=1e-5)
+    assert np.abs(_length(soft) / _length(s0) - 1).max() > 0.005       # it did stretch
+    err = lambda p: np.linalg.norm(p - s1, axis=2).mean()
+    assert err(hard) < 0.7 * err(soft), (err(hard), err(soft))
+
+
 def test_visibility_drops_views():
     cams = _cameras()
     s0 = _strands3d()

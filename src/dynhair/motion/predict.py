@@ -61,8 +61,8 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
 Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
 coherence σ = 8 mm) were chosen on the synthetic shake and wind captures (see
 :mod:`dynhair.evaluate.prediction`); ``PredictionParams(alpha_length=1, alpha_laplacian=1,
-alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0)`` is the paper's energy with
-the length/Laplacian terms made shape-preserving.
+alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0, restore_lengths=False)`` is
+the paper's energy with the length/Laplacian terms made shape-preserving.
 
 **Slice directions**: given row and column paths of a view (``direction="both"``), each part
 of a strand collects the paths of the slices that cross it best (rows where its projection
@@ -99,7 +99,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coherence import smooth_strand_motion
+from .coherence import restore_lengths, smooth_strand_motion
 from .predict_solve import pack_cameras, solve_strands
 from .predict_targets import PathTargets, collect_targets
 
@@ -149,6 +149,14 @@ class PredictionParams:
         the paper's per-strand prediction). Default 8 mm.
     coherence_saturation : a strand with this many supporting paths counts fully in that
         average; fewer, proportionally less (0 paths: it only follows its neighbours).
+    restore_lengths : multi view: give every predicted strand back its segment lengths at t
+        afterwards (follow-the-leader from the root,
+        :func:`dynhair.motion.coherence.restore_lengths`; also at the end of the coherence
+        step). E_len is soft, so a strand pulled by many paths
+        stretches and its outer particles drift along it: with perfect paths of its own
+        crossings in every view, coherent 10 m/s wind, 40.7 → 7.7 % of the no-motion error;
+        with traced paths, each strand alone, shake 46.7 → 42.3 %, coherent wind 101.7 →
+        88.6 %, ``blender_dev`` 98.1 → 92.4 %.
     """
 
     alpha_path: float = 300.0
@@ -169,6 +177,7 @@ class PredictionParams:
     min_support: int = 1
     coherence_sigma: float = 0.008
     coherence_saturation: float = 20.0
+    restore_lengths: bool = True
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
@@ -351,7 +360,10 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     if params.coherence_sigma > 0:
         weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
         out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),
-                                   params.coherence_sigma, fixed_root=bool(fixed.all()))
+                                   params.coherence_sigma, fixed_root=bool(fixed.all()),
+                                   preserve_length=params.restore_lengths)
+    elif params.restore_lengths:
+        out = restore_lengths(s, out)
     return out.astype(np.float32), support
 
 
