@@ -157,11 +157,13 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     if oracle:
         # the oracle as §4.2 collects paths (all within 2 px), and with each strand's own
         # crossings only (paths within 0.05 px of it at t) solved by plain least squares
-        orc, own = (f"{pct(o, 'oracle'):.1f} %" for o in (
-            evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
-                                max_strands=min(n_strands, 1000), roots="head",
-                                methods=("oracle", "zero"), params=params)
-            for params in (PredictionParams(), _own_crossings_params())))
+        shares = []
+        for params in (PredictionParams(), _own_crossings_params()):
+            o = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
+                                    max_strands=min(n_strands, 1000), roots="head",
+                                    methods=("oracle", "zero"), params=params)
+            shares.append(f"{pct(o, 'oracle'):.1f} %")
+        orc, own = shares
     lim = {k: 100 * v for k, v in capture_limits(cap, res["frames"]).items()}
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
             f"{pct(res, 'paths'):.1f} % | {orc} | {own} | {lim['ideal']:.1f} % | "

@@ -361,8 +361,8 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
         out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),
                                    params.coherence_sigma, fixed_root=bool(fixed.all()),
-                                   preserve_length=params.restore_lengths)
-    elif params.restore_lengths:
+                                   preserve_length=False)
+    if params.restore_lengths:
         out = restore_lengths(s, out)
     return out.astype(np.float32), support
 
