@@ -138,8 +138,10 @@ def _own_crossings_params():
 
 def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
-    prediction on row slices only, coherent on rows + columns (``res``), oracle and DIS, and
-    what the capture allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`)."""
+    prediction on row slices only and coherent on rows + columns, all three with every
+    particle predicted from the paths (``min_views_located=0``); the default, whose parts
+    no two views see move with the head (``res``); oracle and DIS; and what the capture
+    allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`)."""
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_limits import capture_limits
     from .motion.predict import PredictionParams
@@ -148,11 +150,12 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
         return 100 * share_of_no_motion(r, m, 1)
 
     rows = {v: [i for i in idx if i.paths.direction == "horizontal"] for v, idx in paths.items()}
-    alone, coherent = (evaluate_prediction(cap, rows, deltas=(1,), frames=res["frames"],
-                                           max_strands=n_strands, roots="head",
-                                           methods=("paths", "zero"),
-                                           params=PredictionParams(coherence_sigma=sigma))
-                       for sigma in (0.0, PredictionParams().coherence_sigma))
+    sigma = PredictionParams().coherence_sigma
+    alone, coherent, both = (
+        evaluate_prediction(cap, slices, deltas=(1,), frames=res["frames"],
+                            max_strands=n_strands, roots="head", methods=("paths", "zero"),
+                            params=PredictionParams(coherence_sigma=sg, min_views_located=0))
+        for slices, sg in ((rows, 0.0), (rows, sigma), (paths, sigma)))
     orc = own = "–"
     if oracle:
         # the oracle as §4.2 collects paths (all within 2 px), and with each strand's own
@@ -166,7 +169,8 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
         orc, own = shares
     lim = {k: 100 * v for k, v in capture_limits(cap, res["frames"]).items()}
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
-            f"{pct(res, 'paths'):.1f} % | {orc} | {own} | {lim['ideal']:.1f} % | "
+            f"{pct(both, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | {own} | "
+            f"{lim['ideal']:.1f} % | "
             f"{pct(res, 'dis'):.1f} % | {lim['constant_velocity']:.1f} % | "
             f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |")
 
@@ -220,14 +224,18 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "column slices (`direction=\"both\"`), each strand using the slices that cross it "
             "best (rows where its projection is steeper than 45°, columns elsewhere: the "
             "paper's remedy of §6 / Fig. 11 for hair lifted by wind). Root *free*, or *head*: "
-            "held at its position moved by the head's rigid motion (as §5.3 does). 3D point "
-            "error in mm:", "",
+            "held at its position moved by the head's rigid motion (as §5.3 does), and the "
+            "parts of strands that fewer than two views see move with the head too "
+            "(`min_views_located`). 3D point error in mm:", "",
             format_prediction_table(results), "",
             "What each part gives (Δ = 1, root on the head, % of the no-motion error): "
             "*per strand, rows* is the paper's prediction: row slices (its choice), each "
-            "strand alone (`coherence_sigma=0`, its segment lengths restored afterwards); "
+            "strand alone (`coherence_sigma=0`, its segment lengths restored afterwards), "
+            "every particle moved by what the paths and the strand's shape terms say; "
             "*coherent, rows* adds the spatial coherence "
-            "over 3D neighbours; *rows + columns* also uses column slices (the table above); "
+            "over 3D neighbours; *rows + columns* also uses column slices; *+ unseen follow "
+            "the head* is the default (the table above): particles that fewer than two views "
+            "see at t (one view leaves the depth free) move with the head instead; "
             "*oracle* is the same solver on perfect motion paths (the exact row and column "
             "crossings of the GT strands where visible, slices chosen as for the paths; the "
             "middle 2 of the 4 frames, 1000 strands: slow), the ceiling that better paths "
@@ -235,9 +243,8 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "own crossings (the paths within 0.05 px of it at t) and solved by plain least "
             "squares (no robust weights, density cap or coherence, which only help against "
             "paths of other hair): the ceiling with a perfect assignment of paths to strands "
-            "too, where the strand is seen (parts that no view sees only follow the rest "
-            "of their strand, and strands no view sees stay put: on `blender_dev` that is "
-            "two thirds of the particles, so there it does worse than the oracle); *ideal* "
+            "too, where the strand is seen (the oracle and this one also move the parts no "
+            "two views see with the head); *ideal* "
             "is what perfect image measurements could give at all: the "
             "exact GT motion less its component along the strand (no view sees a strand "
             "slide along itself), lengths restored from the root as the prediction does "
@@ -258,9 +265,10 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "the wind reaches full strength (0.3 s lead-in): the hair is peeling off the scalp "
             "and sliding along itself. The *steady* one has blown for 1.5 s: the hair "
             "flutters, lifted.", "",
-            "| capture | per strand, rows | coherent, rows | rows + columns | oracle | "
-            "own crossings | ideal | DIS | constant velocity | incoherence, 3D | across, 2D |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| capture | per strand, rows | coherent, rows | rows + columns | + unseen follow "
+            "the head | oracle | own crossings | ideal | DIS | constant velocity | "
+            "incoherence, 3D | across, 2D |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "

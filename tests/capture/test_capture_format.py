@@ -35,6 +35,11 @@ def test_tiny_capture_round_trip(tmp_path):
     assert np.all(cap.head.scalp_points[:, 2] > 0.02) and cap.head.parting_line.shape == (6, 3)
     R, t = cap.head_pose(2)
     np.testing.assert_allclose(np.degrees(np.arccos((np.trace(R) - 1) / 2)), 4.0)
+    # a point riding on the head, carried from frame 1 to 3 by the relative motion
+    (R1, t1), (R3, t3) = cap.head_pose(1), cap.head_pose(3)
+    on_head = np.array([0.01, -0.02, 0.05])
+    Rr, Tr = cap.head_motion_between(1, 3)
+    np.testing.assert_allclose(Rr @ (R1 @ on_head + t1) + Tr, R3 @ on_head + t3, atol=1e-12)
     assert cap.chessboard["inner_corners"] == [4, 3]
     gt = cap.load_ground_truth()
     assert gt.shape == (5, 4, 5, 3) and gt.dtype == np.float32

@@ -242,6 +242,52 @@ def test_coherence_moves_an_unsupported_strand_with_its_neighbours():
     np.testing.assert_allclose(_length(together), _length(s0), rtol=1e-5)
 
 
+def _head_motion(deg=3.0, shift=(0.002, -0.001, 0.0)):
+    a = np.radians(deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    return R, np.asarray(shift, np.float64)
+
+
+def test_parts_no_two_views_see_move_with_the_head():
+    # wind on a moving head: the visible hair is blown 4 mm further, the hair that no two
+    # views see moves with the head only; its neighbours' motion would be wrong for it
+    cams = _cameras()
+    s0 = _strands3d(n=12, seed=5)
+    R, T = _head_motion()
+    head = s0 @ R.T + T
+    along = np.linspace(0, 1, s0.shape[1])[None, :, None]
+    s1 = head + along * [0.004, 0.0, 0.0]              # (roots stay on the head)
+    s1[:2] = head[:2]
+    vis = np.ones((3, 12, s0.shape[1]), bool)
+    vis[:, 0] = False                                  # strand 0: no view sees it
+    vis[1:, 1] = False                                 # strand 1: one view only
+    idx = _indices(cams, [s0, s1])
+    p = PredictionParams(coherence_sigma=0.02)
+    out, sup = predict_strands(s0, 0, 1, cams, idx, vis, p, fix_root=head[:, 0], head_motion=(R, T))
+    assert sup[0] == 0 and sup[1] > 0
+    np.testing.assert_allclose(out[:2], head[:2], atol=1e-6)
+    assert np.linalg.norm(out[2:] - s1[2:], axis=2).mean() < 1e-3     # the seen hair is blown
+    from dataclasses import replace
+    filled, _ = predict_strands(s0, 0, 1, cams, idx, vis, replace(p, min_views_located=0),
+                                fix_root=head[:, 0], head_motion=(R, T))
+    assert np.linalg.norm(filled[0] - head[0], axis=1).mean() > 1e-3  # dragged by the gust
+    with pytest.raises(ValueError, match="head_motion"):
+        predict_strands(s0, 0, 1, cams, idx, vis, p, head_motion=np.eye(3))
+
+
+def test_held_root_of_a_strand_without_paths_is_held():
+    cams = _cameras()
+    s0 = _strands3d(n=3, seed=1)
+    s1 = _rigid(s0)
+    vis = np.ones((3, 3, s0.shape[1]), bool)
+    vis[:, 0] = False
+    roots = s1[:, 0]
+    out, sup = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, s1]), vis,
+                               PredictionParams(coherence_sigma=0), fix_root=roots)
+    assert sup[0] == 0
+    np.testing.assert_array_equal(out[:, 0], roots.astype(np.float32))
+
+
 def test_coherence_reduces_error_from_noisy_paths():
     from dynhair.motion import MotionPaths
 

@@ -111,6 +111,13 @@ class Capture:
             return np.eye(3), np.zeros(3)
         return self.head_motion.R[frame].copy(), self.head_motion.t[frame].copy()
 
+    def head_motion_between(self, t: int, t_prime: int) -> tuple[np.ndarray, np.ndarray]:
+        """The head's rigid motion from frame t to t′ in world coordinates: ``(R (3, 3),
+        T (3,))`` such that a point riding on the head at ``x`` (t) is at ``R x + T`` (t′)."""
+        (R0, T0), (R1, T1) = self.head_pose(t), self.head_pose(t_prime)
+        R = R1 @ R0.T
+        return R, T1 - R @ T0
+
     def load_mask(self, view: str, frame: int) -> np.ndarray:
         """Painted hair mask → (H, W) bool (True = hair: any colour channel > half range,
         and alpha > half where the PNG has alpha)."""

@@ -292,7 +292,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
         whose dense perfect paths make it ~30 s per frame and Δ for 2000 strands × 8 views).
     roots : ``"free"`` (no root constraint) or ``"head"``: the root of each predicted strand
         is held at its position moved by the head's rigid motion from t to t + Δ
-        (``capture.head_pose``), as §5.3's E-step holds it; the baselines are unchanged.
+        (``capture.head_motion_between``), as §5.3's E-step holds it, and the parts no two
+        views see move with the head (``head_motion`` of
+        :func:`dynhair.motion.predict.predict_strands`); the baselines are unchanged.
     seed : int.
 
     Returns
@@ -347,14 +349,15 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
             gt = gt_all[t + d, pick].astype(np.float64)
             preds = {}
             sup = None
-            fix = False
+            fix, head = False, None
             if roots == "head":
-                (R0, T0), (R1, T1) = capture.head_pose(t), capture.head_pose(t + d)
-                fix = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
+                head = capture.head_motion_between(t, t + d)
+                fix = xi[:, 0] @ head[0].T + head[1]
             if "paths" in methods:
                 clock = time.perf_counter()
                 preds["paths"], sup = predict_strands(xi, t, t + d, cams, [index[v] for v in views],
-                                                      vis, params, fix_root=fix)
+                                                      vis, params, fix_root=fix,
+                                                      head_motion=head)
                 seconds["paths"] += time.perf_counter() - clock
                 n_pred += len(xi)
                 supported[d].append(sup > 0)
@@ -362,7 +365,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                 orc = [_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames,
                                      [i.paths.direction for i in index[views[vi]]])
                        for vi, cam in enumerate(cams)]
-                preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params, fix_root=fix)
+                preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params,
+                                                     fix_root=fix, head_motion=head)
             if "zero" in methods:
                 preds["zero"] = xi
             if "dis" in methods:

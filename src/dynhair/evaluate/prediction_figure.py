@@ -62,11 +62,12 @@ def prediction_figure(capture, paths, view: str, frame: int, out_png, delta: int
     chosen = np.sort(rng.choice(seen, size=min(predict, len(seen)), replace=False))
     shown = np.sort(rng.choice(len(chosen), size=min(draw, len(chosen)), replace=False))
     xi = gt_t[chosen].astype(np.float64)
-    (R0, T0), (R1, T1) = capture.head_pose(frame), capture.head_pose(t1)
-    roots = ((xi[:, 0] - T0) @ R0) @ R1.T + T1
+    head = capture.head_motion_between(frame, t1)
+    roots = xi[:, 0] @ head[0].T + head[1]
     cams = [capture.view(v).camera for v in views]
     pred, _ = predict_strands(xi, frame, t1, cams, [_path_index(paths, v) for v in views],
-                              vis[:, chosen], params or PredictionParams(), fix_root=roots)
+                              vis[:, chosen], params or PredictionParams(), fix_root=roots,
+                              head_motion=head)
     truth = gt_t1[chosen].astype(np.float64)
 
     cam = capture.view(view).camera

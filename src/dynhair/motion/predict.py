@@ -157,6 +157,12 @@ class PredictionParams:
         crossings in every view, coherent 10 m/s wind, 40.7 → 7.7 % of the no-motion error;
         with traced paths, each strand alone, shake 46.7 → 42.3 %, coherent wind 101.7 →
         88.6 %, ``blender_dev`` 98.1 → 92.4 %.
+    min_views_located : multi view, with the head's motion given (``head_motion`` of
+        :func:`predict_strands`): particles that fewer than this many views see at t, and
+        strands with no supporting path, are put where the head's rigid motion takes them
+        (their segment lengths restored with the rest). One view leaves a particle's depth
+        free and none leaves it unobserved; what neighbours and the strand's shape terms
+        then give it is, measured, worse than the head's motion (module docstring). 0 = off.
     """
 
     alpha_path: float = 300.0
@@ -178,6 +184,7 @@ class PredictionParams:
     coherence_sigma: float = 0.008
     coherence_saturation: float = 20.0
     restore_lengths: bool = True
+    min_views_located: int = 2
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
@@ -276,18 +283,10 @@ def collect_view_targets(strands, t: int, t_prime: int, cameras, path_indices, v
     names, cams, idx = _views(cameras, path_indices)
     s = np.asarray(strands, np.float64)
     N, K = s.shape[:2]
-    if visibility is not None:
-        visibility = np.asarray(visibility, bool)
-        if visibility.shape != (len(names), N, K):
-            raise ValueError(f"visibility must be (V, N, K) = {(len(names), N, K)} (views in the "
-                             f"order {names}), got {visibility.shape}")
+    visibility = _check_visibility(visibility, names, N, K)
     strand_ids, views, targets = [], [], []
     for v, (cam, index) in enumerate(zip(cams, idx)):
-        uv, z = cam.project(s.reshape(-1, 3))
-        uv, z = uv.reshape(N, K, 2), z.reshape(N, K)
-        ok = (z > 1e-6) & cam.in_image(uv.reshape(-1, 2)).reshape(N, K)
-        if visibility is not None:
-            ok &= visibility[v]
+        uv, ok = _seen_in_view(cam, s, None if visibility is None else visibility[v])
         tg = collect_targets(uv, ok[:, :-1] & ok[:, 1:], t, t_prime, index, params.radius,
                              params.spacing, params.transport)
         strand_ids.append(np.repeat(np.arange(N), tg.counts))
@@ -299,6 +298,39 @@ def collect_view_targets(strands, t: int, t_prime: int, cameras, path_indices, v
     view = np.concatenate(views)[order] if views else np.zeros(0, np.int64)
     target = np.concatenate(targets)[order] if targets else np.zeros((0, 2))
     return offsets, view, target, names
+
+
+def _seen_in_view(cam, strands, visible=None):
+    """Projected particles (N, K, 2) px and which of them the view sees (N, K) bool: in
+    front of the camera, inside the image and, if given, ``visible``."""
+    N, K = strands.shape[:2]
+    uv, z = cam.project(strands.reshape(-1, 3))
+    uv, z = uv.reshape(N, K, 2), z.reshape(N, K)
+    ok = (z > 1e-6) & cam.in_image(uv.reshape(-1, 2)).reshape(N, K)
+    return uv, ok if visible is None else ok & visible
+
+
+def _check_visibility(visibility, names, N, K):
+    if visibility is None:
+        return None
+    visibility = np.asarray(visibility, bool)
+    if visibility.shape != (len(names), N, K):
+        raise ValueError(f"visibility must be (V, N, K) = {(len(names), N, K)} (views in the "
+                         f"order {names}), got {visibility.shape}")
+    return visibility
+
+
+def _rigid(head_motion, strands) -> np.ndarray:
+    """(N, K, 3) strands moved by ``head_motion = (R (3, 3), T (3,))``: ``R x + T``."""
+    try:
+        R, T = (np.asarray(a, np.float64) for a in head_motion)
+    except (TypeError, ValueError):
+        raise ValueError("head_motion must be a pair (R (3, 3), T (3,)), e.g. "
+                         "Capture.head_motion_between(t, t_prime)") from None
+    if R.shape != (3, 3) or T.shape != (3,) or not (np.isfinite(R).all() and np.isfinite(T).all()):
+        raise ValueError(f"head_motion must be a finite pair (R (3, 3), T (3,)), got shapes "
+                         f"{R.shape}, {T.shape}")
+    return strands @ R.T + T
 
 
 def _views(cameras, path_indices):
@@ -322,7 +354,8 @@ def _views(cameras, path_indices):
 
 
 def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibility=None,
-                    params: PredictionParams = PredictionParams(), fix_root=False):
+                    params: PredictionParams = PredictionParams(), fix_root=False,
+                    head_motion=None):
     """Multi-view prediction of 3D strands from frame t to t′ (§4.2), all strands at once.
 
     Parameters
@@ -339,16 +372,23 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     params : PredictionParams.
     fix_root : False; True (root stays at ξ_t(0)); or (N, 3) root positions at t′ (§5.3's
         E-step: the root of the warped strand is the target frame's root), held exactly.
+    head_motion : None, or the head's rigid motion from t to t′, ``(R (3, 3), T (3,))`` with
+        a point on the head going from ``x`` to ``R x + T`` (world;
+        :meth:`dynhair.capture.Capture.head_motion_between`). Given, particles seen by
+        fewer than ``params.min_views_located`` views and strands with no supporting path
+        move with the head.
 
     Returns
     -------
     strands_t_prime : (N, K, 3) float32 world metres; support : (N,) int64 number of
-    supporting paths over all views (0: unchanged, fewer than ``min_support``).
+    supporting paths over all views (0: fewer than ``min_support``; the strand only follows
+    its neighbours, or the head, or stays).
     """
     s = _check_strands(strands, 3, "strands")
-    offsets, view, target, names = collect_view_targets(s, t, t_prime, cameras, path_indices,
-                                                        visibility, params)
-    _, cams, _ = _views(cameras, path_indices)
+    rigid = None if head_motion is None else _rigid(head_motion, s)
+    offsets, view, target, _ = collect_view_targets(s, t, t_prime, cameras, path_indices,
+                                                    visibility, params)
+    names, cams, _ = _views(cameras, path_indices)
     tg = PathTargets(offsets, target, target, view)
     offsets, target, support = _min_support(tg, params.min_support)
     keep = np.repeat(support > 0, tg.counts)
@@ -364,6 +404,19 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
                                    preserve_length=False)
     if params.restore_lengths:
         out = restore_lengths(s, out)
+    if rigid is not None and params.min_views_located > 0:
+        vis = _check_visibility(visibility, names, *s.shape[:2])
+        seen = sum(_seen_in_view(cam, s, None if vis is None else vis[v])[1].astype(np.int64)
+                   for v, cam in enumerate(cams))
+        unseen = seen < params.min_views_located
+        if fixed.all():
+            unseen[:, 0] = False                       # a held root stays as given
+        out[unseen] = rigid[unseen]
+        if params.restore_lengths:
+            # again, now that the located parts sit on a strand of the right lengths (the
+            # joins to the head-moved parts are then where that strand is: restoring the
+            # stretched solve's output once instead gave blender_dev 36 % instead of 15 %)
+            out = restore_lengths(s, out)
     return out.astype(np.float32), support
 
 

@@ -207,6 +207,9 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
             for c in range(D):
                 X[i, c] = rest[s_i, i, c]
         if m1 == m0:
+            if fixed[s_i]:            # a held root is held even when nothing else moves
+                for c in range(D):
+                    X[0, c] = roots[s_i, c]
             iters[s_i] = 0
             continue
         sc2 = scale[s_i] * scale[s_i]
