@@ -79,7 +79,22 @@ the head, 2000 strands, 3 frames, % of the no-motion error): head shake 47.6 →
 wind 117 → 95, ``blender_dev`` 94.5 → 58.2 with σ = 8 mm (4 mm: 35.9, 97, 63.9; 16 mm:
 34.0, 96, 54.9). The paper predicts each strand alone (``coherence_sigma=0``). A strand
 with no supporting path then follows its neighbours (``support = 0``, its own weight is 0);
-without coherence it stays where it is.
+without coherence it stays where it is (its root, if held, goes where it is held).
+
+**Parts no two views see** (multi view, ``head_motion`` given, ``min_views_located = 2``):
+a particle that one view sees has a free depth, one that no view sees has no data; the
+shape terms and the neighbours' average move them with the seen hair, which under wind is
+the wrong guess (the outer hair is blown, the hair under it is sheltered) and on a moving
+head a poor one. They are put where the head's rigid motion takes them instead, after the
+seen parts' lengths are restored, and the lengths restored again. Measured (Δ = 1, root on
+the head, 1000 strands, frames 5 and 8, % of the no-motion error; off → 1 view → 2 views →
+3 views): ``blender_dev`` 45.9 → 20.1 → 14.3 → 13.1; wind preset 104.1 → 92.5 → 86.4 →
+84.2; steady 10 m/s wind 93.2 → 81.6 → 77.1 → 77.0; wind without friction 102.1 → 95.7 →
+91.5 → 89.5; head shake 32.4 → 33.0 → 33.9 → 35.6; 10 m/s wind as it starts 76.0 → 76.0 →
+78.1 → 82.0. Fewer than two views see 87 % of the particles on ``blender_dev``, 30 % on the
+wind captures and 19 % on the shake. Two views are what a point needs to be
+triangulated at all. The paper's prediction only has the strand's visible parts and
+leaves the rest to §5.
 
 Example
 -------
