@@ -136,18 +136,19 @@ def _own_crossings_params():
     return PredictionParams(radius=0.05, density_cap=0.0, robust_px=0.0, coherence_sigma=0.0)
 
 
-def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
+def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[str, str]:
     """One row: % of no motion at Δ = 1 (root on the head) for per-strand and coherent
     prediction on row slices only and coherent on rows + columns, all three with every
     particle predicted from the paths (``min_views_located=0``); the default, whose parts
     no two views see move with the head (``res``); oracle and DIS; and what the capture
-    allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`)."""
+    allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`). Second row: the
+    same for the particles that two or more views see at t (``point_located``)."""
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_limits import capture_limits
     from .motion.predict import PredictionParams
 
-    def pct(r, m):
-        return 100 * share_of_no_motion(r, m, 1)
+    def pct(r, m, subset="point"):
+        return 100 * share_of_no_motion(r, m, 1, subset)
 
     rows = {v: [i for i in idx if i.paths.direction == "horizontal"] for v, idx in paths.items()}
     sigma = PredictionParams().coherence_sigma
@@ -156,7 +157,7 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
                             max_strands=n_strands, roots="head", methods=("paths", "zero"),
                             params=PredictionParams(coherence_sigma=sg, min_views_located=0))
         for slices, sg in ((rows, 0.0), (rows, sigma), (paths, sigma)))
-    orc = own = "–"
+    orc = own = orc_loc = own_loc = "–"
     if oracle:
         # the oracle as §4.2 collects paths (all within 2 px), and with each strand's own
         # crossings only (paths within 0.05 px of it at t) solved by plain least squares
@@ -165,14 +166,19 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> str:
             o = evaluate_prediction(cap, paths, deltas=(1,), frames=res["frames"][1:3],
                                     max_strands=min(n_strands, 1000), roots="head",
                                     methods=("oracle", "zero"), params=params)
-            shares.append(f"{pct(o, 'oracle'):.1f} %")
-        orc, own = shares
+            shares += [f"{pct(o, 'oracle'):.1f} %", f"{pct(o, 'oracle', 'point_located'):.1f} %"]
+        orc, orc_loc, own, own_loc = shares
     lim = {k: 100 * v for k, v in capture_limits(cap, res["frames"]).items()}
+    z_all, z_loc = (res["methods"]["zero"][k][1] for k in ("point", "point_located"))
+    located = (f"| {name} | {100 * z_loc['n'] / z_all['n']:.0f} % | "
+               f"{100 * z_loc['mean'] * z_loc['n'] / (z_all['mean'] * z_all['n']):.0f} % | "
+               f"{pct(res, 'paths', 'point_located'):.1f} % | {orc_loc} | {own_loc} | "
+               f"{pct(res, 'dis', 'point_located'):.1f} % |")
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
             f"{pct(both, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | {own} | "
             f"{lim['ideal']:.1f} % | "
             f"{pct(res, 'dis'):.1f} % | {lim['constant_velocity']:.1f} % | "
-            f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |")
+            f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |"), located
 
 
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
@@ -204,7 +210,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
         captures["blender_dev"] = blender_dev
     from .capture import load_capture
 
-    results, ceiling = {}, []
+    results, ceiling, located = {}, [], []
     n_strands = 300 if quick else 2000
     for name, root in captures.items():
         cap = load_capture(root)
@@ -213,8 +219,9 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             res = evaluate_prediction(cap, paths, deltas=(-1, 1, 3), max_frames=4,
                                       max_strands=n_strands, roots=roots)
             results[f"{name}, root {roots}"] = res
-        ceiling.append(_prediction_ceiling(name, cap, paths, results[f"{name}, root head"],
-                                           n_strands))
+        row, loc = _prediction_ceiling(name, cap, paths, results[f"{name}, root head"], n_strands)
+        ceiling.append(row)
+        located.append(loc)
     sp = prediction_speed(n_strands=1000 if quick else 10000, points=25, views=12)
     return ["## Strand prediction along motion paths (§4.2)", "",
             "GT strands at t predicted to t + Δ from the motion paths of every view where they "
@@ -270,6 +277,17 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "incoherence, 3D | across, 2D |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
+            "Where the images can locate hair at all: the particles that two or more views "
+            "see at t (*located*; the same runs, Δ = 1, root on the head, % of the no-motion "
+            "error on those particles). *Share of motion*: their part of the no-motion error "
+            "of all particles. What no two views see moves with the head in the prediction; "
+            "under wind the hair moves without it, so that part stays at about its no-motion "
+            "error whatever the paths, and the whole-hair share cannot fall much below "
+            "100 % less the share of motion.", "",
+            "| capture | located particles | share of motion | paths (default) | oracle | "
+            "own crossings | DIS |",
+            "|---|---|---|---|---|---|---|",
+            *located, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "
             "paths from the strands' own crossings).", ""]

@@ -5,7 +5,8 @@ import pytest
 
 from dynhair.capture import Camera
 from dynhair.evaluate.prediction import (evaluate_prediction, format_prediction_table,
-                                         strand_crossing_paths, triangulate_points)
+                                         share_of_no_motion, strand_crossing_paths,
+                                         triangulate_points)
 from dynhair.motion import PathIndex
 
 
@@ -38,6 +39,10 @@ def test_oracle_paths_beat_no_motion_and_table_formats(tiny_capture):
         zero = res["methods"]["zero"]["point"][d]
         assert paths["n"] == zero["n"] == 600
         assert paths["mean"] < zero["mean"]
+        # the located particles (≥ 2 views see them) are a subset, scored the same way
+        located = res["methods"]["zero"]["point_located"][d]
+        assert 0 < located["n"] <= zero["n"]
+        assert share_of_no_motion(res, "paths", d, "point_located") < 1
         assert np.isfinite(res["methods"]["dis"]["point"][d]["mean"])
         assert 0 <= res["dis_coverage"][d] <= 1
     table = format_prediction_table(res, "tiny")

@@ -300,8 +300,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     Returns
     -------
     dict: ``deltas``, ``frames``, ``views``, ``num_strands``, ``points_per_strand``,
-    ``methods`` ({method: {"point": {Δ: {"mean", "p90", "n"}}, "point_supported": ...,
-    "curve": ...}}) in millimetres, ``supported_share`` ({Δ: share of strands with ≥ 1
+    ``methods`` ({method: {"point": {Δ: {"mean", "p90", "n"}}, "point_supported": (strands
+    with ≥ 1 path), "point_located": (particles that ≥ 2 views see at t), "curve": ...}}) in
+    millimetres, ``supported_share`` ({Δ: share of strands with ≥ 1
     path}), ``dis_coverage`` ({Δ: share of particles triangulated}), ``seconds`` ({method:
     s}), ``strands_per_second`` (prediction incl. target collection, all cores).
     """
@@ -337,13 +338,15 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     N, K = gt_all.shape[1:3]
     rng = np.random.default_rng(seed)
     pick = np.sort(rng.choice(N, size=min(max_strands, N), replace=False))
-    err = {m: {k: {d: [] for d in deltas} for k in ("point", "point_supported", "curve")}
+    err = {m: {k: {d: [] for d in deltas}
+               for k in ("point", "point_supported", "point_located", "curve")}
            for m in methods}
     supported, dis_cov = {d: [] for d in deltas}, {d: [] for d in deltas}
     seconds = dict.fromkeys(methods, 0.0)
     n_pred = 0
     for t in frames:
         vis = np.stack([load_view_visibility(capture, v, [t])[0][pick] for v in views])
+        located = vis.sum(0) >= 2           # particles two views see at t (where 3D is known)
         xi = gt_all[t, pick].astype(np.float64)
         for d in deltas:
             gt = gt_all[t + d, pick].astype(np.float64)
@@ -377,6 +380,7 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
             for m, p in preds.items():
                 pe = 1000 * np.linalg.norm(np.asarray(p, np.float64) - gt, axis=2)
                 err[m]["point"][d].append(pe.ravel())
+                err[m]["point_located"][d].append(pe[located])
                 err[m]["curve"][d].append(1000 * _curve_distance(np.asarray(p, np.float64), gt).ravel())
                 if sup is not None:
                     err[m]["point_supported"][d].append(pe[sup > 0].ravel())
@@ -426,10 +430,11 @@ def _get(d, key):
     return d.get(key, d.get(str(key))) if isinstance(d, dict) else None
 
 
-def share_of_no_motion(result: dict, method: str, delta: int) -> float:
+def share_of_no_motion(result: dict, method: str, delta: int, subset: str = "point") -> float:
     """Mean point error of ``method`` at Δ as a share of the no-motion method's (NaN without
-    a ``zero`` method); ``result`` from :func:`evaluate_prediction` (or its JSON)."""
-    point = lambda m: _get(_get(result["methods"].get(m, {}), "point") or {}, delta)  # noqa: E731
+    a ``zero`` method); ``result`` from :func:`evaluate_prediction` (or its JSON).
+    ``subset="point_located"``: over the particles that two or more views see at t only."""
+    point = lambda m: _get(_get(result["methods"].get(m, {}), subset) or {}, delta)  # noqa: E731
     p, z = point(method), point("zero")
     return p["mean"] / z["mean"] if p and z and z["mean"] > 0 else float("nan")
 
