@@ -127,13 +127,17 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
                               roots="head")
     lines = ["## Strand prediction along motion paths (§4.2)", "",
              f"GT strands at t moved to t + 1 by the motion paths of every view "
-             f"({res['num_strands']} strands, frames {res['frames']}, root held on the head); "
-             "3D point error in mm:", "",
-             "| method | mean | p90 | % of no motion |", "|---|---|---|---|"]
+             f"({res['num_strands']} strands, frames {res['frames']}, root held on the head, "
+             "the parts no two views see moving with it); 3D point error in mm, and as a "
+             "share of the no-motion error over all particles and over those two or more "
+             "views see (*located*):", "",
+             "| method | mean | p90 | % of no motion | located: % of no motion |",
+             "|---|---|---|---|---|"]
     for m, r in res["methods"].items():
         p = r["point"][1]
         lines.append(f"| {m} | {_fmt(p['mean'])} | {_fmt(p['p90'])} | "
-                     f"{_fmt(100 * share_of_no_motion(res, m, 1), 1)} % |")
+                     f"{_fmt(100 * share_of_no_motion(res, m, 1), 1)} % | "
+                     f"{_fmt(100 * share_of_no_motion(res, m, 1, 'point_located'), 1)} % |")
     lines += ["", describe_limits(capture_limits(cap, res["frames"]))]
     t = min(cap.num_frames // 2, cap.num_frames - 4)
     if t >= 0:
