@@ -349,3 +349,19 @@ def test_slices_are_chosen_by_the_strands_orientation():
     from dynhair.motion.predict_targets import collect_targets
     every = collect_targets(steep, None, 0, 1, both, select_slices=False)
     assert every.counts[0] > chosen[0]
+
+
+def test_solve_starts_from_and_stays_at_the_prior_where_nothing_is_seen():
+    s0 = _strands3d(n=2, seed=4)
+    R, T = _head_motion()
+    prior = s0 @ R.T + T
+    cams = _cameras()
+    from dynhair.motion.predict_solve import pack_cameras
+    offsets = np.zeros(3, np.int64)                    # no targets at all
+    out, iters = solve_strands(s0, offsets, np.zeros(0, np.int64), np.zeros((0, 2)),
+                               pack_cameras(cams), np.full(2, 500.0), prior=prior, alpha_stay=0.1)
+    np.testing.assert_array_equal(out, prior)
+    assert iters.tolist() == [0, 0]
+    with pytest.raises(ValueError, match="prior"):
+        solve_strands(s0, offsets, np.zeros(0, np.int64), np.zeros((0, 2)), pack_cameras(cams),
+                      prior=prior[:1])

@@ -52,8 +52,11 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
   drowning the shape terms; the paper's "motion paths are typically sparse" regime (M ≤
   density_cap · K) is unchanged.
 * ``E_stay``: in 3D, directions no view observes (depth with one view, sliding along the
-  strand — the barber pole) are otherwise free; this prior keeps them at ξ_t. The paper has
-  no such term (it has no depth null space in 2D).
+  strand — the barber pole) are otherwise free; this prior keeps them at ξ_t, or, with the
+  head's motion given, at ξ_t moved with the head (where the solve also starts; Δ = 1, root on
+  the head, scratch, frames 5 and 8: shake 33.9 → 33.4 %, ``blender_dev`` 14.3 → 13.8 %, wind
+  unchanged as the head is still). The paper has no such term (it has no depth null space in
+  2D).
 * A small Levenberg–Marquardt damping ``s² μ ‖X − X_current‖²`` (μ = 1e-3) keeps each
   linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
@@ -130,7 +133,8 @@ class PredictionParams:
     alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (paper: 300, 1, 1;
         defaults 300, 30, 30 — with the density cap and robust weights below; measured on
         synthetic captures, see the module docstring).
-    alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper).
+    alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper);
+        ξ_t moved with the head when the head's motion is given.
     radius : px, a path "crosses" the strand when it passes within this distance (2).
     spacing : px, step of the polyline samples queried in the path index (1; the query
         radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
@@ -389,9 +393,10 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         E-step: the root of the warped strand is the target frame's root), held exactly.
     head_motion : None, or the head's rigid motion from t to t′, ``(R (3, 3), T (3,))`` with
         a point on the head going from ``x`` to ``R x + T`` (world;
-        :meth:`dynhair.capture.Capture.head_motion_between`). Given, particles seen by
-        fewer than ``params.min_views_located`` views and strands with no supporting path
-        move with the head.
+        :meth:`dynhair.capture.Capture.head_motion_between`). Given, the solve starts from
+        the strands moved with the head and E_stay holds them there (instead of at ξ_t),
+        and particles seen by fewer than ``params.min_views_located`` views move with the
+        head.
 
     Returns
     -------
@@ -411,7 +416,7 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     scale = _pixels_per_metre(s, cams, offsets, view)
     fixed, roots = _roots(fix_root, s)
     out, _ = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots, fixed,
-                           **params.solver_kwargs())
+                           prior=rigid, **params.solver_kwargs())
     if params.coherence_sigma > 0:
         weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
         out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),

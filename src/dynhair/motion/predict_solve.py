@@ -21,7 +21,7 @@ E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` 
     α_Φ Σ_φ w_φ (n_φ · (π_v(X(s_φ)) − p_φ))²
       + s² α_len Σ_i ‖(X(i+1) − X(i)) − R (ξ(i+1) − ξ(i))‖²
       + s² α_Δ  Σ_{0<i<K-1} ‖(2X(i) − X(i−1) − X(i+1)) − R (2ξ(i) − ξ(i−1) − ξ(i+1))‖²
-      + s² α_stay ‖X − ξ‖²
+      + s² α_stay ‖X − P‖²               (P = ``prior``, default ξ: no motion)
       + s² μ ‖X − X_current‖²            (Levenberg–Marquardt damping; 0 at convergence)
 
 ``R`` is the rotation best aligning ξ to the current estimate (Kabsch; identity with
@@ -194,7 +194,7 @@ def _closest_on_polyline(q, K, px, py, out):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
+def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
            alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, edge_length, max_iter,
            tol, out, iters):
     N, K, D = rest.shape
@@ -205,7 +205,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
         X = out[s_i]
         for i in range(K):
             for c in range(D):
-                X[i, c] = rest[s_i, i, c]
+                X[i, c] = prior[s_i, i, c]
         if m1 == m0:
             if fixed[s_i]:            # a held root is held even when nothing else moves
                 for c in range(D):
@@ -374,7 +374,7 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
             for i in range(K):
                 for c in range(D):
                     ab[0, i * D + c] += wm + ws
-                    b[i * D + c] += wm * X[i, c] + ws * rest[s_i, i, c]
+                    b[i * D + c] += wm * X[i, c] + ws * prior[s_i, i, c]
             # -- hard root constraint: eliminate particle 0's unknowns
             if fixed[s_i]:
                 for c in range(D):
@@ -405,12 +405,13 @@ def _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight, a
 def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=None, fixed=None,
                   alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
                   robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0,
-                  alpha_stay=0.0, edge_length=False):
+                  alpha_stay=0.0, edge_length=False, prior=None):
     """Minimise eq. 4 for a batch of strands (see the module docstring).
 
     Parameters
     ----------
-    rest : (N, K, D) float, the strands at t (D = 2: pixels; D = 3: metres); also the start.
+    rest : (N, K, D) float, the strands at t (D = 2: pixels; D = 3: metres); the shape
+        terms' reference.
     offsets : (N + 1,) int64, targets of strand ``i`` are ``offsets[i]:offsets[i + 1]``,
         grouped by view.
     view : (M,) int64, view of each target (index into ``cameras``; ignored for D = 2).
@@ -420,7 +421,8 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
         and the convergence test in pixels.
     roots : (N, D) float, root positions at t′ where ``fixed``; fixed : (N,) bool.
     alpha_path, alpha_len, alpha_lap : eq. 4's weights α_Φ, α_len, α_Δ.
-    alpha_stay : weight of ``s² ‖X − ξ‖²``, a prior of no motion where the paths say nothing.
+    alpha_stay : weight of ``s² ‖X − P‖²``, a prior where the paths say nothing: P =
+        ``prior`` (default ``rest``: no motion).
     damping : μ of the Levenberg–Marquardt term.
     robust : floor of the Cauchy scale c, pixels (0: plain least squares).
     robust_factor : c = max(robust, robust_factor × median target distance) per strand and
@@ -432,6 +434,8 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     density_cap : > 0: each target of a strand with M targets weighs
         ``alpha_path · min(1, density_cap · K / M)`` (dense paths count as at most
         ``density_cap`` per particle); 0: ``alpha_path`` each (the paper).
+    prior : (N, K, D) float or None, the start of the iterations and the target of the
+        ``alpha_stay`` prior (e.g. the strands moved with the head); None = ``rest``.
 
     Returns
     -------
@@ -452,13 +456,16 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     scale = np.ones(N) if scale is None else np.ascontiguousarray(scale, np.float64)
     fixed = np.zeros(N, np.bool_) if fixed is None else np.ascontiguousarray(fixed, np.bool_)
     roots = rest[:, 0].copy() if roots is None else np.ascontiguousarray(roots, np.float64)
+    prior = rest if prior is None else np.ascontiguousarray(prior, np.float64)
+    if prior.shape != rest.shape:
+        raise ValueError(f"prior must be shaped like the strands {rest.shape}, got {prior.shape}")
     out = np.empty_like(rest)
     iters = np.zeros(N, np.int64)
     counts = np.diff(offsets)
     path_weight = np.full(N, float(alpha_path))
     if density_cap > 0:
         path_weight *= np.minimum(1.0, density_cap * K / np.maximum(counts, 1))
-    _solve(rest, offsets, view, target, cam, scale, roots, fixed, path_weight,
+    _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_weight,
            float(alpha_len), float(alpha_lap), float(alpha_stay), float(damping), float(robust),
            float(robust_factor), bool(rotate), bool(edge_length),
            int(max_iter), float(tol), out, iters)
