@@ -177,9 +177,9 @@ class PredictionParams:
         with traced paths, each strand alone, shake 46.7 → 42.3 %, coherent wind 101.7 →
         88.6 %, ``blender_dev`` 98.1 → 92.4 %.
     min_views_located : multi view, with the head's motion given (``head_motion`` of
-        :func:`predict_strands`): particles that fewer than this many views see at t, and
-        strands with no supporting path, are put where the head's rigid motion takes them
-        (their segment lengths restored with the rest). One view leaves a particle's depth
+        :func:`predict_strands`): particles that fewer than this many views see at t are
+        put where the head's rigid motion takes them (their segment lengths restored with
+        the rest). One view leaves a particle's depth
         free and none leaves it unobserved; what neighbours and the strand's shape terms
         then give it is, measured, worse than the head's motion (module docstring). 0 = off.
     """
@@ -299,13 +299,22 @@ def collect_view_targets(strands, t: int, t_prime: int, cameras, path_indices, v
     offsets : (N + 1,) int64; view : (M,) int64 view number; target : (M, 2) float64 px;
     names : the view order used.
     """
+    return _collect_view_targets(strands, t, t_prime, cameras, path_indices, visibility,
+                                 params)[:4]
+
+
+def _collect_view_targets(strands, t, t_prime, cameras, path_indices, visibility, params):
+    """:func:`collect_view_targets`, and ``seen`` (N, K) int64: how many views see each
+    particle (the same test that decides where paths are collected)."""
     names, cams, idx = _views(cameras, path_indices)
     s = np.asarray(strands, np.float64)
     N, K = s.shape[:2]
     visibility = _check_visibility(visibility, names, N, K)
     strand_ids, views, targets = [], [], []
+    seen = np.zeros((N, K), np.int64)
     for v, (cam, index) in enumerate(zip(cams, idx)):
         uv, ok = _seen_in_view(cam, s, None if visibility is None else visibility[v])
+        seen += ok
         tg = collect_targets(uv, ok[:, :-1] & ok[:, 1:], t, t_prime, index, params.radius,
                              params.spacing, params.transport)
         strand_ids.append(np.repeat(np.arange(N), tg.counts))
@@ -316,7 +325,7 @@ def collect_view_targets(strands, t: int, t_prime: int, cameras, path_indices, v
     offsets = np.searchsorted(strand_ids[order], np.arange(N + 1)).astype(np.int64)
     view = np.concatenate(views)[order] if views else np.zeros(0, np.int64)
     target = np.concatenate(targets)[order] if targets else np.zeros((0, 2))
-    return offsets, view, target, names
+    return offsets, view, target, names, seen
 
 
 def _seen_in_view(cam, strands, visible=None):
@@ -406,9 +415,9 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     """
     s = _check_strands(strands, 3, "strands")
     rigid = None if head_motion is None else _rigid(head_motion, s)
-    offsets, view, target, _ = collect_view_targets(s, t, t_prime, cameras, path_indices,
-                                                    visibility, params)
-    names, cams, _ = _views(cameras, path_indices)
+    offsets, view, target, _, seen = _collect_view_targets(s, t, t_prime, cameras, path_indices,
+                                                           visibility, params)
+    _, cams, _ = _views(cameras, path_indices)
     tg = PathTargets(offsets, target, target, view)
     offsets, target, support = _min_support(tg, params.min_support)
     keep = np.repeat(support > 0, tg.counts)
@@ -425,17 +434,13 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     if params.restore_lengths:
         out = restore_lengths(s, out)
     if rigid is not None and params.min_views_located > 0:
-        vis = _check_visibility(visibility, names, *s.shape[:2])
-        seen = sum(_seen_in_view(cam, s, None if vis is None else vis[v])[1].astype(np.int64)
-                   for v, cam in enumerate(cams))
         unseen = seen < params.min_views_located
         if fixed.all():
             unseen[:, 0] = False                       # a held root stays as given
         out[unseen] = rigid[unseen]
         if params.restore_lengths:
-            # again, now that the located parts sit on a strand of the right lengths (the
-            # joins to the head-moved parts are then where that strand is: restoring the
-            # stretched solve's output once instead gave blender_dev 36 % instead of 15 %)
+            # again, for the joins between the located and the head-moved parts (restoring
+            # only here instead of twice measured the same to ±0.2 points, scratch)
             out = restore_lengths(s, out)
     return out.astype(np.float32), support
 
