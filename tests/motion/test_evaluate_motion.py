@@ -90,21 +90,28 @@ def test_max_points_subsets_deterministically():
     assert np.array_equal(a.point, b.point)
 
 
-def test_hair_visibility_front_strand_hides_the_one_behind_and_head_hides_hair():
+def test_hair_visibility_hair_hides_what_is_behind_once_half_opaque_and_head_hides_hair():
     import trimesh
 
-    cam = _camera()
+    cam = _camera()                                  # ~3.6 mm per pixel at the strands
     k = 9
     z = np.linspace(0.03, -0.03, k)
     front = np.stack([np.zeros(k), np.full(k, -0.2), z], 1)
     behind = front + [0, 0.05, 0]                    # same pixels, 5 cm further
     aside = front + [0.05, 0.05, 0]                  # further, but nothing in front of it
     strands = np.stack([front, behind, aside]).astype(np.float32)
-    vis = hair_visibility(cam, strands)
+    # a strand two pixels wide is opaque enough to hide the one behind it
+    vis = hair_visibility(cam, strands, strand_width_m=0.008)
     assert vis[0].all() and not vis[1].any() and vis[2].all()
+    # one thin fibre (the default 0.21 mm, ~0.06 px here) is a veil: what is behind shows
+    assert hair_visibility(cam, strands).all()
+    # ... and a layer of 60 of them across about a pixel is not
+    layer = front[None] + np.linspace(-0.002, 0.002, 60)[:, None, None] * np.array([1, 0, 0])
+    vis = hair_visibility(cam, np.concatenate([layer, strands[1:]]).astype(np.float32))
+    assert vis[:60].all() and not vis[60].any() and vis[61].all()
     ball = trimesh.creation.icosphere(subdivisions=2, radius=0.03)
     head = np.asarray(ball.vertices) + [0.05, -0.25, 0]   # in front of `aside`
-    vis = hair_visibility(cam, strands, head, ball.faces)
+    vis = hair_visibility(cam, strands, head, ball.faces, strand_width_m=0.008)
     assert vis[0].all() and not vis[2][k // 2]
 
 
