@@ -290,7 +290,8 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             *located, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "
-            "paths from the strands' own crossings).", ""]
+            f"paths from the strands' own crossings, {sp.get('targets_per_strand', float('nan')):.0f} "
+            "targets per strand).", ""]
 
 
 def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=None,

@@ -34,7 +34,8 @@ def load_view_visibility(capture, view: str, frames, strands=None) -> np.ndarray
 
     Synthetic captures carry it (``gt/visibility/<view>.npz``, unpacked only for the asked
     frames); otherwise it is computed from the GT strands and the head with
-    :func:`dynhair.evaluate.motion.hair_visibility` (a z-buffer approximation).
+    :func:`dynhair.evaluate.motion.hair_visibility` (the renderer's definition: where the hair
+    becomes half opaque, from the strands and the head).
 
     Parameters
     ----------

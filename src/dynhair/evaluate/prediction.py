@@ -448,12 +448,12 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere, the
     "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
     vertical axis plus a per-strand sway; the paths of each view are
-    :func:`strand_crossing_paths` of the strands it sees (z-buffer visibility,
+    :func:`strand_crossing_paths` of the strands it sees (visibility from
     :func:`dynhair.evaluate.motion.hair_visibility`), which is also the visibility passed
-    to the prediction; a seeded ``path_fraction`` of those paths is kept (the z-buffer
-    "visible" layer is a few mm thick, so every strand in it has paths — far denser than
-    traced paths: 0.02 gives ~50–100 targets per strand over 12 views, the order of the
-    real captures'). Times
+    to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
+    strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
+    targets per strand over 12 views at 10 000 strands, the order of the real captures'
+    ~50 over 8 views). Times
     :func:`dynhair.motion.predict.predict_strands` from 0 to 1 (after a warm-up call).
 
     Returns
