@@ -214,17 +214,19 @@ def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_
 
 
 def test_visibility_from_geometry_is_the_renderers(tiny_capture):
-    """hair_visibility (what captures without GT visibility and reconstructed strands use)
-    sees what the synthetic renderer's GT visibility says is seen."""
-    from dynhair.evaluate.motion import hair_visibility
+    """Visibility from geometry (what captures without GT visibility and reconstructed
+    strands use) sees what the synthetic renderer's GT visibility says is seen."""
+    from dynhair.motion.visibility import strand_visibility
     from dynhair.synth.capture import load_visibility
 
     cap, t = tiny_capture, 2
     strands = cap.load_ground_truth(t, t + 1)[0]
     R, T = cap.head_pose(t)
     head = cap.head.vertices.astype(np.float64) @ R.T + T
-    for v in cap.view_names:
+    ours = strand_visibility([cap.view(v).camera for v in cap.view_names], strands, head,
+                             cap.head.faces)
+    assert ours.shape == (len(cap.view_names),) + strands.shape[:2]
+    for v, seen in zip(cap.view_names, ours):
         gt = load_visibility(cap.root, v)[t]
-        ours = hair_visibility(cap.view(v).camera, strands, head, cap.head.faces)
         assert 0.05 < gt.mean() < 0.95                  # some hair is hidden, some seen
-        assert (ours == gt).mean() > 0.99
+        assert (seen == gt).mean() > 0.99

@@ -1,11 +1,12 @@
-"""GT 2D motion, point-to-curve error, z-buffer visibility and the motion evaluation."""
+"""GT 2D motion, point-to-curve error, visibility from geometry and the motion evaluation."""
 
 import numpy as np
 import pytest
 
 from dynhair.capture import Camera
-from dynhair.evaluate.motion import (gt_motion_2d, hair_visibility, point_to_curve_distance,
+from dynhair.evaluate.motion import (gt_motion_2d, point_to_curve_distance,
                                      project_strands, score_predictions, summarize_errors)
+from dynhair.motion.visibility import hair_visibility
 
 
 def _camera(w=160, h=120):

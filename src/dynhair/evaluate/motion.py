@@ -16,8 +16,7 @@ For a view and a frame ``t``, the *query points* are GT strand points visible in
 * **coverage** — share of the query points that get a prediction (a motion path within the
   query radius that reaches ``t + Δ``; flow always predicts unless the point leaves the image).
 
-Functions: :func:`project_strands`, :func:`hair_visibility` (visibility from geometry where a
-capture has no GT visibility), :func:`gt_motion_2d`, :func:`point_to_curve_distance`,
+Functions: :func:`project_strands`, :func:`gt_motion_2d`, :func:`point_to_curve_distance`,
 :func:`score_predictions`, :func:`summarize_errors`. The whole-capture evaluation is
 :func:`dynhair.evaluate.motion_eval.evaluate_motion`.
 
@@ -37,8 +36,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-VISIBILITY_TOLERANCE_M = 0.003  # depth slack of the visibility test (as the synthetic renderer)
-STRAND_WIDTH_M = 2.1e-4         # the synthetic renderer's fibre as drawn: 70 µm × 3
 
 
 def project_strands(camera, strands) -> tuple[np.ndarray, np.ndarray]:
@@ -59,65 +56,6 @@ def project_strands(camera, strands) -> tuple[np.ndarray, np.ndarray]:
     uv, z = camera.project(s.reshape(-1, 3))
     n, k = s.shape[:2]
     return uv.astype(np.float32).reshape(n, k, 2), z.astype(np.float32).reshape(n, k)
-
-
-def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
-                    tolerance_m: float = VISIBILITY_TOLERANCE_M,
-                    strand_width_m: float = STRAND_WIDTH_M, opacity: float = 0.9) -> np.ndarray:
-    """Which strand points a camera sees, from geometry alone (for captures without GT
-    visibility, e.g. ones rendered by another program, and for reconstructed strands).
-
-    The same definition as the synthetic renderer's GT visibility
-    (:func:`dynhair.synth.render.project_visible`): the hair's depth at a pixel is where the
-    strands, composited front to back as anti-aliased lines ``strand_width_m`` wide and
-    ``opacity`` opaque (:func:`dynhair.synth.raster.composite_segments`), become half opaque
-    — else the head mesh's depth — and a point is visible when it projects inside the
-    image, in front of the camera, no deeper than that plus ``tolerance_m``. So a point
-    under a veil of a few fibres is visible and one under a layer of hair is not; one thin
-    strand does not hide what is behind it. (A single-sample z-buffer of the centre lines,
-    where any fibre hides everything behind it, saw 8 % of the points of a synthetic wind
-    capture whose GT says 31 %.)
-
-    Parameters
-    ----------
-    camera : Camera.
-    strands : (N, K, 3) float, world metres, one frame.
-    head_vertices : (V, 3) float world metres, head_faces : (F, 3) int; or None (no head).
-    tolerance_m : float, depth slack in metres.
-    strand_width_m : float, the width each strand covers, metres (default: the synthetic
-        renderer's fibre, 70 µm drawn 3× wide). Reconstructed strands that stand for
-        several fibres each cover proportionally more.
-    opacity : float in [0, 1], opacity of one strand.
-
-    Returns
-    -------
-    (N, K) bool.
-    """
-    from ..synth import raster
-    from ..synth.render import project_visible
-
-    s = np.asarray(strands, np.float32)
-    if s.ndim != 3 or s.shape[2] != 3:
-        raise ValueError(f"strands must be (N, K, 3) world metres, got {s.shape}")
-    if not (strand_width_m >= 0 and 0 <= opacity <= 1):
-        raise ValueError(f"strand_width_m must be >= 0 metres and opacity in [0, 1], got "
-                         f"{strand_width_m}, {opacity}")
-    n, k = s.shape[:2]
-    h, w = camera.height, camera.width
-    args = (camera.R.astype(np.float64), camera.t.astype(np.float64),
-            camera.K.astype(np.float64), camera.dist.astype(np.float64), 0.0, 0.0)
-    zbuf = np.full((h, w), np.inf, np.float32)
-    if head_vertices is not None and len(head_faces):
-        huv, hz = raster.project_points(np.asarray(head_vertices, np.float32), *args)
-        zbuf, _, _ = raster.rasterize_triangles(huv, hz, np.asarray(head_faces, np.int64), w, h)
-    uv, z = raster.project_points(s.reshape(-1, 3), *args)
-    focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
-    _, _, hair_depth = raster.composite_segments(
-        uv, z, np.zeros((n * k, 3), np.float32), n, k, zbuf, strand_width_m * focal, opacity,
-        record_depth=True)
-    _, visible = project_visible(camera, s.reshape(-1, 3), np.minimum(hair_depth, zbuf),
-                                 tolerance_m)
-    return visible.reshape(n, k)
 
 
 @dataclass(frozen=True)

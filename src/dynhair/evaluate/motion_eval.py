@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from . import flow as _flow
-from .motion import (GroundTruthMotion, gt_motion_2d, hair_visibility, score_predictions,
+from ..motion.visibility import hair_visibility
+from .motion import (GroundTruthMotion, gt_motion_2d, score_predictions,
                      summarize_errors)
 
 METHODS = ("paths", "farneback", "dis", "zero")
@@ -34,7 +35,7 @@ def load_view_visibility(capture, view: str, frames, strands=None) -> np.ndarray
 
     Synthetic captures carry it (``gt/visibility/<view>.npz``, unpacked only for the asked
     frames); otherwise it is computed from the GT strands and the head with
-    :func:`dynhair.evaluate.motion.hair_visibility` (the renderer's definition: where the hair
+    :func:`dynhair.motion.visibility.hair_visibility` (the renderer's definition: where the hair
     becomes half opaque, from the strands and the head).
 
     Parameters

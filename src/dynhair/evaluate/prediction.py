@@ -449,7 +449,7 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
     vertical axis plus a per-strand sway; the paths of each view are
     :func:`strand_crossing_paths` of the strands it sees (visibility from
-    :func:`dynhair.evaluate.motion.hair_visibility`), which is also the visibility passed
+    :func:`dynhair.motion.visibility.hair_visibility`), which is also the visibility passed
     to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
     strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
     targets per strand over 12 views at 10 000 strands, the order of the real captures'
@@ -466,7 +466,7 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     from ..capture import Camera
     from ..motion import MotionPaths, PathIndex
     from ..motion.predict import PredictionParams, predict_strands
-    from .motion import hair_visibility
+    from ..motion.visibility import hair_visibility
 
     rng = np.random.default_rng(seed)
     w, h = size

@@ -13,6 +13,9 @@ index     :class:`PathIndex`: paths within r px of many (x, y, t) queries, and t
 stage     the ``paths`` stage (one task per view) and :class:`MotionPathsConfig`
 figures   pictures like the paper's Figs. 5–6
 
+§4.2 (strand prediction along the paths) is in ``predict`` (with ``predict_targets``,
+``predict_solve``, ``coherence``) and ``visibility`` (which strand points each view sees).
+
 Example: all of it on one slice
 
 >>> import numpy as np

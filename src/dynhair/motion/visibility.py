@@ -1,0 +1,110 @@
+"""Which strand points each camera sees, from geometry: the strands and the head mesh.
+
+§4.2 collects motion paths only along the visible parts of a strand, "visibility from the
+head mesh and the hair depth". :func:`hair_visibility` answers it for one view with the
+synthetic renderer's own definition (:func:`dynhair.synth.render.project_visible`): the hair
+is as deep as where it becomes half opaque, composited front to back as anti-aliased lines
+(:func:`dynhair.synth.raster.composite_segments`), else as deep as the head; a point no
+deeper than that plus a few millimetres is seen. :func:`strand_visibility` does every view
+of a frame, in the ``(V, N, K)`` layout :func:`dynhair.motion.predict.predict_strands` takes.
+
+Examples
+--------
+>>> import numpy as np
+>>> from dynhair.capture import Camera
+>>> cam = Camera.look_at([0, -1.0, 0], [0, 0, 0], [0, 0, 1], 160, 120, 40.0)
+>>> front = np.stack([np.zeros(9), np.full(9, -0.2), np.linspace(0.03, -0.03, 9)], 1)
+>>> strands = np.stack([front, front + [0, 0.05, 0]])       # one 5 cm behind the other
+>>> hair_visibility(cam, strands, strand_width_m=0.008).all(axis=1).tolist()  # 2 px wide
+[True, False]
+>>> hair_visibility(cam, strands).all(axis=1).tolist()      # one thin fibre hides nothing
+[True, True]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..synth import raster
+from ..synth.render import VISIBILITY_TOLERANCE_M, project_visible
+
+__all__ = ["STRAND_WIDTH_M", "VISIBILITY_TOLERANCE_M", "hair_visibility", "strand_visibility"]
+
+STRAND_WIDTH_M = 2.1e-4         # the synthetic renderer's fibre as drawn: 70 µm × 3
+
+
+def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
+                    tolerance_m: float = VISIBILITY_TOLERANCE_M,
+                    strand_width_m: float = STRAND_WIDTH_M, opacity: float = 0.9) -> np.ndarray:
+    """Which strand points a camera sees, from geometry alone (for captures without GT
+    visibility, e.g. ones rendered by another program, and for reconstructed strands).
+
+    The same definition as the synthetic renderer's GT visibility
+    (:func:`dynhair.synth.render.project_visible`): the hair's depth at a pixel is where the
+    strands, composited front to back as anti-aliased lines ``strand_width_m`` wide and
+    ``opacity`` opaque (:func:`dynhair.synth.raster.composite_segments`), become half opaque
+    — else the head mesh's depth — and a point is visible when it projects inside the
+    image, in front of the camera, no deeper than that plus ``tolerance_m``. So a point
+    under a veil of a few fibres is visible and one under a layer of hair is not; one thin
+    strand does not hide what is behind it. (A single-sample z-buffer of the centre lines,
+    where any fibre hides everything behind it, saw 8 % of the points of a synthetic wind
+    capture whose GT says 31 %.)
+
+    Parameters
+    ----------
+    camera : Camera.
+    strands : (N, K, 3) float, world metres, one frame.
+    head_vertices : (V, 3) float world metres, head_faces : (F, 3) int; or None (no head).
+    tolerance_m : float, depth slack in metres.
+    strand_width_m : float, the width each strand covers, metres (default: the synthetic
+        renderer's fibre, 70 µm drawn 3× wide). Reconstructed strands that stand for
+        several fibres each cover proportionally more.
+    opacity : float in [0, 1], opacity of one strand.
+
+    Returns
+    -------
+    (N, K) bool.
+    """
+    s = np.asarray(strands, np.float32)
+    if s.ndim != 3 or s.shape[2] != 3:
+        raise ValueError(f"strands must be (N, K, 3) world metres, got {s.shape}")
+    if not (strand_width_m >= 0 and 0 <= opacity <= 1):
+        raise ValueError(f"strand_width_m must be >= 0 metres and opacity in [0, 1], got "
+                         f"{strand_width_m}, {opacity}")
+    n, k = s.shape[:2]
+    h, w = camera.height, camera.width
+    args = (camera.R.astype(np.float64), camera.t.astype(np.float64),
+            camera.K.astype(np.float64), camera.dist.astype(np.float64), 0.0, 0.0)
+    zbuf = np.full((h, w), np.inf, np.float32)
+    if head_vertices is not None and len(head_faces):
+        huv, hz = raster.project_points(np.asarray(head_vertices, np.float32), *args)
+        zbuf, _, _ = raster.rasterize_triangles(huv, hz, np.asarray(head_faces, np.int64), w, h)
+    uv, z = raster.project_points(s.reshape(-1, 3), *args)
+    focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
+    _, _, hair_depth = raster.composite_segments(
+        uv, z, np.zeros((n * k, 3), np.float32), n, k, zbuf, strand_width_m * focal, opacity,
+        record_depth=True)
+    _, visible = project_visible(camera, s.reshape(-1, 3), np.minimum(hair_depth, zbuf),
+                                 tolerance_m)
+    return visible.reshape(n, k)
+
+
+def strand_visibility(cameras, strands, head_vertices=None, head_faces=None,
+                      **options) -> np.ndarray:
+    """:func:`hair_visibility` in every view: the ``visibility`` of
+    :func:`dynhair.motion.predict.predict_strands`.
+
+    Parameters
+    ----------
+    cameras : sequence of V Cameras (or ``{view: Camera}``, in its order).
+    strands : (N, K, 3) float, world metres, one frame.
+    head_vertices, head_faces : the head mesh at that frame (world metres), or None.
+    **options : ``tolerance_m``, ``strand_width_m``, ``opacity`` of :func:`hair_visibility`.
+
+    Returns
+    -------
+    (V, N, K) bool.
+    """
+    cams = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
+    return np.stack([hair_visibility(c, strands, head_vertices, head_faces, **options)
+                     for c in cams]) if cams else np.zeros((0,) + np.shape(strands)[:2], bool)
