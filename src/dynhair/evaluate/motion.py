@@ -37,7 +37,6 @@ import numba
 import numpy as np
 
 
-
 def project_strands(camera, strands) -> tuple[np.ndarray, np.ndarray]:
     """Project dense strands into a camera.
 

@@ -396,8 +396,8 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     visibility : (V, N, K) bool, which particles each view sees at t (views in the order of
         ``path_indices``; from the strands and the head mesh:
         :func:`dynhair.motion.visibility.strand_visibility`), or None (no occlusion test:
-        every particle in front of a camera and inside its image is visible). Paths are collected only along segments whose two
-        ends are visible.
+        every particle in front of a camera and inside its image is visible). Paths are
+        collected only along segments whose two ends are visible.
     params : PredictionParams.
     fix_root : False; True (root stays at ξ_t(0)); or (N, 3) root positions at t′ (§5.3's
         E-step: the root of the warped strand is the target frame's root), held exactly.
