@@ -11,7 +11,6 @@ from typer.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).parent))
 import pipeline_toy_stages as toy  # noqa: E402
-
 from dynhair.cli import app  # noqa: E402
 
 runner = CliRunner()

@@ -1,18 +1,28 @@
 """Tests of dynhair.orient: kernel convention, FFT bank, reductions, fields, refinement."""
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from dynhair.orient import (angle_difference, bank_angles, correlate_reflect, filter_bank,
-                            gabor_kernel, normalize_confidence, orientation_field,
-                            orientation_to_color, reduce_bank, reduce_stack, refine_orientation,
-                            response_at, steerable_basis, strand_kernel)
-
+from dynhair.orient import (
+    angle_difference,
+    bank_angles,
+    correlate_reflect,
+    filter_bank,
+    gabor_kernel,
+    normalize_confidence,
+    orientation_field,
+    orientation_to_color,
+    reduce_bank,
+    reduce_stack,
+    refine_orientation,
+    response_at,
+    steerable_basis,
+    strand_kernel,
+)
 from shared_data import SHARED_DATA
 
 BLENDER = SHARED_DATA / "blender_dev"

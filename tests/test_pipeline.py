@@ -1,6 +1,5 @@
 """Stage pipeline: cache keys, invalidation, stale tmp cleanup, failures, selection."""
 
-import os
 import sys
 from pathlib import Path
 
@@ -9,7 +8,6 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import pipeline_toy_stages as toy  # noqa: E402
-
 from dynhair.pipeline import (  # noqa: E402
     Item,
     PipelineError,

@@ -8,9 +8,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import pipeline_toy_stages as toy  # noqa: E402
-from test_pipeline_resume import output_files  # noqa: E402
-
 from dynhair.pipeline import DaskExecutor, LocalExecutor, run_pipeline  # noqa: E402
+from test_pipeline_resume import output_files  # noqa: E402
 
 
 @pytest.fixture

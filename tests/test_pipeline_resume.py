@@ -11,7 +11,6 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import pipeline_toy_stages as toy  # noqa: E402
-
 from dynhair.pipeline import run_pipeline  # noqa: E402
 from dynhair.pipeline.cache import MARKER_NAME  # noqa: E402
 

@@ -184,8 +184,7 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[
 def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
     """§4.2: multi-view prediction along motion paths vs no motion and triangulated DIS."""
     from .evaluate.motion_bench import compute_paths
-    from .evaluate.prediction import (evaluate_prediction, format_prediction_table,
-                                      prediction_speed)
+    from .evaluate.prediction import evaluate_prediction, format_prediction_table, prediction_speed
     from .synth import make_capture
 
     size = dict(views=4, width=320, height=240, frames=8, strands=500) if quick else \

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -41,7 +40,7 @@ EXPORT_SUFFIXES = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".hair": "hair
                    ".ply": "ply", ".npz": "npz"}
 
 
-def _fail(message: str, code: int = 2) -> "typer.Exit":
+def _fail(message: str, code: int = 2) -> typer.Exit:
     """Print a user-facing error in red on stderr and return the Exit to raise."""
     from rich.console import Console
 
@@ -65,11 +64,11 @@ def info(capture: Path = typer.Argument(..., help="Capture folder (dynhair-captu
 def run(
     capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1)."),
     output: Path = typer.Option(..., "-o", "--output", help="Run folder RUN/ (created; reused to resume)."),
-    scheduler: Optional[str] = typer.Option(
+    scheduler: str | None = typer.Option(
         None, help="Dask scheduler address (tcp://HOST:8786), or 'local-cluster'. Default: local threads."),
-    workers: Optional[int] = typer.Option(None, min=1, help="Local workers (default: all CPUs)."),
+    workers: int | None = typer.Option(None, min=1, help="Local workers (default: all CPUs)."),
     processes: bool = typer.Option(False, help="Local worker processes instead of threads."),
-    stages: Optional[str] = typer.Option(
+    stages: str | None = typer.Option(
         None, help="Comma-separated stages to run (plus the stages they need)."),
     force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
@@ -139,10 +138,10 @@ def synth(
     out: Path = typer.Argument(..., help="Folder to write the synthetic capture into."),
     preset: str = typer.Option("demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper)."),
     seed: int = typer.Option(0, help="Random seed; the same preset and seed give the same bytes."),
-    views: Optional[int] = typer.Option(None, help="Number of cameras."),
-    frames: Optional[int] = typer.Option(None, help="Number of frames."),
-    strands: Optional[int] = typer.Option(None, help="Number of hair strands."),
-    size: Optional[str] = typer.Option(None, help="Image size WIDTHxHEIGHT, e.g. 640x480."),
+    views: int | None = typer.Option(None, help="Number of cameras."),
+    frames: int | None = typer.Option(None, help="Number of frames."),
+    strands: int | None = typer.Option(None, help="Number of hair strands."),
+    size: str | None = typer.Option(None, help="Image size WIDTHxHEIGHT, e.g. 640x480."),
     set_: list[str] = typer.Option([], "--set", help="Any other preset field, KEY=VALUE (repeatable)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ):
@@ -164,7 +163,7 @@ def synth(
 def export(
     src: Path = typer.Argument(..., help="Dynamic strands: a .zarr store or an .npz file."),
     out: Path = typer.Argument(..., help="Output file (per-frame formats derive frame names from it)."),
-    format: Optional[str] = typer.Option(
+    format: str | None = typer.Option(
         None, "--format", "-f", help="usd, hair, data, ply or npz (default: from OUT's suffix)."),
 ):
     """Convert dynamic strands to USD, cyHair .hair, USC .data, PLY or .npz."""
@@ -195,7 +194,7 @@ def paths(
     capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1)."),
     output: Path = typer.Option(..., "-o", "--output", help="Run folder RUN/ (created; reused to resume)."),
     direction: str = typer.Option("horizontal", help="Slices: horizontal (the paper's), vertical or both."),
-    workers: Optional[int] = typer.Option(None, min=1, help="Local workers, one view each (default: all CPUs)."),
+    workers: int | None = typer.Option(None, min=1, help="Local workers, one view each (default: all CPUs)."),
     figures: bool = typer.Option(True, help="Also draw each view's middle slice (Figs. 5–6 style) into RUN/figures/."),
     force: bool = typer.Option(False, help="Recompute even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
@@ -236,7 +235,7 @@ def evaluate(
                                "OpenCV Farneback / DIS flow (§4.1) instead of the preprocessing."),
     prediction: bool = typer.Option(False, "--prediction", help="Score strand prediction along the "
                                     "motion paths against no motion and DIS (§4.2)."),
-    report: Optional[Path] = typer.Option(None, help="Also write a Markdown report with pictures here "
+    report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
 ):
     """Score a run's stages against the capture's ground truth (prints JSON, and tables for --paths/--prediction)."""
@@ -343,9 +342,9 @@ def demo(
 def bench(
     out: Path = typer.Option(Path("BENCHMARKS.md"), help="Markdown file to (re)write."),
     quick: bool = typer.Option(False, help="Small captures only (a smoke run, minutes less)."),
-    blender_dev: Optional[Path] = typer.Option(None, help="Blender-rendered capture to score too "
+    blender_dev: Path | None = typer.Option(None, help="Blender-rendered capture to score too "
                                                "(default ../shared/data/blender_dev when present)."),
-    workdir: Optional[Path] = typer.Option(None, help="Keep the benchmark captures and runs here."),
+    workdir: Path | None = typer.Option(None, help="Keep the benchmark captures and runs here."),
 ):
     """Measure accuracy against ground truth and speed; write BENCHMARKS.md."""
     from dynhair.bench import run_benchmarks

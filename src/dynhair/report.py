@@ -95,7 +95,7 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     slice_figure_for_view(v.source, row, figs / "motion_paths.png", crop=crop,
                           scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
                           title=f"{view} row {row}: slice, direction, confidence, paths")
-    lines += [f"![motion paths](figures/motion_paths.png)", "",
+    lines += ["![motion paths](figures/motion_paths.png)", "",
               f"Row {row} of {view} over all frames (time runs down): the slice, the hybrid "
               "detector's direction (pseudo-colour), its confidence, and the traced paths.", ""]
     if cap.ground_truth is not None:

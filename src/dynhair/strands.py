@@ -49,7 +49,7 @@ class StrandSet:
 
     # ------------------------------------------------------------- building
     @classmethod
-    def from_dense(cls, strands) -> "StrandSet":
+    def from_dense(cls, strands) -> StrandSet:
         """(N, K, 3) → StrandSet with K points per strand."""
         a = np.asarray(strands, dtype=np.float32)
         if a.ndim != 3 or a.shape[2] != 3:
@@ -58,7 +58,7 @@ class StrandSet:
         return cls(a.reshape(-1, 3), np.arange(n + 1, dtype=np.int64) * k)
 
     @classmethod
-    def from_list(cls, polylines) -> "StrandSet":
+    def from_list(cls, polylines) -> StrandSet:
         """A sequence of (K_i, 3) arrays → StrandSet (for I/O edges, not hot paths)."""
         polylines = [np.asarray(p, dtype=np.float32).reshape(-1, 3) for p in polylines]
         counts = np.array([len(p) for p in polylines], dtype=np.int64)
@@ -67,7 +67,7 @@ class StrandSet:
         return cls(pts, offsets)
 
     @classmethod
-    def empty(cls) -> "StrandSet":
+    def empty(cls) -> StrandSet:
         return cls(np.zeros((0, 3), np.float32), np.zeros(1, np.int64))
 
     # ------------------------------------------------------------ properties
@@ -133,7 +133,7 @@ class StrandSet:
         """(N, k, 3) float32: each strand resampled to ``k`` points evenly by arc length."""
         return resample_polylines(self.points, self.offsets, k)
 
-    def subset(self, index) -> "StrandSet":
+    def subset(self, index) -> StrandSet:
         """Strands ``index`` (int array or bool mask), in that order."""
         index = np.arange(self.num_strands)[index]
         counts = self.counts[index]

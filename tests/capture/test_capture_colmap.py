@@ -6,8 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from dynhair.capture import Camera, ColmapError, load_capture, read_colmap_cameras, validate_capture
-from dynhair.capture import write_colmap_cameras
+from dynhair.capture import (
+    Camera,
+    ColmapError,
+    load_capture,
+    read_colmap_cameras,
+    validate_capture,
+    write_colmap_cameras,
+)
 from dynhair.capture.colmap import quaternion_to_rotation, rotation_to_quaternion
 from dynhair.capture.testing import make_tiny_capture
 

@@ -1,17 +1,27 @@
 """Writing and loading capture folders, the head, ground truth, masks, describe_capture."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dynhair.capture import (Capture, CaptureError, Head, HeadMotion, describe_capture,
-                             head_to_world, load_capture, read_head_motion_json, read_obj,
-                             read_scalp_json, write_capture_json, write_head_motion_json,
-                             write_obj, write_scalp_json)
-from dynhair.capture.testing import make_tiny_capture, tiny_frame
-
+from dynhair.capture import (
+    Capture,
+    CaptureError,
+    Head,
+    HeadMotion,
+    describe_capture,
+    head_to_world,
+    load_capture,
+    read_head_motion_json,
+    read_obj,
+    read_scalp_json,
+    write_capture_json,
+    write_head_motion_json,
+    write_obj,
+    write_scalp_json,
+)
+from dynhair.capture.testing import make_tiny_capture
 from shared_data import SHARED_DATA
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"

@@ -5,9 +5,15 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from dynhair.capture import SliceVolume, VideoFile, iter_col_slices, iter_row_slices, write_video
+from dynhair.capture import (
+    SliceVolume,
+    VideoFile,
+    iter_col_slices,
+    iter_row_slices,
+    load_capture,
+    write_video,
+)
 from dynhair.capture.testing import make_tiny_capture
-from dynhair.capture import load_capture
 
 
 def _video(path, T, h=96, w=64, seed=0):

@@ -6,7 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from dynhair.capture import FrameReadError, FrameSource, ImageSequence, VideoFile, open_frames, write_video
+from dynhair.capture import (
+    FrameReadError,
+    FrameSource,
+    ImageSequence,
+    VideoFile,
+    open_frames,
+    write_video,
+)
 
 W, H = 64, 48
 

@@ -4,9 +4,13 @@ import numpy as np
 import pytest
 
 from dynhair.capture import Camera
-from dynhair.evaluate.prediction import (evaluate_prediction, format_prediction_table,
-                                         share_of_no_motion, strand_crossing_paths,
-                                         triangulate_points)
+from dynhair.evaluate.prediction import (
+    evaluate_prediction,
+    format_prediction_table,
+    share_of_no_motion,
+    strand_crossing_paths,
+    triangulate_points,
+)
 from dynhair.motion import PathIndex
 
 

@@ -1,6 +1,7 @@
 """Seeded random strands for the export tests (imported by the test modules here)."""
 
 import numpy as np
+
 from dynhair.strands import DynamicStrands, StrandSet
 
 

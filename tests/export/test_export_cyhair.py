@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-
 from export_samples import random_strands
+
 from dynhair.export.cyhair import HEADER, read_cyhair, write_cyhair
 from dynhair.strands import StrandSet
 

@@ -1,9 +1,17 @@
 import numpy as np
 import pytest
-
 from export_samples import random_dynamic, random_strands
-from dynhair.export import (export_strands, frame_path, load_npz, open_dynamic_strands,
-                            read_cyhair, read_ply_strands, read_usc_data, read_usd_curves)
+
+from dynhair.export import (
+    export_strands,
+    frame_path,
+    load_npz,
+    open_dynamic_strands,
+    read_cyhair,
+    read_ply_strands,
+    read_usc_data,
+    read_usd_curves,
+)
 
 
 def test_frame_path_patterns():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-
 from export_samples import random_strands
+
 from dynhair.export.ply import read_ply_strands, write_ply_strands
 from dynhair.strands import StrandSet
 
@@ -49,9 +49,9 @@ def test_foreign_file_with_shuffled_reversed_edges_and_faces(tmp_path):
 def test_big_endian(tmp_path):
     v = np.array([[0, 0, 0], [0, 0, 1], [0, 0, 2]], ">f4")
     e = np.array([[0, 1], [1, 2]], ">i4")
-    head = ("ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\n"
-            "property float y\nproperty float z\nelement edge 2\nproperty int vertex1\n"
-            "property int vertex2\nend_header\n").encode()
+    head = (b"ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\n"
+            b"property float y\nproperty float z\nelement edge 2\nproperty int vertex1\n"
+            b"property int vertex2\nend_header\n")
     (tmp_path / "b.ply").write_bytes(head + v.tobytes() + e.tobytes())
     r = read_ply_strands(tmp_path / "b.ply")
     assert r.counts.tolist() == [3] and r.points[2, 2] == 2

@@ -1,10 +1,16 @@
 import numpy as np
 import pytest
 import zarr
-
 from export_samples import random_dynamic
-from dynhair.export.store import (DynamicStrandsWriter, IncompleteStoreError, load_npz,
-                                  open_dynamic_strands, save_npz, write_dynamic_strands)
+
+from dynhair.export.store import (
+    DynamicStrandsWriter,
+    IncompleteStoreError,
+    load_npz,
+    open_dynamic_strands,
+    save_npz,
+    write_dynamic_strands,
+)
 from dynhair.strands import DynamicStrands
 
 

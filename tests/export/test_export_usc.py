@@ -1,12 +1,10 @@
-from pathlib import Path
 
 import numpy as np
 import pytest
-
 from export_samples import random_strands
+
 from dynhair.export.usc import read_usc_data, write_usc_data
 from dynhair.strands import StrandSet
-
 from shared_data import SHARED_DATA
 
 HAROLONGO = SHARED_DATA / "grooms/digital_salon/harolongo.data"

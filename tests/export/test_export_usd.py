@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from export_samples import random_dynamic, random_strands
 from pxr import Usd, UsdGeom
 
-from export_samples import random_dynamic, random_strands
 from dynhair.export.usd import read_usd_curves, write_usd_curves
 
 

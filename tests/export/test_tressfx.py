@@ -1,13 +1,11 @@
 """Tests for dynhair.export.tressfx.read_tfx."""
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dynhair.export.tressfx import read_tfx
-
 from shared_data import SHARED_DATA
 
 GROOMS = SHARED_DATA / "grooms"

@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from dynhair.capture import Camera
-from dynhair.evaluate.motion import (gt_motion_2d, point_to_curve_distance,
-                                     project_strands, score_predictions, summarize_errors)
+from dynhair.evaluate.motion import (
+    gt_motion_2d,
+    point_to_curve_distance,
+    project_strands,
+    score_predictions,
+    summarize_errors,
+)
 from dynhair.motion.visibility import hair_visibility
 
 
@@ -223,8 +228,11 @@ def test_evaluate_motion_end_to_end_on_a_drawn_capture(tmp_path):
 
 
 def test_speed_timing_and_condition_names(tmp_path):
-    from dynhair.evaluate.motion_bench import (_InMemorySource, build_condition_captures,
-                                               time_paths_vs_dis)
+    from dynhair.evaluate.motion_bench import (
+        _InMemorySource,
+        build_condition_captures,
+        time_paths_vs_dis,
+    )
 
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 255, (5, 48, 64, 3), dtype=np.uint8)

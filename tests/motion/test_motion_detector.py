@@ -9,8 +9,14 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from motion_slice_samples import line_slice_image  # noqa: E402
 
-from dynhair.motion.detector import (block_match, direction_response, normalize_slice_confidence,  # noqa: E402
-                                     path_angle, refine_directions, slice_directions)
+from dynhair.motion.detector import (  # noqa: E402
+    block_match,
+    direction_response,
+    normalize_slice_confidence,
+    path_angle,
+    refine_directions,
+    slice_directions,
+)
 
 
 def test_block_match_recovers_subpixel_shift_of_texture():

@@ -1,14 +1,18 @@
 """GMM hair / background classifier (dynhair.preprocess.background)."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from dynhair.preprocess.background import (check_painted_masks, clean_mask, mask_iou,
-                                           pixel_features, segment_hair, train_hair_classifier)
-
+from dynhair.preprocess.background import (
+    check_painted_masks,
+    clean_mask,
+    mask_iou,
+    pixel_features,
+    segment_hair,
+    train_hair_classifier,
+)
 from shared_data import SHARED_DATA
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"

@@ -1,7 +1,6 @@
 """Head tracking from a face-mounted chessboard (dynhair.preprocess.head_tracking)."""
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -10,10 +9,15 @@ from scipy.spatial.transform import Rotation
 
 from dynhair.capture.camera import Camera
 from dynhair.preprocess.board_alignment import align_board, board_frame
-from dynhair.preprocess.head_tracking import (check_head_inputs, detect_chessboard,
-                                              fill_missing_poses, head_pose_error,
-                                              orient_corners, track_head, track_head_images)
-
+from dynhair.preprocess.head_tracking import (
+    check_head_inputs,
+    detect_chessboard,
+    fill_missing_poses,
+    head_pose_error,
+    orient_corners,
+    track_head,
+    track_head_images,
+)
 from shared_data import SHARED_DATA
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"

@@ -2,14 +2,12 @@
 
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
 from dynhair.preprocess.scalp import sample_scalp_roots, scalp_faces
-
 from shared_data import SHARED_DATA
 
 BLENDER = SHARED_DATA / "blender_dev"

@@ -4,8 +4,13 @@ import numba
 import numpy as np
 import pytest
 
-from dynhair.synth.dynamics import (HairSimParams, mean_turning_angle, simulate_hair,
-                                    simulation_report, turning_angles)
+from dynhair.synth.dynamics import (
+    HairSimParams,
+    mean_turning_angle,
+    simulate_hair,
+    simulation_report,
+    turning_angles,
+)
 from dynhair.synth.motion import head_shake, head_still
 from dynhair.synth.sdf import SDFGrid
 from dynhair.synth.wind import Wind

@@ -5,8 +5,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from dynhair.preprocess.scalp import sample_scalp_roots
-from dynhair.synth.grooms import (GROOMS, densify_groom, fit_groom_to_head, load_groom,
-                                  source_to_head_rotation)
+from dynhair.synth.grooms import (
+    GROOMS,
+    densify_groom,
+    fit_groom_to_head,
+    load_groom,
+    source_to_head_rotation,
+)
 from dynhair.synth.hairstyle import make_hairstyle
 from dynhair.synth.head import make_head
 

@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from dynhair.preprocess.scalp import sample_scalp_roots
-from dynhair.synth.hairstyle import (HAIRSTYLES, away_from_parting, grow_hairstyle,
-                                     make_hairstyle, push_out, resample_equal_segments)
+from dynhair.synth.hairstyle import (
+    HAIRSTYLES,
+    away_from_parting,
+    grow_hairstyle,
+    make_hairstyle,
+    push_out,
+    resample_equal_segments,
+)
 from dynhair.synth.head import make_head
 
 

@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from dynhair.synth.motion import (MOTION_KINDS, NECK_PIVOT, ease_in, head_motion, head_nod,
-                                  head_shake, head_still)
+from dynhair.synth.motion import (
+    MOTION_KINDS,
+    NECK_PIVOT,
+    ease_in,
+    head_motion,
+    head_nod,
+    head_shake,
+    head_still,
+)
 
 TIMES = np.linspace(0, 2.0, 961)
 

@@ -9,10 +9,27 @@ for the folder layout and :mod:`dynhair.capture.colmap` for COLMAP cameras.
 from .camera import Camera
 from .colmap import ColmapError, read_colmap_cameras, write_colmap_cameras
 from .describe import describe_capture
-from .format import (FORMAT, Capture, View, load_capture, open_ground_truth, read_mask,
-                     write_capture_json, write_ground_truth)
-from .head import (Head, HeadMotion, head_to_world, read_head_motion_json, read_obj,
-                   read_scalp_json, write_head_motion_json, write_obj, write_scalp_json)
+from .format import (
+                     FORMAT,
+                     Capture,
+                     View,
+                     load_capture,
+                     open_ground_truth,
+                     read_mask,
+                     write_capture_json,
+                     write_ground_truth,
+)
+from .head import (
+                     Head,
+                     HeadMotion,
+                     head_to_world,
+                     read_head_motion_json,
+                     read_obj,
+                     read_scalp_json,
+                     write_head_motion_json,
+                     write_obj,
+                     write_scalp_json,
+)
 from .slices import SliceVolume, iter_col_slices, iter_row_slices
 from .validate import CaptureError, Problem, validate_capture
 from .video import VideoFile, write_video

@@ -71,7 +71,7 @@ class Camera:
     # ------------------------------------------------------------------ build
     @classmethod
     def look_at(cls, eye, target, up, width: int, height: int, fov_deg: float,
-                dist=None) -> "Camera":
+                dist=None) -> Camera:
         """Camera at ``eye`` looking at ``target``; ``fov_deg`` is the horizontal field of view.
 
         The principal point is the image centre ``((W-1)/2, (H-1)/2)``.
@@ -92,7 +92,7 @@ class Camera:
         return cls(width, height, K, R, t, np.zeros(5) if dist is None else dist)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Camera":
+    def from_dict(cls, d: dict) -> Camera:
         """From the ``camera`` object of ``capture.json`` (no validation; see capture.validate)."""
         return cls(d["width"], d["height"], d["K"], d["R"], d["t"], d.get("dist", [0] * 5))
 
@@ -201,7 +201,7 @@ class Camera:
         return ((uv[:, 0] >= -0.5 + margin) & (uv[:, 0] < self.width - 0.5 - margin)
                 & (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] < self.height - 0.5 - margin))
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """Same camera for an image resized by ``factor`` (pixel-centre aware)."""
         K = self.K.copy()
         K[:2] *= factor

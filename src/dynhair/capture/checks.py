@@ -64,7 +64,7 @@ def rotation_issue(R: np.ndarray) -> str | None:
     return None
 
 
-def json_file(ins: "Report", path: Path, what: str):
+def json_file(ins: Report, path: Path, what: str):
     rel = ins.rel(path)
     if not path.is_file():
         ins.add(rel, f"{what} file is missing", f"create {rel} or correct its path in capture.json")

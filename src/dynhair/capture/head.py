@@ -91,7 +91,7 @@ class HeadMotion:
         return len(self.R)
 
     @classmethod
-    def identity(cls, num_frames: int) -> "HeadMotion":
+    def identity(cls, num_frames: int) -> HeadMotion:
         """A static head (head coordinates = world coordinates) for ``num_frames`` frames."""
         return cls(np.broadcast_to(np.eye(3), (num_frames, 3, 3)).copy(), np.zeros((num_frames, 3)))
 

@@ -34,8 +34,8 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -129,7 +129,7 @@ class SliceVolume:
 
     @classmethod
     def build(cls, source: FrameSource, path, *, t_chunk: int = 32, row_chunk: int = 8,
-              layouts=_LAYOUTS, overwrite: bool = False) -> "SliceVolume":
+              layouts=_LAYOUTS, overwrite: bool = False) -> SliceVolume:
         """Decode ``source`` once, sequentially, into a zarr group at ``path``.
 
         Parameters
@@ -180,7 +180,7 @@ class SliceVolume:
         return cls.open(path)
 
     @classmethod
-    def open(cls, path) -> "SliceVolume":
+    def open(cls, path) -> SliceVolume:
         """Open a volume made by :meth:`build`."""
         import zarr
 

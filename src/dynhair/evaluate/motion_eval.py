@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import flow as _flow
 from ..motion.visibility import hair_visibility
-from .motion import (GroundTruthMotion, gt_motion_2d, score_predictions,
-                     summarize_errors)
+from . import flow as _flow
+from .motion import GroundTruthMotion, gt_motion_2d, score_predictions, summarize_errors
 
 METHODS = ("paths", "farneback", "dis", "zero")
 

@@ -24,8 +24,14 @@ import numpy as np
 from ..strands import DynamicStrands, StrandSet
 from .cyhair import read_cyhair, write_cyhair
 from .ply import read_ply_strands, write_ply_strands
-from .store import (DynamicStrandsWriter, IncompleteStoreError, load_npz,
-                    open_dynamic_strands, save_npz, write_dynamic_strands)
+from .store import (
+    DynamicStrandsWriter,
+    IncompleteStoreError,
+    load_npz,
+    open_dynamic_strands,
+    save_npz,
+    write_dynamic_strands,
+)
 from .usc import read_usc_data, write_usc_data
 from .usd import read_usd_curves, write_usd_curves
 

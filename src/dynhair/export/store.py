@@ -255,7 +255,7 @@ class DynamicStrandsWriter:
             raise IncompleteStoreError(self.path, missing)
         return complete
 
-    def __enter__(self) -> "DynamicStrandsWriter":
+    def __enter__(self) -> DynamicStrandsWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb):

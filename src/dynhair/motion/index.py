@@ -241,7 +241,7 @@ class PathIndex:
         self._n_frames = paths.num_frames
 
     @classmethod
-    def build(cls, paths: MotionPaths) -> "PathIndex":
+    def build(cls, paths: MotionPaths) -> PathIndex:
         """Index ``paths`` (they need ``width``, ``height`` and ``num_frames`` set).
 
         Cost: one ``lexsort`` of the M samples and a ``searchsorted`` over the

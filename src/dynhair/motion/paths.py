@@ -113,12 +113,12 @@ class MotionPaths:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def empty(cls, direction="horizontal", width=0, height=0, num_frames=0) -> "MotionPaths":
+    def empty(cls, direction="horizontal", width=0, height=0, num_frames=0) -> MotionPaths:
         z = np.zeros(0)
         return cls(z, z, z, z, z, direction, width, height, num_frames)
 
     @classmethod
-    def from_lists(cls, paths, direction="horizontal", width=0, height=0, num_frames=0) -> "MotionPaths":
+    def from_lists(cls, paths, direction="horizontal", width=0, height=0, num_frames=0) -> MotionPaths:
         """From ``[(slice, t_start, positions), ...]`` (slow, for tests and small data)."""
         ids, sl, ts, xs = [], [], [], []
         for i, (s, t0, pos) in enumerate(paths):
@@ -134,7 +134,7 @@ class MotionPaths:
                    np.ones(len(x), np.float32), direction, width, height, num_frames)
 
     @classmethod
-    def concatenate(cls, parts, direction="horizontal", width=0, height=0, num_frames=0) -> "MotionPaths":
+    def concatenate(cls, parts, direction="horizontal", width=0, height=0, num_frames=0) -> MotionPaths:
         """Join path sets of the same view, renumbering ids ``0..N-1`` in order."""
         parts = [p for p in parts if len(p.path)]
         if not parts:
@@ -194,7 +194,7 @@ class MotionPaths:
         return path
 
     @classmethod
-    def load(cls, path) -> "MotionPaths":
+    def load(cls, path) -> MotionPaths:
         """Read a file written by :meth:`save` (checked: equal lengths, grouping, ranges)."""
         path = Path(path)
         if not path.is_file():

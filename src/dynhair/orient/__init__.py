@@ -18,11 +18,23 @@ display  undirected angle difference, pseudo-colour pictures
 """
 
 from dynhair.orient._checks import as_gray_image
-from dynhair.orient.bank import (BankReduction, bank_angles, correlate_reflect, filter_bank,
-                                 reduce_bank, reduce_stack, response_at, steerable_responses)
+from dynhair.orient.bank import (
+                                 BankReduction,
+                                 bank_angles,
+                                 correlate_reflect,
+                                 filter_bank,
+                                 reduce_bank,
+                                 reduce_stack,
+                                 response_at,
+                                 steerable_responses,
+)
 from dynhair.orient.display import angle_difference, orientation_to_color
-from dynhair.orient.field import (normalize_confidence, orientation_field, refine_orientation,
-                                  smooth_orientation)
+from dynhair.orient.field import (
+                                 normalize_confidence,
+                                 orientation_field,
+                                 refine_orientation,
+                                 smooth_orientation,
+)
 from dynhair.orient.kernels import SteerableBasis, gabor_kernel, steerable_basis, strand_kernel
 
 __all__ = [

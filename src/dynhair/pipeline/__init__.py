@@ -70,7 +70,15 @@ A stage function lives at module level of an importable module (workers import i
 
 from .cache import CaptureIndex, capture_fingerprint, read_capture_index
 from .context import StageContext
-from .executor import DaskExecutor, ItemResult, ItemTask, LocalExecutor, available_cpus, execute_item, make_executor
+from .executor import (
+    DaskExecutor,
+    ItemResult,
+    ItemTask,
+    LocalExecutor,
+    available_cpus,
+    execute_item,
+    make_executor,
+)
 from .runner import PipelineError, RunSummary, StageFailed, StageSummary, run_pipeline
 from .stage import Granularity, Item, Stage, canonical_config_json, enumerate_items, stage_key
 

@@ -29,7 +29,6 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 
-
 def board_frame(corners_head, inner_corners=(6, 4)):
     """Origin, unit axes and square size of the board from its inner corners.
 

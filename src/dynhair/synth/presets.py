@@ -97,7 +97,7 @@ class SynthConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def with_overrides(self, **overrides) -> "SynthConfig":
+    def with_overrides(self, **overrides) -> SynthConfig:
         known = {f.name for f in fields(self)}
         unknown = sorted(set(overrides) - known)
         if unknown:

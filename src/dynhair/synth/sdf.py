@@ -39,7 +39,7 @@ class SDFGrid:
     spacing: float
 
     @classmethod
-    def from_function(cls, sdf, lo, hi, spacing: float) -> "SDFGrid":
+    def from_function(cls, sdf, lo, hi, spacing: float) -> SDFGrid:
         """Sample ``sdf((..., 3) points) -> (...) distances`` over the box ``[lo, hi]``."""
         lo = np.asarray(lo, np.float64)
         hi = np.asarray(hi, np.float64)
@@ -49,7 +49,7 @@ class SDFGrid:
         return cls(np.ascontiguousarray(sdf(grid), dtype=np.float32), lo, float(spacing))
 
     @classmethod
-    def from_mesh(cls, vertices, faces, spacing: float = 0.004, pad: float = 0.05) -> "SDFGrid":
+    def from_mesh(cls, vertices, faces, spacing: float = 0.004, pad: float = 0.05) -> SDFGrid:
         """Signed distance of a closed (or nearly closed) triangle mesh.
 
         Inside/outside from a voxel flood fill (robust to small holes closed by the grid),
