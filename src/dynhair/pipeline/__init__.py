@@ -2,7 +2,8 @@
 
 The reconstruction is a chain of :class:`Stage` objects (see
 :mod:`dynhair.pipeline.stage`); :func:`run_pipeline` runs them over a capture
-into a run folder, one task per capture, view, frame or (view, frame).
+into a run folder, one task per capture, sequence, view, frame or (view, frame),
+optionally reading a window of frames t − k … t + k and iterated over passes.
 
 What ``RUN/`` contains
 ----------------------
@@ -12,10 +13,11 @@ What ``RUN/`` contains
       run.json                 capture path and fingerprint, stages in order, their keys
       .lock                    held while a run is going (released by the OS on any exit)
       <stage>/
-        manifest.json          key, config, inputs, per-item status / seconds / peak memory / files
-        <item>/                outputs of one item: capture | cam00 | f000012 | cam00_f000012
-          <files>              whatever the stage writes (.npz, .npy, .zarr, .json, ...)
-          .done.json           done-marker: key, content hash and sizes of the files, timings
+        manifest.json          key, config, inputs, per-item status / files / hashes; timings under "timing"
+        <item>/                outputs of one item: capture | sequence | cam00 | f000012 | cam00_f000012,
+                               p03_f000012 for pass 3 of a multi-pass stage
+          <files>              whatever the stage writes (.npz, .npy, .zarr, .json, ...), no timings
+          .done.json           done-marker: key, inputs hash, content hash and sizes of the files, timing
         <item>.error.txt       full traceback of a failed item (removed once it succeeds)
 
 Open the outputs directly: ``np.load("RUN/ribbons/f000012/ribbons.npz")``;
@@ -26,10 +28,14 @@ How resume works
 Each stage has a cache key: sha256 over its name, version, function, canonical
 config JSON, the keys of its upstream stages and a cheap fingerprint of the
 capture (``capture.json`` content plus the size and mtime of every file). An
-item is done when ``RUN/<stage>/<item>/.done.json`` exists with that key and its
-files have the recorded sizes. Items are written into ``.tmp-<item>-<uuid>/``
-and moved into place with ``os.replace`` before the marker is written (fsync'd)
-last, so killing a run at any moment — Ctrl-C, ``SIGKILL``, a lost node —
+item is done when ``RUN/<stage>/<item>/.done.json`` exists with that key, with
+the current *inputs hash* (the content hashes of the upstream items it reads:
+its view, its frame or window of frames, its previous pass) and its files have
+the recorded sizes. So an upstream item recomputed to new bytes invalidates
+exactly the items that read it, and one recomputed to the same bytes nothing.
+Items are written into ``.tmp-<item>-<uuid>/`` and moved into place with
+``os.replace`` before the marker is written (fsync'd) last, so killing a run
+at any moment — Ctrl-C, ``SIGKILL``, a lost node —
 loses at most the items in flight. Running the same command again removes
 stale ``.tmp-*`` folders and computes only the missing items. Changing a
 stage's config (or version, or the capture) changes its key and the keys of
@@ -68,7 +74,7 @@ A stage function lives at module level of an importable module (workers import i
     summary = run_pipeline("capture/", "RUN/", [stage])          # all cached: summary["noise"].skipped == T
 """
 
-from .cache import CaptureIndex, capture_fingerprint, read_capture_index
+from .cache import CaptureIndex, capture_fingerprint, inputs_hash, read_capture_index
 from .context import StageContext
 from .executor import (
     DaskExecutor,
@@ -79,8 +85,25 @@ from .executor import (
     execute_item,
     make_executor,
 )
-from .runner import PipelineError, RunSummary, StageFailed, StageSummary, run_pipeline
-from .stage import Granularity, Item, Stage, canonical_config_json, enumerate_items, stage_key
+from .runner import (
+    PipelineError,
+    RunSummary,
+    StageFailed,
+    StageSummary,
+    read_manifest,
+    run_pipeline,
+)
+from .stage import (
+    Granularity,
+    Item,
+    Stage,
+    UndeclaredInputError,
+    canonical_config_json,
+    enumerate_items,
+    item_dependencies,
+    stage_key,
+    window_frames,
+)
 
 __all__ = [
     "CaptureIndex",
@@ -96,13 +119,18 @@ __all__ = [
     "StageContext",
     "StageFailed",
     "StageSummary",
+    "UndeclaredInputError",
     "available_cpus",
     "canonical_config_json",
     "capture_fingerprint",
     "enumerate_items",
     "execute_item",
+    "inputs_hash",
+    "item_dependencies",
     "make_executor",
     "read_capture_index",
+    "read_manifest",
     "run_pipeline",
     "stage_key",
+    "window_frames",
 ]

@@ -3,13 +3,17 @@
 Layout of one stage folder ``RUN/<stage>/``::
 
     <item>/                 the item's files, as written by the stage function
-    <item>/.done.json       done-marker: stage key, content hash, timings (written last)
+    <item>/.done.json       done-marker: stage key, inputs hash, content hash, timings (written last)
     <item>.error.txt        full traceback of the last failure of that item (if any)
     .tmp-<item>-<uuid>/     an item being written (removed on the next run if stale)
     manifest.json           summary of the stage (see :mod:`dynhair.pipeline.runner`)
 
-An item is *done* exactly when its marker exists and names the stage's current
-key. The commit order makes that safe against a crash or ``SIGKILL`` at any
+An item is *done* exactly when its marker exists, names the stage's current
+key and the current inputs hash (:func:`inputs_hash`: the content hashes of
+the upstream items it depends on), and its files have the recorded sizes. The
+content hash covers the item's files only; timings live in the marker's
+``"timing"`` and in the manifest, never in hashed files, so identical runs give
+identical hashes. The commit order makes that safe against a crash or ``SIGKILL`` at any
 point: the function writes into ``.tmp-*``; its files are fsync'd; the folder
 is renamed into place with :func:`os.replace`; the marker is written to a
 temporary name, fsync'd and renamed last. A crash before the marker leaves an
@@ -32,6 +36,7 @@ __all__ = [
     "capture_fingerprint",
     "commit_item",
     "content_hash",
+    "inputs_hash",
     "new_tmp_dir",
     "read_capture_index",
     "read_marker",
@@ -164,6 +169,31 @@ def content_hash(folder: Path) -> tuple[str, dict[str, int]]:
         h.update(f"{rel}\0{fh.hexdigest()}\n".encode())
         sizes[rel] = p.stat().st_size
     return h.hexdigest(), sizes
+
+
+def inputs_hash(entries) -> str:
+    """sha256 over ``(stage, item name, content hash)`` of the upstream items an item reads.
+
+    Parameters
+    ----------
+    entries : iterable of (str, str, str)
+        One triple per upstream item the item depends on (any order).
+
+    Returns
+    -------
+    str
+        sha256 hex digest; the same inputs give the same digest in any order.
+
+    Examples
+    --------
+    >>> inputs_hash([("a", "f000001", "x"), ("a", "f000000", "y")]) == inputs_hash(
+    ...     [("a", "f000000", "y"), ("a", "f000001", "x")])
+    True
+    """
+    h = hashlib.sha256()
+    for stage, item, digest in sorted(entries):
+        h.update(f"{stage}\0{item}\0{digest}\n".encode())
+    return h.hexdigest()
 
 
 def _fsync_path(path: Path, directory: bool = False) -> None:

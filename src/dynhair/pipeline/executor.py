@@ -57,7 +57,28 @@ def available_cpus() -> int:
 
 @dataclass(frozen=True)
 class ItemTask:
-    """Everything a worker needs to compute and commit one item (small, picklable)."""
+    """Everything a worker needs to compute and commit one item (small, picklable).
+
+    Attributes
+    ----------
+    func_ref : str
+        ``"module:function"`` of the stage function.
+    stage, key : str
+        Stage name and cache key.
+    item : Item
+        The item to compute.
+    config : frozen dataclass or None
+        The stage's config.
+    outputs : tuple of str
+        Files the item must write.
+    stage_dir : Path
+        ``RUN/<stage>/``.
+    context : StageContext
+        What the function may read.
+    inputs_hash : str
+        :func:`dynhair.pipeline.cache.inputs_hash` of the upstream items it reads
+        (recorded in the marker: the item is valid while they stay the same).
+    """
 
     func_ref: str
     stage: str
@@ -67,6 +88,7 @@ class ItemTask:
     outputs: tuple[str, ...]
     stage_dir: Path
     context: StageContext
+    inputs_hash: str = ""
 
 
 @dataclass(frozen=True)
@@ -118,12 +140,32 @@ def summarize_exception(exc: BaseException, frames: int = 3) -> str:
     return "\n".join([f"{type(exc).__name__}: {exc}", *where])
 
 
+def _reported_timings(value: Any, func_ref: str) -> dict[str, float]:
+    """The stage function's return value as ``{name: number}`` timings (``None``: none)."""
+    if value is None:
+        return {}
+    ok = isinstance(value, dict) and all(
+        isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) for k, v in value.items()
+    )
+    if not ok:
+        raise TypeError(
+            f"{func_ref} returned {type(value).__name__} {value!r:.80}; a stage function returns None "
+            "or a dict of timings {name: seconds} (results go into files)"
+        )
+    reserved = {"seconds", "cpu_seconds", "peak_rss_mb", "finished_at"} & set(value)
+    if reserved:
+        raise ValueError(f"{func_ref} returned timings named {sorted(reserved)}, which the runner measures itself")
+    return {k: round(float(v), 6) for k, v in value.items()}
+
+
 def execute_item(task: ItemTask) -> ItemResult:
     """Compute one item into a temporary folder and commit it atomically.
 
     Never raises for a failure of the stage function: the failure is returned
     (summary) and written to ``RUN/<stage>/<item>.error.txt`` (full traceback);
-    the temporary folder is removed.
+    the temporary folder is removed. The marker records the key, the inputs
+    hash, the content hash of the files and, under ``"timing"``, the wall and
+    CPU seconds, peak memory and the timings the function returned.
     """
     stage_dir = Path(task.stage_dir)
     name = task.item.name
@@ -132,8 +174,9 @@ def execute_item(task: ItemTask) -> ItemResult:
     cpu0, t0 = _cpu_time(), time.perf_counter()
     try:
         func = resolve_function(task.func_ref)
-        func(task.item, task.config, task.context, tmp)
+        returned = func(task.item, task.config, task.context, tmp)
         seconds, cpu = time.perf_counter() - t0, _cpu_time() - cpu0
+        reported = _reported_timings(returned, task.func_ref)
         missing = [o for o in task.outputs if not os.path.lexists(tmp / o)]
         if missing:
             raise RuntimeError(
@@ -148,10 +191,14 @@ def execute_item(task: ItemTask) -> ItemResult:
                 "stage": task.stage,
                 "item": name,
                 "key": task.key,
-                "seconds": round(seconds, 6),
-                "cpu_seconds": round(cpu, 6),
-                "peak_rss_mb": round(rss, 1),
-                "finished_at": time.time(),
+                "inputs_hash": task.inputs_hash,
+                "timing": {
+                    "seconds": round(seconds, 6),
+                    "cpu_seconds": round(cpu, 6),
+                    "peak_rss_mb": round(rss, 1),
+                    "finished_at": round(time.time(), 3),
+                    **reported,
+                },
             },
         )
     except Exception as exc:  # report, keep the other items going

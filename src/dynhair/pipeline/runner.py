@@ -1,9 +1,16 @@
 """Run stages over a capture into a run folder, with caching and resume.
 
 ``run_pipeline(capture, RUN, stages)`` orders the stages by their inputs,
-computes each stage's cache key, skips the items already done under that key,
-and sends the others to an executor. See :mod:`dynhair.pipeline` for the
-layout of ``RUN/`` and how resume works.
+computes each stage's cache key, skips the items already done under that key
+and the current content of the upstream items they read, and sends the others
+to an executor, one stage (one pass of a multi-pass stage) at a time. See
+:mod:`dynhair.pipeline` for the layout of ``RUN/`` and how resume works, and
+:mod:`dynhair.pipeline.stage` for windows, sequence items and passes.
+
+``RUN/<stage>/manifest.json`` is reproducible: two identical runs from scratch
+write identical manifests except under the ``"timing"`` keys (per item and for
+the stage), which hold every wall-clock, CPU and memory figure; the content
+hashes cover the item files only.
 """
 
 from __future__ import annotations
@@ -22,15 +29,23 @@ from .cache import (
     TMP_PREFIX,
     capture_fingerprint,
     content_hash,
+    inputs_hash,
     read_capture_index,
     read_marker,
     remove_tree,
 )
 from .context import StageContext, UpstreamInfo
 from .executor import ItemResult, ItemTask, LocalExecutor, execute_item
-from .stage import Item, Stage, canonical_config_json, enumerate_items, stage_key, topological_order
+from .stage import (
+    Item,
+    Stage,
+    canonical_config_json,
+    item_dependencies,
+    stage_key,
+    topological_order,
+)
 
-__all__ = ["PipelineError", "RunSummary", "StageFailed", "StageSummary", "run_pipeline"]
+__all__ = ["PipelineError", "RunSummary", "StageFailed", "StageSummary", "read_manifest", "run_pipeline"]
 
 MANIFEST_NAME = "manifest.json"
 RUN_FILE = "run.json"
@@ -295,90 +310,153 @@ def run_pipeline(
                 {
                     "capture": str(index.root),
                     "capture_fingerprint": fingerprint,
-                    "stages": [{"name": s.name, "key": keys[s.name], "inputs": list(s.inputs)} for s in ordered],
+                    "stages": [
+                        {"name": s.name, "key": keys[s.name], "inputs": list(s.inputs),
+                         "granularity": s.granularity.value, "window": s.window, "passes": s.passes}
+                        for s in ordered
+                    ],
                     "updated_at": time.time(),
                 },
             )
+            hashes: dict[str, dict[str, str]] = {}  # stage -> item (last pass) -> content hash
             for s in selected:
-                summary.stages.append(
-                    _run_stage(s, keys, by_name, index, fingerprint, run_dir, executor, bars, s.name in forced and force, verify)
-                )
+                job = _StageJob(s, keys, by_name, index, fingerprint, run_dir, hashes)
+                summary.stages.append(job.run(executor, bars, force=s.name in forced and force, verify=verify))
     finally:
         if own_executor:
             executor.close()
     return summary
 
 
-def _run_stage(stage, keys, by_name, index, fingerprint, run_dir, executor, bars, force, verify) -> StageSummary:
-    t0 = time.perf_counter()
-    key = keys[stage.name]
-    stage_dir = run_dir / stage.name
-    items = enumerate_items(stage.granularity, index.views, index.frames)
-    done = _prepare_stage_dir(stage_dir, items, key, verify, force)
-    todo = [it for it in items if it.name not in done]
-    result = StageSummary(stage.name, key, stage_dir, len(items), skipped=len(done))
+@dataclass
+class _StageJob:
+    """One stage of a run: its items, their inputs hashes, the passes in order."""
 
-    upstream = {
-        u: UpstreamInfo(u, run_dir / u, by_name[u].granularity, keys[u]) for u in stage.upstream
-    }
-    base_ctx = dict(
-        stage=stage.name,
-        run_dir=run_dir,
-        capture_path=index.root,
-        capture_fingerprint=fingerprint,
-        views=index.views,
-        frames=index.frames,
-        upstream=upstream,
-    )
-    func_ref = stage.func_ref
-    tasks = [
-        ItemTask(func_ref, stage.name, key, it, stage.config, stage.outputs, stage_dir, StageContext(**base_ctx, item=it))
-        for it in todo
-    ]
-    bar = bars.add_task(stage.name, total=len(items), completed=len(done)) if bars is not None else None
-    results: dict[str, ItemResult] = {}
-    failures: list[tuple[str, str]] = []
-    if tasks:
-        for r in executor.run(execute_item, tasks):
-            results[r.item.name] = r
-            if r.ok:
-                result.computed += 1
-            else:
-                failures.append((r.item.name, r.error or "unknown error"))
-            if bar is not None:
-                bars.advance(bar)
-    result.failed = len(failures)
-    result.seconds = time.perf_counter() - t0
-    _write_manifest(stage, key, keys, stage_dir, items, done, results)
-    if failures:
-        failures.sort()
-        raise StageFailed(stage.name, stage_dir, len(items), failures)
-    return result
+    stage: Stage
+    keys: dict[str, str]
+    by_name: dict[str, Stage]
+    index: object  # CaptureIndex
+    fingerprint: str
+    run_dir: Path
+    hashes: dict[str, dict[str, str]]
+
+    def _inputs_hash(self, item: Item, own: dict[str, str]) -> str:
+        """Inputs hash of ``item``: upstream items it depends on, and its previous pass."""
+        st, views, frames = self.stage, self.index.views, self.index.frames
+        entries = []
+        for u in st.upstream:
+            table = self.hashes[u]
+            for dep in item_dependencies(item, st.window, self.by_name[u].granularity, views, frames):
+                entries.append((u, dep.name, table[dep.name]))
+        if (item.pass_index or 1) > 1:
+            for dep in item_dependencies(item, st.window, st.granularity, views, frames):
+                name = dep.in_pass(item.pass_index - 1).name
+                entries.append((st.name, name, own[name]))
+        return inputs_hash(entries)
+
+    def run(self, executor, bars, *, force: bool, verify: bool) -> StageSummary:
+        t0 = time.perf_counter()
+        stage, run_dir, index = self.stage, self.run_dir, self.index
+        key = self.keys[stage.name]
+        stage_dir = run_dir / stage.name
+        items = stage.items(index.views, index.frames)
+        candidates = _prepare_stage_dir(stage_dir, items, key, verify, force)
+        result = StageSummary(stage.name, key, stage_dir, len(items))
+        upstream = {
+            u: UpstreamInfo(u, run_dir / u, self.by_name[u].granularity, self.keys[u], self.by_name[u].passes)
+            for u in stage.upstream
+        }
+        own_info = UpstreamInfo(stage.name, stage_dir, stage.granularity, key, stage.passes)
+        base_ctx = dict(
+            stage=stage.name,
+            run_dir=run_dir,
+            capture_path=index.root,
+            capture_fingerprint=self.fingerprint,
+            views=index.views,
+            frames=index.frames,
+            upstream=upstream,
+            window=stage.window,
+            own=own_info if stage.passes > 1 else None,
+        )
+        func_ref = stage.func_ref
+        bar = bars.add_task(stage.name, total=len(items)) if bars is not None else None
+        own: dict[str, str] = {}  # item name (with pass) -> content hash
+        markers: dict[str, tuple[dict, str]] = {}  # item name -> (marker, "cached" | "computed")
+        results: dict[str, ItemResult] = {}
+        failures: list[tuple[str, str]] = []
+        for p in ([None] if stage.passes == 1 else range(1, stage.passes + 1)):
+            tasks = []
+            for it in (i for i in items if i.pass_index == p):
+                ih = self._inputs_hash(it, own)
+                marker = candidates.get(it.name)
+                if marker is not None and marker.get("inputs_hash") == ih:
+                    markers[it.name] = (marker, "cached")
+                    own[it.name] = marker["content_hash"]
+                    result.skipped += 1
+                    if bar is not None:
+                        bars.advance(bar)
+                    continue
+                if marker is not None:  # done under an older content of its inputs: never trusted
+                    remove_tree(stage_dir / it.name)
+                ctx = StageContext(**base_ctx, item=it)
+                tasks.append(ItemTask(func_ref, stage.name, key, it, stage.config, stage.outputs, stage_dir, ctx, ih))
+            for r in executor.run(execute_item, tasks) if tasks else ():
+                results[r.item.name] = r
+                marker = read_marker(stage_dir / r.item.name) if r.ok else None
+                if marker is not None:
+                    result.computed += 1
+                    markers[r.item.name] = (marker, "computed")
+                    own[r.item.name] = marker["content_hash"]
+                else:
+                    failures.append((r.item.name, r.error or "its done-marker is missing after commit"))
+                if bar is not None:
+                    bars.advance(bar)
+            if failures:
+                break  # later passes need this one complete
+        result.failed = len(failures)
+        result.seconds = time.perf_counter() - t0
+        _write_manifest(stage, key, self.keys, stage_dir, items, markers, results, result.seconds)
+        if failures:
+            failures.sort()
+            raise StageFailed(stage.name, stage_dir, len(items), failures)
+        last = stage.passes if stage.passes > 1 else None
+        self.hashes[stage.name] = {it.in_pass(None).name: own[it.name] for it in items if it.pass_index == last}
+        return result
 
 
-def _write_manifest(stage, key, keys, stage_dir, items, done, results) -> None:
-    """``RUN/<stage>/manifest.json``: key, config, and per-item files and timings."""
+def read_manifest(run_dir: str | os.PathLike, stage: str) -> dict:
+    """``RUN/<stage>/manifest.json`` as a dict (see :func:`run_pipeline`).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the stage has not run in that folder.
+    """
+    path = Path(run_dir) / stage / MANIFEST_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no manifest; run the stage {stage!r} into {run_dir} first")
+    return json.loads(path.read_text())
+
+
+def _write_manifest(stage, key, keys, stage_dir, items, markers, results, wall_seconds) -> None:
+    """``RUN/<stage>/manifest.json``: key, config, per-item files and hashes; timings under "timing"."""
     entries = {}
     for it in items:
-        marker = done.get(it.name)
-        computed = False
-        if marker is None and it.name in results and results[it.name].ok:
-            marker, computed = read_marker(stage_dir / it.name), True
-        if marker is None:
+        if it.name not in markers:
             r = results.get(it.name)
             entries[it.name] = {"status": "failed" if r is not None else "missing",
                                 **({"error": r.error} if r is not None else {})}
             continue
+        marker, status = markers[it.name]
         entries[it.name] = {
-            "status": "computed" if computed else "cached",
-            "seconds": marker.get("seconds"),
-            "cpu_seconds": marker.get("cpu_seconds"),
-            "peak_rss_mb": marker.get("peak_rss_mb"),
+            "status": status,
             "files": marker.get("files"),
             "content_hash": marker.get("content_hash"),
+            "inputs_hash": marker.get("inputs_hash"),
+            "timing": marker.get("timing", {}),
         }
     ok = [e for e in entries.values() if e["status"] in ("computed", "cached")]
-    seconds = [e["seconds"] for e in ok if e["seconds"] is not None]
+    seconds = [e["timing"]["seconds"] for e in ok if e["timing"].get("seconds") is not None]
     _write_json_atomic(
         stage_dir / MANIFEST_NAME,
         {
@@ -386,6 +464,8 @@ def _write_manifest(stage, key, keys, stage_dir, items, done, results) -> None:
             "version": stage.version,
             "function": stage.func_ref,
             "granularity": stage.granularity.value,
+            "window": stage.window,
+            "passes": stage.passes,
             "key": key,
             "config": json.loads(canonical_config_json(stage.config)),
             "inputs": list(stage.inputs),
@@ -393,11 +473,12 @@ def _write_manifest(stage, key, keys, stage_dir, items, done, results) -> None:
             "outputs": list(stage.outputs),
             "complete": len(ok) == len(items),
             "n_items": len(items),
-            "totals": {
+            "totals": {"bytes": sum(sum((e["files"] or {}).values()) for e in ok)},
+            "timing": {
+                "wall_seconds": round(wall_seconds, 6),
                 "item_seconds": round(sum(seconds), 6),
                 "mean_item_seconds": round(sum(seconds) / len(seconds), 6) if seconds else None,
-                "peak_rss_mb": max((e["peak_rss_mb"] or 0 for e in ok), default=None),
-                "bytes": sum(sum((e["files"] or {}).values()) for e in ok),
+                "peak_rss_mb": max((e["timing"].get("peak_rss_mb") or 0 for e in ok), default=None),
             },
             "items": entries,
         },
