@@ -33,10 +33,10 @@ def call_log(tmp_path, monkeypatch):
     monkeypatch.delenv("TOY_FAIL_FRAMES", raising=False)
     monkeypatch.delenv("TOY_SLEEP", raising=False)
 
-    def calls():
+    def calls():  # the noise items computed since the last call
         names = log.read_text().split() if log.exists() else []
         log.unlink(missing_ok=True)
-        return sorted(names)
+        return sorted(n for n in names if "/" not in n)
 
     return calls
 

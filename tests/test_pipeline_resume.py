@@ -27,6 +27,15 @@ def output_files(run_dir: Path) -> dict[str, bytes]:
     return out
 
 
+def helper_env(**env) -> dict[str, str]:
+    """Environment for the helper process: it imports the same ``dynhair`` as this test does."""
+    import dynhair
+
+    src = str(Path(dynhair.__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH", "")) if p)
+    return {**os.environ, "PYTHONPATH": path, **env}
+
+
 def done_items(stage_dir: Path) -> dict[str, int]:
     """Item name → mtime_ns of its done-marker."""
     if not stage_dir.is_dir():
@@ -44,7 +53,7 @@ def test_sigkill_mid_stage_then_resume(tmp_path, monkeypatch):
     run_pipeline(capture, reference, toy.toy_stages(), progress=False)
 
     run_dir = tmp_path / "run"
-    env = {**os.environ, "TOY_SLEEP": "0.15", "TOY_CALL_LOG": str(tmp_path / "first.log")}
+    env = helper_env(TOY_SLEEP="0.15", TOY_CALL_LOG=str(tmp_path / "first.log"))
     proc = subprocess.Popen([sys.executable, str(HELPER), str(capture), str(run_dir), "--workers", "2"], env=env)
     n_items = N_VIEWS * N_FRAMES
     deadline = time.monotonic() + 30
@@ -65,7 +74,7 @@ def test_sigkill_mid_stage_then_resume(tmp_path, monkeypatch):
     log = tmp_path / "second.log"
     monkeypatch.setenv("TOY_CALL_LOG", str(log))
     summary = run_pipeline(capture, run_dir, toy.toy_stages(), progress=False)
-    recomputed = set(log.read_text().split())
+    recomputed = {n for n in log.read_text().split() if "/" not in n}  # noise items
     all_items = {f"cam{v:02d}_f{t:06d}" for v in range(N_VIEWS) for t in range(N_FRAMES)}
     assert recomputed == all_items - set(finished)  # finished items were not recomputed ...
     after = done_items(run_dir / "noise")
