@@ -1,5 +1,6 @@
 """A pipeline killed with SIGKILL mid-stage resumes and ends byte-identical to an uninterrupted run."""
 
+import json
 import os
 import signal
 import subprocess
@@ -25,6 +26,20 @@ def output_files(run_dir: Path) -> dict[str, bytes]:
         if p.is_file() and p.name not in (MARKER_NAME, "manifest.json", "run.json", ".lock"):
             out[p.relative_to(run_dir).as_posix()] = p.read_bytes()
     return out
+
+
+def without_timing(obj):
+    """A manifest (or any JSON) with every ``"timing"`` entry removed, recursively."""
+    if isinstance(obj, dict):
+        return {k: without_timing(v) for k, v in obj.items() if k != "timing"}
+    if isinstance(obj, list):
+        return [without_timing(v) for v in obj]
+    return obj
+
+
+def manifests(run_dir: Path) -> dict[str, dict]:
+    """Every stage's ``manifest.json`` without its timings, by stage name."""
+    return {p.parent.name: without_timing(json.loads(p.read_text())) for p in sorted(run_dir.glob("*/manifest.json"))}
 
 
 def helper_env(**env) -> dict[str, str]:
@@ -81,4 +96,47 @@ def test_sigkill_mid_stage_then_resume(tmp_path, monkeypatch):
     assert {k: after[k] for k in finished} == finished  # ... nor rewritten
     assert summary["noise"].skipped == len(finished)
     assert not any(p.name.startswith(".tmp-") for p in (run_dir / "noise").iterdir())
+    assert output_files(run_dir) == output_files(reference)
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs POSIX signals")
+def test_sigkill_mid_pass_of_a_windowed_stage_then_resume(tmp_path, monkeypatch):
+    """Killed inside pass 2 of the windowed 3-pass stage: pass 1 and the finished part of pass 2 are kept."""
+    capture = toy.make_toy_capture(tmp_path / "cap", views=N_VIEWS, frames=N_FRAMES)
+    for var in ("TOY_FAIL_FRAMES", "TOY_OFFSET_FRAMES", "TOY_SLEEP", "TOY_SLEEP_RELAX", "TOY_CALL_LOG"):
+        monkeypatch.delenv(var, raising=False)
+    reference = tmp_path / "reference"
+    run_pipeline(capture, reference, toy.window_stages(), progress=False)
+
+    run_dir, relax = tmp_path / "run", tmp_path / "run" / "relax"
+    env = helper_env(TOY_SLEEP_RELAX="0.1")
+    proc = subprocess.Popen([sys.executable, str(HELPER), str(capture), str(run_dir), "--workers", "2", "--window"],
+                            env=env)
+    deadline = time.monotonic() + 60
+    try:
+        while len([n for n in done_items(relax) if n.startswith("p02_")]) < 2:
+            assert proc.poll() is None, "the pipeline ended before it could be killed"
+            assert time.monotonic() < deadline, "the pipeline made no progress"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(10) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    finished = done_items(relax)
+    all_relax = {f"p{p:02d}_f{t:06d}" for p in (1, 2, 3) for t in range(N_FRAMES)}
+    assert {f"p01_f{t:06d}" for t in range(N_FRAMES)} <= set(finished)  # pass 1 was complete ...
+    assert not any(n.startswith("p03_") for n in finished)  # ... pass 3 not started
+    assert len(finished) < 2 * N_FRAMES
+    assert not (run_dir / "relax_total").exists()
+
+    log = tmp_path / "second.log"
+    monkeypatch.setenv("TOY_CALL_LOG", str(log))
+    summary = run_pipeline(capture, run_dir, toy.window_stages(), progress=False)
+    recomputed = {n.split("/")[1] for n in log.read_text().split() if n.startswith("relax/")}
+    assert recomputed == all_relax - set(finished)  # finished passes were not recomputed ...
+    after = done_items(relax)
+    assert {k: after[k] for k in finished} == finished  # ... nor rewritten
+    assert summary["relax"].skipped == len(finished) and summary["noise"].computed == 0
+    assert not any(p.name.startswith(".tmp-") for p in relax.iterdir())
     assert output_files(run_dir) == output_files(reference)
