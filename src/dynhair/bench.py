@@ -89,7 +89,7 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
         rows.append(f"| {label} | visible GT points on rendered hair | "
                     f"{gp['visible_points_on_hair'] * 100:.1f} % |")
     # item seconds from the manifests: the compute time even when this run found it cached
-    item_s = sum(it.get("seconds", 0.0) for st in stages for it in json.loads(
+    item_s = sum((it.get("timing") or {}).get("seconds", 0.0) for st in stages for it in json.loads(
         (Path(run_dir) / st.name / "manifest.json").read_text())["items"].values())
     rows.append(f"| {label} | preprocessing: seconds summed over items ({len(cap.views)} views × "
                 f"{cap.num_frames} frames; this run's wall time {secs:.1f} s) | {item_s:.1f} s |")

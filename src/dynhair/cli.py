@@ -136,7 +136,8 @@ def _parse_assignments(pairs: list[str]) -> dict:
 @app.command()
 def synth(
     out: Path = typer.Argument(..., help="Folder to write the synthetic capture into."),
-    preset: str = typer.Option("demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper)."),
+    preset: str = typer.Option(
+        "demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper)."),
     seed: int = typer.Option(0, help="Random seed; the same preset and seed give the same bytes."),
     views: int | None = typer.Option(None, help="Number of cameras."),
     frames: int | None = typer.Option(None, help="Number of frames."),
@@ -246,7 +247,8 @@ def evaluate(
     except CaptureError as exc:
         raise _fail(str(exc)) from None
     if cap.ground_truth is None:
-        raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or GT-annotated captures can be scored")
+        raise _fail(f"{capture}: no ground truth (gt/strands.npz); "
+                    "only synthetic or GT-annotated captures can be scored")
     if (paths or prediction) and not (run_dir / "paths").is_dir():
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:

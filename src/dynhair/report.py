@@ -75,13 +75,14 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     if not (run_dir / "paths").is_dir():
         return []
     from .motion.figures import slice_figure_for_view
+    from .motion.stage import read_paths_seconds
 
     stats = [json.loads((run_dir / "paths" / v / "stats.json").read_text())
              for v in cap.view_names if (run_dir / "paths" / v / "stats.json").exists()]
     lines = ["## Motion paths (§4.1)", "",
              f"{sum(s['paths'] for s in stats)} paths over {len(stats)} views, mean length "
              f"{np.mean([s['mean_length'] for s in stats]):.1f} frames, "
-             f"{np.mean([s['seconds'] for s in stats]):.2f} s per view.", ""]
+             f"{np.mean(list(read_paths_seconds(run_dir).values()) or [0.0]):.2f} s per view.", ""]
     v = cap.view(view)
     mask_dir = cap.root / "gt" / "masks" / view
     row, crop = v.camera.height // 2, None

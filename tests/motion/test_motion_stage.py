@@ -13,6 +13,7 @@ from dynhair.motion.stage import (
     extract_view_paths,
     load_view_paths,
     motion_stages,
+    read_paths_seconds,
 )
 from dynhair.pipeline import run_pipeline
 
@@ -33,7 +34,8 @@ def test_stage_writes_paths_that_follow_the_motion(tiny, tmp_path):
         paths = load_view_paths(folder)
         assert paths.direction == "horizontal" and (paths.width, paths.height, paths.num_frames) == (64, 48, 8)
         assert stats["paths"] == paths.num_paths > 20 and stats["samples"] == paths.num_samples
-        assert stats["seconds"] >= 0 and stats["mean_length"] == pytest.approx(paths.lengths().mean())
+        assert "seconds" not in stats and stats["mean_length"] == pytest.approx(paths.lengths().mean())
+        assert read_paths_seconds(tmp_path / "run")[view] >= 0  # timings are in the manifest
         # the texture moves +1 px per frame: consecutive samples of a path step by ~1
         same = paths.path[1:] == paths.path[:-1]
         step = np.diff(paths.x)[same]

@@ -50,7 +50,8 @@ def describe_capture(capture_or_path) -> str:
     names = [v.name for v in views]
     shown = ", ".join(names) if len(names) <= 8 else f"{names[0]} … {names[-1]}"
     kinds = Counter(_kind(v.source) for v in views)
-    row("views", f"{len(views)} views ({shown}); " + ", ".join(f"{n} {k}{'s' if n > 1 else ''}" for k, n in kinds.items()))
+    row("views", f"{len(views)} views ({shown}); "
+        + ", ".join(f"{n} {k}{'s' if n > 1 else ''}" for k, n in kinds.items()))
     row("frames", f"{cap.num_frames} frames at {cap.fps:g} fps = {cap.duration:.3g} s")
     sizes = Counter((v.camera.width, v.camera.height) for v in views)
     row("resolution", "; ".join(f"{w}×{h}" + (f" ({n} views)" if len(sizes) > 1 else "")

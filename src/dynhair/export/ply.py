@@ -110,8 +110,8 @@ def _read_elements(path, data, fmt, elements, body, wanted):
                     raise ValueError(f"{path}: PLY element {el['name']!r} has list "
                                      f"properties; unsupported")
                 try:
-                    table = np.zeros((0, len(cols))) if not block else np.loadtxt(io.BytesIO(b"\n".join(block)), dtype=np.float64,
-                                       ndmin=2).reshape(len(block), len(cols))
+                    table = np.zeros((0, len(cols))) if not block else np.loadtxt(
+                        io.BytesIO(b"\n".join(block)), dtype=np.float64, ndmin=2).reshape(len(block), len(cols))
                 except ValueError as e:
                     raise ValueError(f"{path}: corrupt ASCII PLY element {el['name']!r} "
                                      f"({e})") from e

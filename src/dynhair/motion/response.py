@@ -47,8 +47,8 @@ def _kernel_table(sigma: float, lam: float, n_angles: int) -> np.ndarray:
 
     ``S = 2 ceil(2.5 sigma) + 1`` (11 for sigma = 2): the Gaussian envelope is cut at 2.5
     sigma (weight 4 % there) rather than 3 (1 %), a 10 % faster response with the same
-    traced paths on our captures. Columns ``S..L-1`` are zeros: rows padded to a multiple of 8 so the per-pixel dot product
-    runs on whole SIMD lanes.
+    traced paths on our captures. Columns ``S..L-1`` are zeros: rows padded to a multiple of 8
+    so the per-pixel dot product runs on whole SIMD lanes.
     """
     from dynhair.orient import strand_kernel
 

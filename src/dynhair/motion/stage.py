@@ -7,7 +7,9 @@ at a time, never the whole video), each slice goes through the hybrid detector
 
     RUN/paths/<view>/paths.npz            horizontal slices (format: dynhair.motion.paths)
     RUN/paths/<view>/paths_vertical.npz   vertical slices, only with direction="both" / "vertical"
-    RUN/paths/<view>/stats.json           {"paths", "samples", "mean_length", "seconds", ...}
+    RUN/paths/<view>/stats.json           {"paths", "samples", "mean_length", ...} (no timings:
+                                          seconds per view and direction are in RUN/paths/manifest.json,
+                                          read with read_paths_seconds)
 
 With ``direction="vertical"`` the vertical paths are in ``paths.npz`` (its ``direction``
 says so). Read them back with :func:`load_view_paths`.
@@ -32,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..pipeline.runner import read_manifest
 from ..pipeline.stage import Item, Stage
 from .detector import slice_ridges
 from .paths import MotionPaths
@@ -238,34 +241,50 @@ def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), 
                        direction=direction, width=w, height=h, num_frames=n_frames)
 
 
-def _stats(paths: MotionPaths, seconds: float) -> dict:
+def _stats(paths: MotionPaths) -> dict:
     lengths = paths.lengths()
     return {"paths": int(paths.num_paths), "samples": int(paths.num_samples),
             "mean_length": float(lengths.mean()) if len(lengths) else 0.0,
             "max_length": int(lengths.max()) if len(lengths) else 0,
-            "samples_per_frame": float(paths.num_samples / max(paths.num_frames, 1)),
-            "seconds": round(seconds, 3)}
+            "samples_per_frame": float(paths.num_samples / max(paths.num_frames, 1))}
 
 
-def paths_stage(item: Item, config: MotionPathsConfig, ctx, out: Path) -> None:
-    """Pipeline function of the ``paths`` stage (granularity ``view``)."""
+def paths_stage(item: Item, config: MotionPathsConfig, ctx, out: Path) -> dict[str, float]:
+    """Pipeline function of the ``paths`` stage (granularity ``view``).
+
+    Returns the seconds of each direction (``{"horizontal_seconds": ...}``), which the
+    pipeline keeps in the manifest: the files hold results only, so identical runs give
+    identical content hashes.
+    """
     cap = ctx.capture()
     source = cap.view(item.view).source
     stats = {"view": item.view, "config": asdict(config)}
-    total = 0.0
+    timings = {}
     for i, direction in enumerate(config.directions):
         start = time.perf_counter()
         paths = extract_view_paths(source, config, direction)
-        seconds = time.perf_counter() - start
-        total += seconds
+        timings[f"{direction}_seconds"] = time.perf_counter() - start
         name = "paths.npz" if i == 0 else _FILES[direction]
         paths.save(out / name)
-        stats[direction] = {"file": name, **_stats(paths, seconds)}
+        stats[direction] = {"file": name, **_stats(paths)}
     first = stats[config.directions[0]]
     stats.update({k: first[k] for k in ("paths", "samples", "mean_length")})
-    stats.update({"seconds": round(total, 3), "frames": int(source.num_frames),
-                  "width": int(source.size[0]), "height": int(source.size[1])})
+    stats.update({"frames": int(source.num_frames), "width": int(source.size[0]), "height": int(source.size[1])})
     (out / "stats.json").write_text(json.dumps(stats, indent=2))
+    return timings
+
+
+def read_paths_seconds(run_dir) -> dict[str, float]:
+    """Seconds the ``paths`` stage spent on each view (from its manifest), by view name.
+
+    Parameters
+    ----------
+    run_dir : path
+        The run folder ``RUN/``.
+    """
+    items = read_manifest(run_dir, "paths")["items"]
+    return {view: e["timing"]["seconds"] for view, e in items.items()
+            if (e.get("timing") or {}).get("seconds") is not None}
 
 
 def load_view_paths(folder, direction: str | None = None) -> MotionPaths:
