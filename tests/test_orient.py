@@ -23,7 +23,7 @@ from dynhair.orient import (
     steerable_basis,
     strand_kernel,
 )
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 BLENDER = SHARED_DATA / "blender_dev"
 
@@ -252,7 +252,7 @@ def test_bad_input_is_reported_clearly():
         gabor_kernel(0.0, size=12)
 
 
-@pytest.mark.skipif(not (BLENDER / "capture.json").exists(), reason="blender_dev capture not present")
+@needs_shared(BLENDER / "capture.json")
 def test_orientation_follows_ground_truth_strands_in_a_rendered_view():
     from dynhair.capture.camera import Camera
 

@@ -22,7 +22,7 @@ from dynhair.capture import (
     write_scalp_json,
 )
 from dynhair.capture.testing import make_tiny_capture
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"
 
@@ -143,7 +143,7 @@ def test_describe_lists_what_is_missing(tmp_path):
         describe_capture(tmp_path / "nothing")
 
 
-@pytest.mark.skipif(not BLENDER_DEV.is_dir(), reason="shared data not present")
+@needs_shared(BLENDER_DEV)
 def test_blender_dev_loads_clean():
     cap = load_capture(BLENDER_DEV)
     assert cap.num_frames == 16 and len(cap.views) == 6

@@ -5,7 +5,7 @@ from export_samples import random_strands
 
 from dynhair.export.usc import read_usc_data, write_usc_data
 from dynhair.strands import StrandSet
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 HAROLONGO = SHARED_DATA / "grooms/digital_salon/harolongo.data"
 
@@ -64,7 +64,7 @@ def test_errors_name_the_file(tmp_path):
         read_usc_data(tmp_path / "neg.data")
 
 
-@pytest.mark.skipif(not HAROLONGO.exists(), reason="shared data not present")
+@needs_shared(HAROLONGO)
 def test_digital_salon_harolongo(tmp_path):
     s, slots = read_usc_data(HAROLONGO, return_slots=True)
     # 7905 strands of 21 points each, no placeholder strands in this file.

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dynhair.export.tressfx import read_tfx
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 GROOMS = SHARED_DATA / "grooms"
 
@@ -52,7 +52,7 @@ def test_truncated_and_foreign_files_are_explained(tmp_path):
         read_tfx(tmp_path / "obj.tfx")
 
 
-@pytest.mark.skipif(not GROOMS.exists(), reason="shared grooms not present")
+@needs_shared(GROOMS)
 @pytest.mark.parametrize("name,strands,points", [
     ("sintel_hair.tfx", 228, 32), ("Ratboy_mohawk.tfx", 2226, 32),
     ("ponytail/front_top.tfx", 876, 16), ("ponytail/side.tfx", 3066, 16),

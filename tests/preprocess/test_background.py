@@ -13,7 +13,7 @@ from dynhair.preprocess.background import (
     segment_hair,
     train_hair_classifier,
 )
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"
 
@@ -120,7 +120,7 @@ def test_clear_errors():
         train_hair_classifier([img], [np.ones_like(gt)])
 
 
-@pytest.mark.skipif(not BLENDER_DEV.is_dir(), reason="blender_dev capture not present")
+@needs_shared(BLENDER_DEV)
 def test_blender_dev_cross_view():
     """Train on the painted mask of cam00 frame 0, segment cam03 frame 0 (Cycles render).
 

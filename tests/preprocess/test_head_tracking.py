@@ -18,7 +18,7 @@ from dynhair.preprocess.head_tracking import (
     track_head,
     track_head_images,
 )
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 BLENDER_DEV = SHARED_DATA / "blender_dev"
 COLS, ROWS, SQUARE = 6, 4, 0.012
@@ -210,7 +210,7 @@ def _blender_dev():
     return doc, cams, frames, R_gt, t_gt
 
 
-@pytest.mark.skipif(not BLENDER_DEV.is_dir(), reason="blender_dev capture not present")
+@needs_shared(BLENDER_DEV)
 def test_blender_dev_head_track():
     """Cycles render: the fringe hides the board's inner corners, OpenCV finds the board in no
     frame of any view (checked in one frame here to stay fast); model alignment tracks it.

@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from dynhair.preprocess.scalp import sample_scalp_roots, scalp_faces
-from shared_data import SHARED_DATA
+from shared_data import SHARED_DATA, needs_shared
 
 BLENDER = SHARED_DATA / "blender_dev"
 
@@ -83,7 +83,7 @@ def test_paper_scale_is_fast():
     assert len(np.unique(roots, axis=0)) == 40000
 
 
-@pytest.mark.skipif(not BLENDER.exists(), reason="blender_dev capture not present")
+@needs_shared(BLENDER)
 def test_blender_head():
     lines = (BLENDER / "head.obj").read_text().splitlines()
     v = np.array([l.split()[1:4] for l in lines if l.startswith("v ")], float)
