@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo
 
-.PHONY: demo test bench install clean
+.PHONY: demo test test-slow bench install clean
 
 # (virtualenv as a fallback where the interpreter ships without the venv module)
 $(STAMP): pyproject.toml
@@ -20,8 +20,14 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/dynhair demo $(DEMO)
 
+# Lint, then the fast tests (under 5 minutes on 2 cores); a lint failure fails it.
 test: $(STAMP)
-	$(PY) -m pytest
+	$(VENV)/bin/ruff check src tests
+	$(PY) -m pytest -m "not slow"
+
+# The heavy integration tests that `make test` leaves out (CI runs both).
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow
 
 # Regenerate BENCHMARKS.md (accuracy against ground truth and speed, side by side).
 bench: $(STAMP)

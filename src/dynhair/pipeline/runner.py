@@ -173,10 +173,12 @@ def _item_done(item_dir: Path, key: str, verify: bool) -> dict | None:
 
 
 def _prepare_stage_dir(stage_dir: Path, items: list[Item], key: str, verify: bool, force: bool) -> dict[str, dict]:
-    """Clean a stage folder; return the markers of items already done under ``key``.
+    """Clean a stage folder; return the markers of items done under ``key`` (inputs not yet checked).
 
     Removes stale ``.tmp-*`` folders, items of another key or without a marker,
-    and items that are no longer part of the stage (e.g. fewer frames).
+    and items that are no longer part of the stage (e.g. fewer frames or passes).
+    Whether a returned item is still valid also depends on its inputs hash, which
+    the caller checks once the upstream items are final.
     """
     stage_dir.mkdir(parents=True, exist_ok=True)
     wanted = {it.name for it in items}
