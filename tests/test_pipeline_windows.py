@@ -201,3 +201,29 @@ def test_dependencies_follow_the_table():
         "f000000", "f000001", "f000002"]
     assert names(item_dependencies(Item(frame=1), 3, "sequence", ["a"], 3)) == ["sequence"]
     assert Counter(i.pass_index for i in toy.window_stages()[-2].items(["a"], 4)) == {1: 4, 2: 4, 3: 4}
+
+
+def count_up(item, config, ctx, out):
+    """A whole-sequence item iterated: pass 1 starts from seq_bound, pass p adds 1 to pass p-1."""
+    prev = ctx.input("seq_bound") / "bound.npy" if ctx.pass_index == 1 else ctx.previous() / "n.npy"
+    np.save(out / "n.npy", np.load(prev) + np.float32(ctx.pass_index > 1))
+
+
+def read_count(item, config, ctx, out):
+    np.save(out / "n.npy", np.load(ctx.input("count_up") / "n.npy"))
+
+
+def test_a_sequence_item_iterates_and_downstream_reads_its_last_pass(capture, tmp_path, call_log):
+    stages = toy.window_stages()[:5] + [
+        Stage("count_up", count_up, None, inputs=("seq_bound",), outputs=("n.npy",), granularity="sequence",
+              passes=3),
+        Stage("read_count", read_count, None, inputs=("count_up",), outputs=("n.npy",), granularity="frame"),
+    ]
+    run(capture, tmp_path / "run", stages)
+    run_dir = tmp_path / "run"
+    bound = np.load(run_dir / "seq_bound" / "sequence" / "bound.npy")
+    assert sorted(p.name for p in (run_dir / "count_up").iterdir()) == [
+        "manifest.json", "p01_sequence", "p02_sequence", "p03_sequence"]
+    assert [float(np.load(run_dir / "count_up" / f"p{p:02d}_sequence" / "n.npy")) for p in (1, 2, 3)] == [
+        bound, bound + 1, bound + 2]
+    assert float(np.load(run_dir / "read_count" / "f000007" / "n.npy")) == bound + 2
