@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from dynhair.cli import app
@@ -10,6 +11,7 @@ from dynhair.cli import app
 runner = CliRunner()
 
 
+@pytest.mark.slow  # the whole demo: synth, every stage, report, exports
 def test_demo_end_to_end(tmp_path):
     folder = tmp_path / "demo"
     result = runner.invoke(app, ["demo", str(folder), "--preset", "tiny"])

@@ -71,6 +71,7 @@ def test_config_is_checked():
         MotionPathsConfig(sigma=1.5)
 
 
+@pytest.mark.slow  # synthesis + stage; test_stage_writes_paths_... covers the stage
 def test_stage_runs_on_a_tiny_synthetic_capture(tmp_path):
     from dynhair.synth import make_capture
 

@@ -210,6 +210,7 @@ def _blender_dev():
     return doc, cams, frames, R_gt, t_gt
 
 
+@pytest.mark.slow  # Cycles capture; synthetic tracking tests cover the code
 @needs_shared(BLENDER_DEV)
 def test_blender_dev_head_track():
     """Cycles render: the fringe hides the board's inner corners, OpenCV finds the board in no

@@ -76,6 +76,7 @@ def test_visible_gt_points_fall_on_rendered_hair(tiny):
     assert 0.02 < np.mean([load_visibility(tiny, v).mean() for v in cap.view_names]) < 0.9
 
 
+@pytest.mark.slow  # two more syntheses of the tiny capture
 def test_same_seed_same_capture_other_seed_differs(tiny, tmp_path):
     again = tmp_path / "again"
     make_capture(again, preset="tiny", seed=3, progress=False, workers=2, **TINY)
@@ -90,6 +91,7 @@ def test_refuses_to_overwrite(tiny):
         make_capture(tiny, preset="tiny", progress=False)
 
 
+@pytest.mark.slow  # 12-view 640x480 synthesis; preprocess tests detect rendered boards
 def test_chessboard_detected_in_front_view(tmp_path):
     root = tmp_path / "board"
     make_capture(root, preset="tiny", seed=0, progress=False, workers=1, views=12, frames=1,

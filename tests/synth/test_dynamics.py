@@ -262,6 +262,7 @@ def test_hair_friction_makes_neighbours_move_together(rest, sdf):
     np.testing.assert_allclose(together[:, :, 0], calm[:, :, 0], atol=1e-6)
 
 
+@pytest.mark.slow  # windows: test_writes_into_out_in_windows_...
 def test_hair_friction_output_is_the_same_in_windows_and_on_one_thread(rest, sdf, monkeypatch):
     import dynhair.synth.dynamics as dyn
 
