@@ -16,8 +16,8 @@ granularity     one task per                           item directory name
 
 ``capture`` and ``sequence`` items behave alike (one item that reads every
 upstream item); ``sequence`` names a whole-sequence pass over frame data (§5.2
-length correction), ``capture`` work on the capture as a whole (head tracking,
-a colour model).
+length correction), ``capture`` names work on the capture as a whole (head
+tracking, a colour model).
 
 What an item reads
 ------------------
@@ -57,9 +57,10 @@ Every pass of every item is its own cached, resumable item (``p01_f000012`` …
 stages see only the last pass, under the plain item names (``ctx.input("em")``
 is ``RUN/em/p10_f…``). ``passes`` is not part of the stage key and a pass must
 not depend on n: raising ``passes`` from 10 to 15 reuses passes 1–10 and
-computes 11–15 (lowering it drops the extra passes). A whole-sequence step
-before the iterations (length correction) is a ``sequence`` stage that the
-iterated stage lists among its inputs.
+computes 11–15 (lowering it drops the extra passes). There is no early stop:
+a stage that converges before pass n writes its converged result again. A
+whole-sequence step before the iterations (length correction) is a
+``sequence`` stage that the iterated stage lists among its inputs.
 
 The per-item function
 ---------------------
