@@ -201,11 +201,11 @@ def paths(
 ):
     """Trace the motion paths of every view (§4.1) into RUN/paths/<view>/paths.npz."""
     from dynhair.capture import CaptureError, load_capture
+    from dynhair.figures.paths import slice_figure_for_view
     from dynhair.motion import MotionPathsConfig
-    from dynhair.motion.figures import slice_figure_for_view
-    from dynhair.motion.stage import motion_stages
+    from dynhair.motion.extract import motion_stages
     from dynhair.pipeline import make_executor
-    from dynhair.preprocess.stages import preprocess_stages
+    from dynhair.stages.preprocess import preprocess_stages
 
     try:
         config = MotionPathsConfig(direction=direction)
@@ -267,7 +267,7 @@ def evaluate(
             typer.echo(format_prediction_table(res, cap.root.name))
             typer.echo(describe_limits(res["limits"]))
             if report is not None:
-                from dynhair.evaluate.prediction_figure import prediction_figure
+                from dynhair.figures.prediction import prediction_figure
 
                 view = cap.view_names[len(cap.view_names) // 2]
                 t = max(0, min(cap.num_frames // 2, cap.num_frames - 2))

@@ -74,7 +74,7 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
     if not (run_dir / "paths").is_dir():
         return []
-    from .motion.figures import slice_figure_for_view
+    from dynhair.figures.paths import slice_figure_for_view
 
     stats = [json.loads((run_dir / "paths" / v / "stats.json").read_text())
              for v in cap.view_names if (run_dir / "paths" / v / "stats.json").exists()]
@@ -119,8 +119,9 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
 def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     """§4.2: GT strands predicted one frame ahead, scored; and a picture (Δ = 3, so that the
     motion shows)."""
+    from dynhair.figures.prediction import prediction_figure
+
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
-    from .evaluate.prediction_figure import prediction_figure
     from .evaluate.prediction_limits import capture_limits, describe_limits
 
     res = evaluate_prediction(cap, run_dir, deltas=(1,), max_frames=2, max_strands=500,

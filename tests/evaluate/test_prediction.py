@@ -198,7 +198,7 @@ def test_constant_velocity_error_of_uniform_acceleration():
 def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_path):
     import cv2
 
-    from dynhair.evaluate.prediction_figure import prediction_figure
+    from dynhair.figures.prediction import prediction_figure
 
     view = tiny_capture.view_names[0]
     out = tmp_path / "fig" / "prediction.png"
@@ -220,7 +220,7 @@ def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_
 def test_visibility_from_geometry_is_the_renderers(tiny_capture):
     """Visibility from geometry (what captures without GT visibility and reconstructed
     strands use) sees what the synthetic renderer's GT visibility says is seen."""
-    from dynhair.motion.visibility import strand_visibility
+    from dynhair.geometry.visibility import strand_visibility
     from dynhair.synth.capture import load_visibility
 
     cap, t = tiny_capture, 2

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dynhair.motion.blockmatch import block_match, block_match_band
-from dynhair.motion.stage import MotionPathsConfig
+from dynhair.motion.extract import MotionPathsConfig
 from dynhair.motion.tracing import fuse_displacements, smooth_paths, trace_slice
 
 
@@ -143,7 +143,7 @@ def test_band_patch_beats_row_window_on_noisy_texture():
 def test_extract_view_paths_same_across_band_borders():
     # the patch rows read across band borders (halo rows), so the band size changes nothing
     from dynhair.evaluate.motion_bench import _InMemorySource
-    from dynhair.motion.stage import extract_view_paths
+    from dynhair.motion.extract import extract_view_paths
 
     rng = np.random.default_rng(1)
     T, H, W = 8, 24, 1024

@@ -7,13 +7,13 @@ import pytest
 
 from dynhair.capture import load_capture
 from dynhair.capture.testing import make_tiny_capture
-from dynhair.motion.paths import MotionPaths
-from dynhair.motion.stage import (
+from dynhair.motion.extract import (
     MotionPathsConfig,
     extract_view_paths,
     load_view_paths,
     motion_stages,
 )
+from dynhair.motion.paths import MotionPaths
 from dynhair.pipeline import run_pipeline
 
 

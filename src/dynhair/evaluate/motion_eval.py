@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..motion.visibility import hair_visibility
+from dynhair.geometry.visibility import hair_visibility
+
 from . import flow as _flow
 from .motion import GroundTruthMotion, gt_motion_2d, score_predictions, summarize_errors
 
@@ -34,7 +35,7 @@ def load_view_visibility(capture, view: str, frames, strands=None) -> np.ndarray
 
     Synthetic captures carry it (``gt/visibility/<view>.npz``, unpacked only for the asked
     frames); otherwise it is computed from the GT strands and the head with
-    :func:`dynhair.motion.visibility.hair_visibility` (the renderer's definition: where the hair
+    :func:`dynhair.geometry.visibility.hair_visibility` (the renderer's definition: where the hair
     becomes half opaque, from the strands and the head).
 
     Parameters

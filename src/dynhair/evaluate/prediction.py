@@ -1,7 +1,7 @@
 """Score §4.2 multi-view strand prediction against ground truth, next to two baselines.
 
 :func:`evaluate_prediction` takes GT strands at frame t of a synthetic capture, predicts them
-to t + Δ with :func:`dynhair.motion.predict.predict_strands` (motion paths of every view,
+to t + Δ with :func:`dynhair.predict.predict.predict_strands` (motion paths of every view,
 GT visibility), and scores the 3D point error against GT at t + Δ (mm), together with
 
 * ``zero`` — no motion (ξ_t′ = ξ_t), the floor any predictor must beat;
@@ -287,14 +287,14 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     max_strands : GT strands scored per query frame (seeded subset).
     frames : query frames t (default ``max_frames`` spread over those with every t + Δ).
     max_frames : int.
-    params : :class:`dynhair.motion.predict.PredictionParams` or None (defaults).
+    params : :class:`dynhair.predict.predict.PredictionParams` or None (defaults).
     methods : subset of ``("paths", "oracle", "zero", "dis")`` (default: all but the oracle,
         whose dense perfect paths make it ~30 s per frame and Δ for 2000 strands × 8 views).
     roots : ``"free"`` (no root constraint) or ``"head"``: the root of each predicted strand
         is held at its position moved by the head's rigid motion from t to t + Δ
         (``capture.head_motion_between``), as §5.3's E-step holds it, and the parts no two
         views see move with the head (``head_motion`` of
-        :func:`dynhair.motion.predict.predict_strands`); the baselines are unchanged.
+        :func:`dynhair.predict.predict.predict_strands`); the baselines are unchanged.
     seed : int.
 
     Returns
@@ -306,8 +306,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     path}), ``dis_coverage`` ({Δ: share of particles triangulated}), ``seconds`` ({method:
     s}), ``strands_per_second`` (prediction incl. target collection, all cores).
     """
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
     from ..capture import load_capture
-    from ..motion.predict import PredictionParams, predict_strands
     from .motion_eval import _path_index, load_view_visibility
 
     if not hasattr(capture, "views"):
@@ -449,12 +450,12 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
     vertical axis plus a per-strand sway; the paths of each view are
     :func:`strand_crossing_paths` of the strands it sees (visibility from
-    :func:`dynhair.motion.visibility.hair_visibility`), which is also the visibility passed
+    :func:`dynhair.geometry.visibility.hair_visibility`), which is also the visibility passed
     to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
     strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
     targets per strand over 12 views at 10 000 strands, the order of the real captures'
     ~50 over 8 views). Times
-    :func:`dynhair.motion.predict.predict_strands` from 0 to 1 (after a warm-up call).
+    :func:`dynhair.predict.predict.predict_strands` from 0 to 1 (after a warm-up call).
 
     Returns
     -------
@@ -463,10 +464,11 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     """
     import numba as nb
 
+    from dynhair.geometry.visibility import hair_visibility
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
     from ..capture import Camera
     from ..motion import MotionPaths, PathIndex
-    from ..motion.predict import PredictionParams, predict_strands
-    from ..motion.visibility import hair_visibility
 
     rng = np.random.default_rng(seed)
     w, h = size

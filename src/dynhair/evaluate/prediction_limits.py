@@ -35,7 +35,7 @@ def along_strand_ceiling(strands_t, strands_t1) -> float:
     ``strands_t1`` from ``strands_t`` by their exact displacement *less its component along
     the strand* (the barber pole: no view sees a strand slide along itself), the root at its
     true place (the head holds it), then the segment lengths restored from the root
-    (:func:`dynhair.motion.coherence.restore_lengths`, as the prediction does), as a share
+    (:func:`dynhair.predict.coherence.restore_lengths`, as the prediction does), as a share
     of the no-motion error. Inextensible strands recover most of their sliding this way;
     what remains no image can tell.
 
@@ -56,7 +56,7 @@ def along_strand_ceiling(strands_t, strands_t1) -> float:
     >>> round(along_strand_ceiling(s, swung), 2)
     0.0
     """
-    from ..motion.coherence import restore_lengths
+    from dynhair.predict.coherence import restore_lengths
 
     x = np.asarray(strands_t, np.float64)
     y = np.asarray(strands_t1, np.float64)

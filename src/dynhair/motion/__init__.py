@@ -29,10 +29,10 @@ Example: all of it on one slice
 """
 
 from .detector import block_match, direction_response, path_angle, slice_directions, slice_ridges
+from .extract import MotionPathsConfig, extract_view_paths, load_view_paths, trace_slice_paths
 from .index import PathIndex, PathMatches, PathQuery
 from .paths import MotionPaths
 from .slices import col_slice, line_slice, row_slice
-from .stage import MotionPathsConfig, extract_view_paths, load_view_paths, trace_slice_paths
 from .tracing import smooth_paths, trace_slice
 
 __all__ = [

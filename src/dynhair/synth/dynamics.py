@@ -31,7 +31,7 @@ with a small position-based strand simulator (world coordinates, fixed internal 
 * **Hair–hair friction** (``hair_friction`` > 0; off by default): between kernel calls,
   every 1/240 s, each point's velocity relaxes toward the mean velocity of the hair
   within a few millimetres (Petrovic et al. 2005's volumetric friction,
-  :func:`dynhair.volume.neighbour_average`), so hair moves in wisps. Without it strands
+  :func:`dynhair.geometry.volume.neighbour_average`), so hair moves in wisps. Without it strands
   are independent, and neighbours under wind flutter on their own.
 
 There are no hair–hair collisions; the kernel runs in parallel over strands, the
@@ -66,7 +66,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..volume import neighbour_average
+from dynhair.geometry.volume import neighbour_average
+
 from ._strand_step import advance_strands
 from .sdf import SDFGrid
 from .wind import Wind, WindField, wind_field, wind_gain

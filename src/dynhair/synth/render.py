@@ -46,7 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynhair.capture.camera import Camera
-from dynhair.synth import raster, shading
+from dynhair.geometry import raster
+from dynhair.synth import shading
 from dynhair.synth.shadows import build_shadow_grid
 
 # Visibility slack (metres) for project_visible: a pixel is ~1 mm wide at 0.8 m; hair

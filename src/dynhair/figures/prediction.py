@@ -30,8 +30,8 @@ def prediction_figure(capture, paths, view: str, frame: int, out_png, delta: int
     out_png : output path.
     draw : strands drawn (seeded, among those at least half visible in ``view``).
     predict : strands predicted together (the drawn ones among them; the spatial coherence of
-        :func:`dynhair.motion.predict.predict_strands` needs their neighbours).
-    params : :class:`dynhair.motion.predict.PredictionParams` or None.
+        :func:`dynhair.predict.predict.predict_strands` needs their neighbours).
+    params : :class:`dynhair.predict.predict.PredictionParams` or None.
     width : output width in pixels (the crop around the drawn strands is scaled up).
 
     Returns
@@ -41,8 +41,8 @@ def prediction_figure(capture, paths, view: str, frame: int, out_png, delta: int
     """
     import cv2
 
-    from ..motion.predict import PredictionParams, predict_strands
-    from .motion_eval import _path_index, load_view_visibility
+    from dynhair.evaluate.motion_eval import _path_index, load_view_visibility
+    from dynhair.predict.predict import PredictionParams, predict_strands
 
     views = list(paths) if isinstance(paths, dict) else capture.view_names
     if view not in views:

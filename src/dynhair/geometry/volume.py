@@ -10,7 +10,7 @@ Gaussian-weighted average of their neighbours' values at every point (Knutsson &
 (:func:`scipy.ndimage.gaussian_filter`), sampled back trilinearly. O(points + voxels): 50k
 strands × 25 points take well under a second, where a neighbour list within 2σ in dense
 hair would hold ~10⁹ pairs. Used for the spatial coherence of predicted hair motion
-(:mod:`dynhair.motion.coherence`) and for hair–hair friction in the simulator
+(:mod:`dynhair.predict.coherence`) and for hair–hair friction in the simulator
 (:mod:`dynhair.synth.dynamics`).
 
 Example

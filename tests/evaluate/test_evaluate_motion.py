@@ -11,7 +11,7 @@ from dynhair.evaluate.motion import (
     score_predictions,
     summarize_errors,
 )
-from dynhair.motion.visibility import hair_visibility
+from dynhair.geometry.visibility import hair_visibility
 
 
 def _camera(w=160, h=120):

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..pipeline.stage import Item, Stage
+from dynhair.pipeline.stage import Item, Stage
+
 from .detector import slice_ridges
 from .paths import MotionPaths
 from .slices import DIRECTIONS

@@ -23,8 +23,8 @@ def default_stages() -> list[Stage]:
         §3 preprocessing (chessboard corners, head tracking, hair masks, scalp roots);
         later steps of the paper add theirs here as they land.
     """
-    from dynhair.motion.stage import motion_stages
-    from dynhair.preprocess.stages import preprocess_stages
+    from dynhair.motion.extract import motion_stages
+    from dynhair.stages.preprocess import preprocess_stages
 
     stages: list[Stage] = [*preprocess_stages(), *motion_stages()]
     return stages

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..pipeline.stage import Item, Stage
+from dynhair.pipeline.stage import Item, Stage
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class ScalpRootsConfig:
 
 
 def detect_corners(item: Item, config: ChessboardConfig, ctx, out: Path) -> None:
-    from .head_tracking import detect_chessboard
+    from dynhair.preprocess.head_tracking import detect_chessboard
 
     cap = ctx.capture()
     board = cap.chessboard
@@ -82,7 +82,7 @@ def detect_corners(item: Item, config: ChessboardConfig, ctx, out: Path) -> None
 
 
 def track_head_stage(item: Item, config: HeadTrackingConfig, ctx, out: Path) -> None:
-    from .head_tracking import check_head_inputs, track_head_images
+    from dynhair.preprocess.head_tracking import check_head_inputs, track_head_images
 
     cap = ctx.capture()
     source = check_head_inputs(cap.chessboard, cap.head_motion)  # raises if neither
@@ -120,7 +120,7 @@ def track_head_stage(item: Item, config: HeadTrackingConfig, ctx, out: Path) -> 
 
 
 def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: Path) -> None:
-    from .background import check_painted_masks, train_hair_classifier
+    from dynhair.preprocess.background import check_painted_masks, train_hair_classifier
 
     cap = ctx.capture()
     masks = {v: m for v, m in cap.masks.items() if v not in config.holdout_views}
@@ -137,7 +137,7 @@ def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: P
 def segment_stage(item: Item, config: HairMaskConfig, ctx, out: Path) -> None:
     import cv2
 
-    from .background import segment_hair
+    from dynhair.preprocess.background import segment_hair
 
     with open(ctx.input("hair_classifier") / "classifier.pkl", "rb") as fh:
         clf = pickle.load(fh)
@@ -147,7 +147,7 @@ def segment_stage(item: Item, config: HairMaskConfig, ctx, out: Path) -> None:
 
 
 def scalp_roots_stage(item: Item, config: ScalpRootsConfig, ctx, out: Path) -> None:
-    from .scalp import sample_scalp_roots
+    from dynhair.preprocess.scalp import sample_scalp_roots
 
     head = ctx.capture().head
     roots, normals, face = sample_scalp_roots(head.vertices, head.faces, head.scalp_vertices,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dynhair.motion.coherence import restore_lengths, smooth_strand_motion
+from dynhair.predict.coherence import restore_lengths, smooth_strand_motion
 
 
 def _patch(n=300, k=6, seed=0, width=0.01):

@@ -11,7 +11,7 @@
 4. the traced paths over the dimmed slice (one colour per path).
 
 :func:`slice_figure_for_view` cuts the slice from a capture view, runs the detector and the
-tracer with a :class:`~dynhair.motion.stage.MotionPathsConfig` and draws the figure.
+tracer with a :class:`~dynhair.motion.extract.MotionPathsConfig` and draws the figure.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .detector import path_angle, slice_ridges
+from dynhair.motion.detector import path_angle, slice_ridges
 
 __all__ = ["plot_slice_figure", "slice_figure_for_view"]
 
@@ -134,10 +134,10 @@ def slice_figure_for_view(source, index: int, path, config=None, *, direction: s
     -------
     Path of the PNG.
     """
-    from .blockmatch import block_match_band
-    from .slices import slice_axis
-    from .stage import MotionPathsConfig
-    from .tracing import trace_slice
+    from dynhair.motion.blockmatch import block_match_band
+    from dynhair.motion.extract import MotionPathsConfig
+    from dynhair.motion.slices import slice_axis
+    from dynhair.motion.tracing import trace_slice
 
     config = config or MotionPathsConfig()
     axis = slice_axis(direction)

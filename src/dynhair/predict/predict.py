@@ -1,7 +1,7 @@
 """§4.2 hair prediction: warp strands from frame t to t′ along the motion paths crossing them.
 
 Single view (:func:`predict_strands_2d`): for a projected strand ξ_t^V (K particles, pixels)
-collect the paths Φ^V passing within 2 px of it (:mod:`dynhair.motion.predict_targets`), and
+collect the paths Φ^V passing within 2 px of it (:mod:`dynhair.predict.targets`), and
 find ξ_t′^V minimising eq. 4, ``E = α_Φ E_Φ + α_len E_len + α_Δ E_Δ`` (α = 300, 1, 1), by ICP:
 closest points on the current estimate, then one sparse (banded) linear solve, repeated until
 no particle moves more than ``tolerance_px`` (or ``max_iterations`` times). Multi view
@@ -69,12 +69,12 @@ the paper's energy with the length/Laplacian terms made shape-preserving.
 
 **Slice directions**: given row and column paths of a view (``direction="both"``), each part
 of a strand collects the paths of the slices that cross it best (rows where its projection
-is steeper than 45°, columns elsewhere; :func:`dynhair.motion.predict_targets.collect_targets`),
+is steeper than 45°, columns elsewhere; :func:`dynhair.predict.targets.collect_targets`),
 the paper's remedy (§6, Fig. 11) for slices that run along the hair. Coherent wind at
 10 m/s: 91.6 → 74.7 % of the no-motion error; head shake unchanged (34.7 → 34.5 %).
 
 **Spatial coherence** (multi view, ``coherence_sigma`` > 0, the default): the per-strand
-solutions are then averaged over 3D neighbours (:mod:`dynhair.motion.coherence`), each
+solutions are then averaged over 3D neighbours (:mod:`dynhair.predict.coherence`), each
 strand weighted by its support, and their segment lengths restored. Paths are sparse (~50
 per strand over 8 views on the synthetic captures, most from neighbouring hair), so one
 strand's solution is noisy; hair millimetres apart moves alike. Measured (Δ = 1, root on
@@ -118,8 +118,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .coherence import restore_lengths, smooth_strand_motion
-from .predict_solve import pack_cameras, solve_strands
-from .predict_targets import PathTargets, collect_targets
+from .solve import pack_cameras, solve_strands
+from .targets import PathTargets, collect_targets
 
 __all__ = ["PredictionParams", "predict_strands", "predict_strands_2d", "collect_view_targets"]
 
@@ -139,7 +139,7 @@ class PredictionParams:
     spacing : px, step of the polyline samples queried in the path index (1; the query
         radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
     transport : carry each target by its path's offset from the strand at t
-        (:mod:`dynhair.motion.predict_targets`).
+        (:mod:`dynhair.predict.targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
         (module docstring; False: the regularisers are on the displacement field X − ξ_t).
     edge_length : E_len pulls each edge to its rest *length* along its current direction
@@ -164,13 +164,13 @@ class PredictionParams:
     min_support : fewest paths a strand needs to be moved (else it stays).
     coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
         all strands over 3D neighbours with a Gaussian of this σ, weighted by support
-        (:func:`dynhair.motion.coherence.smooth_strand_motion`; multi-view only; 0 = off,
+        (:func:`dynhair.predict.coherence.smooth_strand_motion`; multi-view only; 0 = off,
         the paper's per-strand prediction). Default 8 mm.
     coherence_saturation : a strand with this many supporting paths counts fully in that
         average; fewer, proportionally less (0 paths: it only follows its neighbours).
     restore_lengths : multi view: give every predicted strand back its segment lengths at t
         afterwards (follow-the-leader from the root,
-        :func:`dynhair.motion.coherence.restore_lengths`; also at the end of the coherence
+        :func:`dynhair.predict.coherence.restore_lengths`; also at the end of the coherence
         step). E_len is soft, so a strand pulled by many paths
         stretches and its outer particles drift along it: with perfect paths of its own
         crossings in every view, coherent 10 m/s wind, 40.7 → 7.7 % of the no-motion error;
@@ -395,7 +395,7 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         :func:`dynhair.evaluate.motion_bench.compute_paths` returns), or a sequence.
     visibility : (V, N, K) bool, which particles each view sees at t (views in the order of
         ``path_indices``; from the strands and the head mesh:
-        :func:`dynhair.motion.visibility.strand_visibility`), or None (no occlusion test:
+        :func:`dynhair.geometry.visibility.strand_visibility`), or None (no occlusion test:
         every particle in front of a camera and inside its image is visible). Paths are
         collected only along segments whose two ends are visible.
     params : PredictionParams.

@@ -15,7 +15,7 @@ and a list of *targets*: 2D points ``φ_{t,t'}(x_φ, y_φ, t')`` in some view. O
 4. stop when no particle moves more than ``tol`` pixels (D = 3: metres × the strand's
    pixels-per-metre ``scale``), or after ``max_iter`` iterations.
 
-The energy (see :mod:`dynhair.motion.predict` for why it departs from the paper's literal
+The energy (see :mod:`dynhair.predict.predict` for why it departs from the paper's literal
 E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` the scale::
 
     α_Φ Σ_φ w_φ (n_φ · (π_v(X(s_φ)) − p_φ))²
@@ -25,7 +25,7 @@ E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` 
       + s² μ ‖X − X_current‖²            (Levenberg–Marquardt damping; 0 at convergence)
 
 ``R`` is the rotation best aligning ξ to the current estimate (Kabsch; identity with
-``rotate=False``), re-estimated every iteration; see :mod:`dynhair.motion.predict` for the
+``rotate=False``), re-estimated every iteration; see :mod:`dynhair.predict.predict` for the
 weights ``w_φ``, the residual along the normal and the no-motion prior.
 """
 

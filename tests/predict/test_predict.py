@@ -7,9 +7,9 @@ from dynhair.capture import Camera
 from dynhair.evaluate.motion import point_to_curve_distance
 from dynhair.evaluate.prediction import strand_crossing_paths
 from dynhair.motion import PathIndex
-from dynhair.motion.predict import PredictionParams, predict_strands, predict_strands_2d
-from dynhair.motion.predict_solve import solve_strands
-from dynhair.motion.predict_targets import collect_targets
+from dynhair.predict.predict import PredictionParams, predict_strands, predict_strands_2d
+from dynhair.predict.solve import solve_strands
+from dynhair.predict.targets import collect_targets
 
 W, H = 160, 120
 
@@ -346,7 +346,7 @@ def test_slices_are_chosen_by_the_strands_orientation():
     _, chosen = predict_strands_2d(steep, 0, 1, both)
     _, rows_alone = predict_strands_2d(steep, 0, 1, both[:1])
     assert chosen[0] == rows_alone[0] > 0                     # its columns are not asked
-    from dynhair.motion.predict_targets import collect_targets
+    from dynhair.predict.targets import collect_targets
     every = collect_targets(steep, None, 0, 1, both, select_slices=False)
     assert every.counts[0] > chosen[0]
 
@@ -356,7 +356,7 @@ def test_solve_starts_from_and_stays_at_the_prior_where_nothing_is_seen():
     R, T = _head_motion()
     prior = s0 @ R.T + T
     cams = _cameras()
-    from dynhair.motion.predict_solve import pack_cameras
+    from dynhair.predict.solve import pack_cameras
     offsets = np.zeros(3, np.int64)                    # no targets at all
     out, iters = solve_strands(s0, offsets, np.zeros(0, np.int64), np.zeros((0, 2)),
                                pack_cameras(cams), np.full(2, 500.0), prior=prior, alpha_stay=0.1)

@@ -12,15 +12,15 @@ by how well each particle is supported, is a better estimate for each of them.
 
 with ``D_p = X_p − ξ_p`` the predicted displacement of particle p, ``c_p`` its confidence,
 ``δ_p`` a splat at ``ξ_p`` (the positions at t), ``G_σ`` a Gaussian
-(:func:`dynhair.volume.neighbour_average`). Afterwards each strand is put back to its
+(:func:`dynhair.geometry.volume.neighbour_average`). Afterwards each strand is put back to its
 segment lengths at t (follow-the-leader from the root: directions kept, lengths restored),
 and roots given as fixed keep their displacement.
 
 The paper has no such step (its prediction is per strand; its spacetime optimisation
-couples strands later). Measured in :func:`dynhair.motion.predict.predict_strands`
+couples strands later). Measured in :func:`dynhair.predict.predict.predict_strands`
 (synthetic head shake, Δ = 1, root on the head, 2000 strands): 47.6 % of the no-motion
 error without it, 34.7 % with σ = 8 mm; figures for wind and ``blender_dev`` are in
-:mod:`dynhair.motion.predict`.
+:mod:`dynhair.predict.predict`.
 
 Example
 -------
@@ -40,7 +40,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..volume import neighbour_average
+from dynhair.geometry.volume import neighbour_average
 
 __all__ = ["smooth_strand_motion", "restore_lengths"]
 

@@ -4,9 +4,9 @@
 head mesh and the hair depth". :func:`hair_visibility` answers it for one view with the
 synthetic renderer's own definition (:func:`dynhair.synth.render.project_visible`): the hair
 is as deep as where it becomes half opaque, composited front to back as anti-aliased lines
-(:func:`dynhair.synth.raster.composite_segments`), else as deep as the head; a point no
+(:func:`dynhair.geometry.raster.composite_segments`), else as deep as the head; a point no
 deeper than that plus a few millimetres is seen. :func:`strand_visibility` does every view
-of a frame, in the ``(V, N, K)`` layout :func:`dynhair.motion.predict.predict_strands` takes.
+of a frame, in the ``(V, N, K)`` layout :func:`dynhair.predict.predict.predict_strands` takes.
 
 Examples
 --------
@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..synth import raster
-from ..synth.render import VISIBILITY_TOLERANCE_M, project_visible
+from dynhair.geometry import raster
+from dynhair.synth.render import VISIBILITY_TOLERANCE_M, project_visible
 
 __all__ = ["STRAND_WIDTH_M", "VISIBILITY_TOLERANCE_M", "hair_visibility", "strand_visibility"]
 
@@ -42,7 +42,7 @@ def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
     The same definition as the synthetic renderer's GT visibility
     (:func:`dynhair.synth.render.project_visible`): the hair's depth at a pixel is where the
     strands, composited front to back as anti-aliased lines ``strand_width_m`` wide and
-    ``opacity`` opaque (:func:`dynhair.synth.raster.composite_segments`), become half opaque
+    ``opacity`` opaque (:func:`dynhair.geometry.raster.composite_segments`), become half opaque
     — else the head mesh's depth — and a point is visible when it projects inside the
     image, in front of the camera, no deeper than that plus ``tolerance_m``. So a point
     under a veil of a few fibres is visible and one under a layer of hair is not; one thin
@@ -92,7 +92,7 @@ def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
 def strand_visibility(cameras, strands, head_vertices=None, head_faces=None,
                       **options) -> np.ndarray:
     """:func:`hair_visibility` in every view: the ``visibility`` of
-    :func:`dynhair.motion.predict.predict_strands`.
+    :func:`dynhair.predict.predict.predict_strands`.
 
     Parameters
     ----------
