@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dynhair.capture.camera import Camera
-from dynhair.synth.render import RenderParams, project_visible, render_frame, strand_colors
+from dynhair.geometry.visibility import project_visible
+from dynhair.synth.render import RenderParams, render_frame, strand_colors
 from dynhair.synth.rig import make_rig
 from dynhair.synth.shading import srgb_to_linear
 

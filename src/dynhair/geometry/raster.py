@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numba import prange
 
-_NEAR = 1e-3  # metres: geometry closer to the camera plane than this is dropped
+NEAR = 1e-3  # metres: geometry closer to the camera plane than this is dropped
 
 
 @numba.njit(parallel=True, cache=True)
@@ -95,7 +95,7 @@ def rasterize_triangles(uv, depth, faces, width, height):
     for f in range(faces.shape[0]):
         a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
         za, zb, zc = depth[a], depth[b], depth[c]
-        if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):  # also drops NaN
+        if not (za >= NEAR and zb >= NEAR and zc >= NEAR):  # also drops NaN
             continue
         x0, y0 = uv[a, 0], uv[a, 1]
         x1, y1 = uv[b, 0], uv[b, 1]
@@ -138,7 +138,7 @@ def _segment_setup(uv, depth, num_strands, k, width_px_m, width, height):
         i0 = (s // (k - 1)) * k + s % (k - 1)
         i1 = i0 + 1
         z0, z1 = depth[i0], depth[i1]
-        if not (z0 >= _NEAR and z1 >= _NEAR):  # also drops NaN
+        if not (z0 >= NEAR and z1 >= NEAR):  # also drops NaN
             continue
         zm = 0.5 * (z0 + z1)
         r = 0.5 * max(width_px_m / zm, 1.0) + 0.5

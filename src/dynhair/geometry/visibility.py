@@ -1,12 +1,15 @@
 """Which strand points each camera sees, from geometry: the strands and the head mesh.
 
 §4.2 collects motion paths only along the visible parts of a strand, "visibility from the
-head mesh and the hair depth". :func:`hair_visibility` answers it for one view with the
-synthetic renderer's own definition (:func:`dynhair.synth.render.project_visible`): the hair
-is as deep as where it becomes half opaque, composited front to back as anti-aliased lines
+head mesh and the hair depth". :func:`hair_visibility` answers it for one view: the hair is
+as deep as where it becomes half opaque, composited front to back as anti-aliased lines
 (:func:`dynhair.geometry.raster.composite_segments`), else as deep as the head; a point no
-deeper than that plus a few millimetres is seen. :func:`strand_visibility` does every view
-of a frame, in the ``(V, N, K)`` layout :func:`dynhair.predict.predict.predict_strands` takes.
+deeper than that plus :data:`VISIBILITY_TOLERANCE_M` is seen (:func:`project_visible`).
+The definition lives here, below the algorithms and the synthetic renderer alike: the
+renderer's ground-truth visibility (:mod:`dynhair.synth.render`) uses the same
+:func:`project_visible` and tolerance, so real captures and synthetic ones get one rule.
+:func:`strand_visibility` does every view of a frame, in the ``(V, N, K)`` layout
+:func:`dynhair.predict.predict.predict_strands` takes.
 
 Examples
 --------
@@ -26,21 +29,33 @@ from __future__ import annotations
 import numpy as np
 
 from dynhair.geometry import raster
-from dynhair.synth.render import VISIBILITY_TOLERANCE_M, project_visible
 
-__all__ = ["STRAND_WIDTH_M", "VISIBILITY_TOLERANCE_M", "hair_visibility", "strand_visibility"]
+__all__ = ["FIBRE_OPACITY", "FIBRE_WIDTH_M", "FIBRE_WIDTH_SCALE", "STRAND_WIDTH_M",
+           "VISIBILITY_TOLERANCE_M", "hair_visibility", "project_visible", "strand_visibility"]
 
-STRAND_WIDTH_M = 2.1e-4         # the synthetic renderer's fibre as drawn: 70 µm × 3
+# Visibility slack (metres) for project_visible: a pixel is ~1 mm wide at 0.8 m; hair
+# points lie on strands that are themselves what the depth buffer recorded, up to the
+# linear depth interpolation along a 1–2 cm segment and the half-opacity depth of a
+# wisp a few fibres thick. 3 mm accepts those and still rejects a strand one layer behind.
+VISIBILITY_TOLERANCE_M = 0.003
+
+# The fibre that the synthetic renderer draws (dynhair.synth.render.RenderParams takes its
+# defaults from here): 70 µm wide, drawn 3× wide (a fibre is thinner than a pixel), 0.9 opaque.
+FIBRE_WIDTH_M = 7e-5
+FIBRE_WIDTH_SCALE = 3.0
+FIBRE_OPACITY = 0.9
+STRAND_WIDTH_M = 2.1e-4         # FIBRE_WIDTH_M × FIBRE_WIDTH_SCALE: one fibre as drawn
 
 
 def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
                     tolerance_m: float = VISIBILITY_TOLERANCE_M,
-                    strand_width_m: float = STRAND_WIDTH_M, opacity: float = 0.9) -> np.ndarray:
+                    strand_width_m: float = STRAND_WIDTH_M,
+                    opacity: float = FIBRE_OPACITY) -> np.ndarray:
     """Which strand points a camera sees, from geometry alone (for captures without GT
     visibility, e.g. ones rendered by another program, and for reconstructed strands).
 
     The same definition as the synthetic renderer's GT visibility
-    (:func:`dynhair.synth.render.project_visible`): the hair's depth at a pixel is where the
+    (:func:`project_visible` over the renderer's depth): the hair's depth at a pixel is where the
     strands, composited front to back as anti-aliased lines ``strand_width_m`` wide and
     ``opacity`` opaque (:func:`dynhair.geometry.raster.composite_segments`), become half opaque
     — else the head mesh's depth — and a point is visible when it projects inside the
@@ -108,3 +123,38 @@ def strand_visibility(cameras, strands, head_vertices=None, head_faces=None,
     cams = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
     return np.stack([hair_visibility(c, strands, head_vertices, head_faces, **options)
                      for c in cams]) if cams else np.zeros((0,) + np.shape(strands)[:2], bool)
+
+
+def project_visible(camera, points, depth, tolerance_m: float = VISIBILITY_TOLERANCE_M):
+    """Project points and say which of them the camera sees.
+
+    A point is visible when it is in front of the camera, inside the image, and no deeper
+    than ``depth`` at its (nearest) pixel plus ``tolerance_m``. ``depth`` is
+    :attr:`RenderResult.depth`: the head, or the depth where the hair in front of it has
+    become half opaque — so a point on the outermost hair (which *is* the recorded
+    surface) counts visible, a point under a thin veil of a few fibres counts visible, and
+    a point under a thick layer of hair or behind the head does not.
+
+    Parameters
+    ----------
+    camera : Camera.
+    points : (P, 3) float world metres (e.g. ground-truth strand points of the frame).
+    depth : (H, W) float32, camera z in metres (``inf`` = nothing there).
+    tolerance_m : float, depth slack in metres (default 3 mm; see
+        ``VISIBILITY_TOLERANCE_M``).
+
+    Returns
+    -------
+    uv : (P, 2) float32 pixels; visible : (P,) bool.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    depth = np.asarray(depth)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth must be (H, W) = ({camera.height}, {camera.width}) for this "
+                         f"camera, got {depth.shape}")
+    uv, z = camera.project(pts)
+    ok = (z > raster.NEAR) & camera.in_image(uv)
+    px = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
+    py = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
+    visible = ok & (z <= depth[py, px] + tolerance_m)
+    return uv.astype(np.float32), visible

@@ -252,7 +252,8 @@ def _render_view(job: _RenderJob, advance=None) -> dict:
     import cv2
 
     from ..capture.camera import Camera
-    from .render import RenderParams, project_visible, render_frame
+    from ..geometry.visibility import project_visible
+    from .render import RenderParams, render_frame
 
     root = Path(job.root)
     cam = Camera.from_dict(job.camera)
@@ -292,7 +293,7 @@ def load_visibility(capture_root, view: str) -> np.ndarray:
     """GT visibility of every strand point in ``view`` → (T, N, K) bool.
 
     True where the point is in the image, in front of the camera and not hidden by the
-    head or by nearer hair (see :func:`dynhair.synth.render.project_visible`).
+    head or by nearer hair (see :func:`dynhair.geometry.visibility.project_visible`).
     """
     path = Path(capture_root) / "gt" / "visibility" / f"{view}.npz"
     if not path.exists():

@@ -47,14 +47,9 @@ import numpy as np
 
 from dynhair.capture.camera import Camera
 from dynhair.geometry import raster
+from dynhair.geometry.visibility import FIBRE_OPACITY, FIBRE_WIDTH_M, FIBRE_WIDTH_SCALE
 from dynhair.synth import shading
 from dynhair.synth.shadows import build_shadow_grid
-
-# Visibility slack (metres) for project_visible: a pixel is ~1 mm wide at 0.8 m; hair
-# points lie on strands that are themselves what the depth buffer recorded, up to the
-# linear depth interpolation along a 1–2 cm segment and the half-opacity depth of a
-# wisp a few fibres thick. 3 mm accepts those and still rejects a strand one layer behind.
-VISIBILITY_TOLERANCE_M = 0.003
 
 
 @dataclass(frozen=True)
@@ -116,9 +111,9 @@ class RenderParams:
 
     lights: tuple = DEFAULT_LIGHTS
     ambient: tuple = (0.16, 0.17, 0.19)
-    hair_width_m: float = 7e-5
-    width_scale: float = 3.0
-    hair_opacity: float = 0.9
+    hair_width_m: float = FIBRE_WIDTH_M
+    width_scale: float = FIBRE_WIDTH_SCALE
+    hair_opacity: float = FIBRE_OPACITY
     diffuse: float = 0.7
     spec_r: float = 0.2
     spec_trt: float = 0.25
@@ -366,38 +361,3 @@ def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_fa
                            np.float32(params.shot_noise), shading.SRGB_LUT)
     return RenderResult(image=image, hair_coverage=np.clip(coverage / samples, 0.0, 1.0),
                         depth=depth, head_depth=head_depth)
-
-
-def project_visible(camera: Camera, points, depth, tolerance_m: float = VISIBILITY_TOLERANCE_M):
-    """Project points and say which of them the camera sees.
-
-    A point is visible when it is in front of the camera, inside the image, and no deeper
-    than ``depth`` at its (nearest) pixel plus ``tolerance_m``. ``depth`` is
-    :attr:`RenderResult.depth`: the head, or the depth where the hair in front of it has
-    become half opaque — so a point on the outermost hair (which *is* the recorded
-    surface) counts visible, a point under a thin veil of a few fibres counts visible, and
-    a point under a thick layer of hair or behind the head does not.
-
-    Parameters
-    ----------
-    camera : Camera.
-    points : (P, 3) float world metres (e.g. ground-truth strand points of the frame).
-    depth : (H, W) float32, camera z in metres (``inf`` = nothing there).
-    tolerance_m : float, depth slack in metres (default 3 mm; see
-        ``VISIBILITY_TOLERANCE_M``).
-
-    Returns
-    -------
-    uv : (P, 2) float32 pixels; visible : (P,) bool.
-    """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    depth = np.asarray(depth)
-    if depth.shape != (camera.height, camera.width):
-        raise ValueError(f"depth must be (H, W) = ({camera.height}, {camera.width}) for this "
-                         f"camera, got {depth.shape}")
-    uv, z = camera.project(pts)
-    ok = (z > raster._NEAR) & camera.in_image(uv)
-    px = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
-    py = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
-    visible = ok & (z <= depth[py, px] + tolerance_m)
-    return uv.astype(np.float32), visible
