@@ -9,10 +9,9 @@ from dynhair.synth.hairstyle import (
     away_from_parting,
     grow_hairstyle,
     make_hairstyle,
-    push_out,
-    resample_equal_segments,
 )
 from dynhair.synth.head import make_head
+from dynhair.synth.shaping import push_out, resample_equal_segments
 
 
 @pytest.fixture(scope="module")

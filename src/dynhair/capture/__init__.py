@@ -13,12 +13,12 @@ from .format import (
                      FORMAT,
                      Capture,
                      View,
-                     load_capture,
                      open_ground_truth,
                      read_mask,
                      write_capture_json,
                      write_ground_truth,
 )
+from .ground_truth import has_gt_masks, has_gt_visibility, read_gt_mask, read_gt_visibility
 from .head import (
                      Head,
                      HeadMotion,
@@ -30,17 +30,19 @@ from .head import (
                      write_obj,
                      write_scalp_json,
 )
+from .load import load_capture
 from .slices import SliceVolume, iter_col_slices, iter_row_slices
 from .validate import CaptureError, Problem, validate_capture
-from .video import VideoFile, write_video
-from .views import FrameReadError, FrameSource, ImageSequence, open_frames, read_image
+from .video import VideoFile, open_frames, write_video
+from .views import FrameReadError, FrameSource, ImageSequence, read_image
 
 __all__ = [
-    "FORMAT", "Camera", "Capture", "CaptureError", "ColmapError", "FrameReadError",
-    "FrameSource", "Head", "HeadMotion", "ImageSequence", "Problem", "SliceVolume",
-    "VideoFile", "View", "describe_capture", "head_to_world", "iter_col_slices",
+    "Camera", "Capture", "CaptureError", "ColmapError", "FORMAT", "FrameReadError", "FrameSource",
+    "Head", "HeadMotion", "ImageSequence", "Problem", "SliceVolume", "VideoFile", "View",
+    "describe_capture", "has_gt_masks", "has_gt_visibility", "head_to_world", "iter_col_slices",
     "iter_row_slices", "load_capture", "open_frames", "open_ground_truth", "read_colmap_cameras",
-    "read_head_motion_json", "read_image", "read_mask", "read_obj", "read_scalp_json",
-    "validate_capture", "write_capture_json", "write_colmap_cameras", "write_ground_truth",
-    "write_head_motion_json", "write_obj", "write_scalp_json", "write_video",
+    "read_gt_mask", "read_gt_visibility", "read_head_motion_json", "read_image", "read_mask",
+    "read_obj", "read_scalp_json", "validate_capture", "write_capture_json",
+    "write_colmap_cameras", "write_ground_truth", "write_head_motion_json", "write_obj",
+    "write_scalp_json", "write_video",
 ]

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .format import Capture, ground_truth_header, load_capture
+from .format import Capture, ground_truth_header
+from .load import load_capture
 from .video import VideoFile
 from .views import ImageSequence
 

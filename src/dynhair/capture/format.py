@@ -19,12 +19,15 @@ view without ``"camera"`` takes the COLMAP image with the same name stem (see
 :mod:`dynhair.capture.colmap`). Frames are numbered from 0. Unknown top-level keys are
 kept in :attr:`Capture.extra` (``dynhair info`` lists them, to catch typos).
 
-:func:`load_capture` validates first (:mod:`dynhair.capture.validate`) and raises
-:class:`~dynhair.capture.validate.CaptureError` listing every problem.
+:func:`dynhair.capture.load.load_capture` validates first (:mod:`dynhair.capture.validate`)
+and raises :class:`~dynhair.capture.checks.CaptureError` listing every problem; this module
+holds what a loaded capture is and the writers, below the validation (which builds
+:class:`View` objects), so that neither imports the other's caller.
 
 Examples
 --------
 >>> import tempfile, pathlib
+>>> from dynhair.capture.load import load_capture
 >>> from dynhair.capture.testing import make_tiny_capture
 >>> root = make_tiny_capture(pathlib.Path(tempfile.mkdtemp()), views=2, frames=3)
 >>> cap = load_capture(root)
@@ -192,23 +195,6 @@ def ground_truth_header(path) -> tuple[tuple, np.dtype]:
                 return tuple(shape), np.dtype(dtype)
     a = open_ground_truth(path)
     return tuple(a.shape), np.dtype(a.dtype)
-
-
-# --------------------------------------------------------------------------- loading
-def load_capture(path) -> Capture:
-    """Validate and load a capture folder (or its ``capture.json``).
-
-    Raises
-    ------
-    CaptureError
-        (a ``ValueError``) listing every problem found, each with file and fix.
-    """
-    from .validate import CaptureError, inspect_capture
-
-    problems, parts = inspect_capture(path)
-    if problems:
-        raise CaptureError(problems, parts.get("root", Path(path)))
-    return Capture(**parts)
 
 
 # --------------------------------------------------------------------------- writing

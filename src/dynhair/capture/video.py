@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .views import FrameReadError, check_range, slice_from_frames
+from .views import VIDEO_SUFFIXES, FrameReadError, ImageSequence, check_range, slice_from_frames
 
 
 class VideoFile:
@@ -309,3 +309,21 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float, lossless: bool =
         tmp.unlink(missing_ok=True)
         raise
     return n
+
+
+def open_frames(location, num_frames: int | None = None):
+    """A :class:`VideoFile` for a video path, else an :class:`~.views.ImageSequence` pattern.
+
+    Parameters
+    ----------
+    location : path of a video file, or a printf pattern of numbered images.
+    num_frames : frames of an image sequence (None: counted).
+
+    Returns
+    -------
+    FrameSource
+    """
+    s = str(location)
+    if "%" not in s and Path(s).suffix.lower() in VIDEO_SUFFIXES:
+        return VideoFile(s)
+    return ImageSequence(s, num_frames)

@@ -22,7 +22,7 @@ Examples
 >>> d = pathlib.Path(tempfile.mkdtemp())
 >>> for t in range(3):
 ...     _ = cv2.imwrite(str(d / f"{t:04d}.png"), np.full((8, 6, 3), 10 * t, np.uint8))
->>> seq = open_frames(d / "%04d.png")
+>>> seq = ImageSequence(d / "%04d.png")
 >>> seq.num_frames, seq.size, int(seq.read(2)[0, 0, 0]), seq.read_slice(7, axis="row").shape
 (3, (6, 8), 20, (3, 6, 3))
 """
@@ -211,23 +211,3 @@ class ImageSequence:
     def read_slice(self, index: int, t0: int = 0, t1: int | None = None,
                    axis: str = "row") -> np.ndarray:
         return slice_from_frames(self, index, t0, t1, axis)
-
-
-def open_frames(location, num_frames: int | None = None) -> FrameSource:
-    """A :class:`VideoFile` for a video path, else an :class:`ImageSequence` pattern."""
-    from .video import VideoFile
-
-    s = str(location)
-    if "%" not in s and Path(s).suffix.lower() in VIDEO_SUFFIXES:
-        return VideoFile(s)
-    return ImageSequence(s, num_frames)
-
-
-def __getattr__(name):
-    # VideoFile and write_video live in .video (which imports this module); keep
-    # ``from dynhair.capture.views import write_video`` working without an import cycle.
-    if name in ("VideoFile", "write_video"):
-        from . import video
-
-        return getattr(video, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -325,7 +325,7 @@ def _write_pictures(root: Path, names: list[str], cfg: SynthConfig) -> None:
     """Contact sheet (all views of the middle frame) and one preview video per view."""
     import cv2
 
-    from ..capture.views import write_video
+    from ..capture.video import write_video
 
     mid = cfg.frames // 2
     tiles = []

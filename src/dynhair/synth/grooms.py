@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from dynhair.export.tressfx import read_tfx
 from dynhair.preprocess.scalp import sample_scalp_roots
 from dynhair.strands import StrandSet, resample_polylines
-from dynhair.synth.hairstyle import push_out, resample_equal_segments
+from dynhair.synth.shaping import push_out, resample_equal_segments
 
 #: Grooms shipped in ``dynhair/data/grooms``: their files and source axes.
 GROOMS = {
