@@ -61,17 +61,15 @@ def _stability_table(quick: bool) -> list[str]:
 def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) -> list[str]:
     from .capture import load_capture
     from .evaluate.preprocess import evaluate_preprocessing
-    from .pipeline import LocalExecutor, run_pipeline
-    from .preprocess.stages import HairClassifierConfig, preprocess_stages
+    from .stages import read_item_seconds, run_stages
+    from .stages.preprocess import HairClassifierConfig, PreprocessRun, preprocess_stages
 
     t0 = time.perf_counter()
-    with LocalExecutor() as ex:
-        stages = preprocess_stages(HairClassifierConfig(holdout_views=tuple(holdout)))
-        run_pipeline(capture_path, run_dir, stages, executor=ex,
-                               progress=False)
+    stages = preprocess_stages(HairClassifierConfig(holdout_views=tuple(holdout)))
+    run_stages(capture_path, run_dir, stages, progress=False)
     secs = time.perf_counter() - t0
     cap = load_capture(capture_path)
-    scores = evaluate_preprocessing(cap, run_dir)
+    scores = evaluate_preprocessing(cap, PreprocessRun(run_dir))
     ht, cb, hm, gp = (scores[k] for k in ("head_tracking", "chessboard", "hair_masks",
                                           "gt_projection"))
     rows = []
@@ -89,8 +87,7 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
         rows.append(f"| {label} | visible GT points on rendered hair | "
                     f"{gp['visible_points_on_hair'] * 100:.1f} % |")
     # item seconds from the manifests: the compute time even when this run found it cached
-    item_s = sum(it.get("seconds", 0.0) for st in stages for it in json.loads(
-        (Path(run_dir) / st.name / "manifest.json").read_text())["items"].values())
+    item_s = sum(read_item_seconds(run_dir, st.name) for st in stages)
     rows.append(f"| {label} | preprocessing: seconds summed over items ({len(cap.views)} views × "
                 f"{cap.num_frames} frames; this run's wall time {secs:.1f} s) | {item_s:.1f} s |")
     return rows
@@ -102,11 +99,14 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
     from .capture import load_capture
     from .evaluate.motion_bench import motion_benchmark, time_paths_vs_dis
     from .synth import make_capture
+    from .synth.conditions import build_condition_captures
 
-    res = motion_benchmark(work / "motion", quick=quick,
-                           captures={"blender_dev": blender_dev} if blender_dev else None)
+    captures = build_condition_captures(work / "motion", quick=quick, seed=0)
+    if blender_dev:
+        captures["blender_dev"] = blender_dev
+    res = motion_benchmark(work / "motion", captures, quick=quick)
     lines = ["## Motion paths (§4.1) against OpenCV optical flow", "",
-             "Synthetic conditions (same seed; see `dynhair.evaluate.motion_bench.CONDITIONS`): "
+             "Synthetic conditions (same seed; see `dynhair.synth.conditions.CONDITIONS`): "
              "clean, sensor noise, motion blur, temporal aliasing (dropped frames), wind "
              "instead of the head shake (10 m/s, hair friction; clean imaging), plus the "
              "Blender render. Predictions of where a visible GT strand point is Δ frames later, "
@@ -131,7 +131,7 @@ def _own_crossings_params():
     """§4.2 given perfect paths *and* their assignment: only paths passing within 0.05 px
     of a strand at t (its own crossings), plain least squares (no robust weights, no
     density cap, no coherence), lengths restored."""
-    from .motion.predict import PredictionParams
+    from .predict.predict import PredictionParams
 
     return PredictionParams(radius=0.05, density_cap=0.0, robust_px=0.0, coherence_sigma=0.0)
 
@@ -145,7 +145,7 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[
     same for the particles that two or more views see at t (``point_located``)."""
     from .evaluate.prediction import evaluate_prediction, share_of_no_motion
     from .evaluate.prediction_limits import capture_limits
-    from .motion.predict import PredictionParams
+    from .predict.predict import PredictionParams
 
     def pct(r, m, subset="point"):
         return 100 * share_of_no_motion(r, m, 1, subset)

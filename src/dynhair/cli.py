@@ -240,40 +240,49 @@ def evaluate(
 ):
     """Score a run's stages against the capture's ground truth (prints JSON, and tables for --paths/--prediction)."""
     from dynhair.capture import CaptureError, load_capture
+    from dynhair.stages.motion import has_paths, read_view_paths
 
     try:
         cap = load_capture(capture)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
     if cap.ground_truth is None:
-        raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or GT-annotated captures can be scored")
-    if (paths or prediction) and not (run_dir / "paths").is_dir():
+        raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or "
+                    "GT-annotated captures can be scored")
+    if (paths or prediction) and not has_paths(run_dir):
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:
+        view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
+                      if paths or prediction else None)
         if paths:
             from dynhair.evaluate.motion_bench import format_motion_table
             from dynhair.evaluate.motion_eval import evaluate_motion
 
-            res = evaluate_motion(cap, run_dir)
+            res = evaluate_motion(cap, view_paths)
             typer.echo(json.dumps(res, indent=1, default=float))
             typer.echo(format_motion_table({"conditions": {cap.root.name: res}}))
         if prediction:
-            from dynhair.evaluate.prediction import evaluate_prediction, format_prediction_table
+            from dynhair.evaluate.prediction import (
+                evaluate_prediction,
+                format_prediction_table,
+                prediction_sample,
+            )
             from dynhair.evaluate.prediction_limits import capture_limits, describe_limits
+            from dynhair.figures.prediction import draw_prediction
 
-            res = evaluate_prediction(cap, run_dir, roots="head")
+            res = evaluate_prediction(cap, view_paths, roots="head")
             res["limits"] = capture_limits(cap, res["frames"])   # every frame has a t + Δ > 0
             typer.echo(json.dumps(res, indent=1, default=float))
             typer.echo(format_prediction_table(res, cap.root.name))
             typer.echo(describe_limits(res["limits"]))
             if report is not None:
-                from dynhair.figures.prediction import prediction_figure
-
                 view = cap.view_names[len(cap.view_names) // 2]
                 t = max(0, min(cap.num_frames // 2, cap.num_frames - 2))
                 png = Path(report) / f"prediction_{view}.png"
                 try:
-                    prediction_figure(cap, run_dir, view, t, png, delta=1)
+                    sample = prediction_sample(cap, view_paths, view, t, delta=1)
+                    draw_prediction(cap.view(view).camera, cap.view(view).source.read(t + 1),
+                                    sample, png)
                     typer.echo(f"figure: {png} (grey: frame {t}, green: GT at {t + 1}, red: predicted)")
                 except ValueError as exc:          # e.g. no strand visible enough to draw
                     typer.echo(f"no prediction figure: {exc}")
@@ -282,15 +291,25 @@ def evaluate(
     if paths or prediction:
         return
     from dynhair.evaluate.preprocess import evaluate_preprocessing
+    from dynhair.stages import has_stage_output
+    from dynhair.stages.preprocess import CHESSBOARD, HAIR_MASKS, HEAD_TRACKING, PreprocessRun
 
-    missing = [s for s in ("chessboard", "head_tracking", "hair_masks") if not (run_dir / s).is_dir()]
+    missing = [s for s in (CHESSBOARD, HEAD_TRACKING, HAIR_MASKS) if not has_stage_output(run_dir, s)]
     if missing:
         raise _fail(f"{run_dir}: no output of stage(s) {missing}; run `dynhair run {capture} -o {run_dir}` first")
-    scores = evaluate_preprocessing(cap, run_dir)
+    try:
+        scores = evaluate_preprocessing(cap, PreprocessRun(run_dir))
+    except FileNotFoundError as exc:
+        raise _fail(f"{capture}, {run_dir}: {exc}") from None
     typer.echo(json.dumps(scores, indent=1))
     if report is not None:
+        from dynhair.pipeline import make_executor
         from dynhair.report import write_report
+        from dynhair.stages import default_stages
+        from dynhair.stages.evaluation import EVALUATION, evaluation_stages
 
+        _run_stages(capture, run_dir, [*default_stages(), *evaluation_stages()],
+                    make_executor(None, None), [EVALUATION], False, True)
         typer.echo(f"report: {write_report(capture, run_dir, report)}")
 
 
@@ -307,6 +326,7 @@ def demo(
     from dynhair.pipeline import make_executor, run_pipeline
     from dynhair.report import write_report
     from dynhair.stages import default_stages
+    from dynhair.stages.evaluation import evaluation_stages
     from dynhair.synth import make_capture
 
     capture = folder / "capture"
@@ -318,7 +338,8 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        run_pipeline(capture, run_dir, default_stages(), executor=executor)
+        run_pipeline(capture, run_dir, [*default_stages(), *evaluation_stages()],
+                     executor=executor)
     finally:
         executor.close()
     from dynhair.export import export_strands

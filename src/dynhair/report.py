@@ -1,16 +1,25 @@
 """A Markdown report with pictures of a capture and a run (what ``make demo`` writes).
 
-``write_report(capture_path, run_dir, out_dir)`` scores every stage that has ground truth
-(:mod:`dynhair.evaluate.preprocess`), draws overlays a person can check at a glance, and
-writes ``out_dir/report.md`` next to the images it references (``out_dir/figures/``).
+``write_report(capture_path, run_dir, out_dir)`` only reads: the scores and pictures that
+the ``evaluation`` stage computed (:mod:`dynhair.stages.evaluation`), the stages' outputs
+through their readers (:mod:`dynhair.stages`), and the capture; it draws overlays a person
+can check at a glance and writes ``out_dir/report.md`` next to the images it references
+(``out_dir/figures/``). It runs no reconstruction or evaluation step, so writing it is fast
+and repeatable.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+
+from .capture import has_gt_visibility, load_capture, read_gt_mask, read_gt_visibility
+from .stages.evaluation import evaluation_figure, read_evaluation
+from .stages.motion import has_paths, read_path_stats
+from .stages.preprocess import has_head_track, read_corners, read_head_track, read_mask
 
 
 def _fmt(x, nd=2) -> str:
@@ -21,17 +30,14 @@ def _overlay_masks(capture, run_dir: Path, view: str, frame: int, path: Path) ->
     """Image with the predicted hair mask outlined in green and GT hair (if any) in red."""
     import cv2
 
-    from .pipeline.stage import Item
-
     img = capture.view(view).source.read(frame)[:, :, ::-1].copy()
-    pred = cv2.imread(str(run_dir / "hair_masks" / Item(view=view, frame=frame).name /
-                          "mask.png"), cv2.IMREAD_GRAYSCALE)
-    gt_path = capture.root / "gt" / "masks" / view / f"{frame:04d}.png"
-    if gt_path.exists():
-        gt = (cv2.imread(str(gt_path), cv2.IMREAD_GRAYSCALE) > 127).astype(np.uint8)
+    pred = read_mask(run_dir, view, frame)
+    cov = read_gt_mask(capture, view, frame)
+    if cov is not None:
+        gt = (cov > 127).astype(np.uint8)
         cs, _ = cv2.findContours(gt, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(img, cs, -1, (0, 0, 255), 1)
-    cs, _ = cv2.findContours((pred > 127).astype(np.uint8), cv2.RETR_EXTERNAL,
+    cs, _ = cv2.findContours(pred.astype(np.uint8), cv2.RETR_EXTERNAL,
                              cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(img, cs, -1, (0, 255, 0), 1)
     cv2.imwrite(str(path), img)
@@ -42,27 +48,22 @@ def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: P
     on synthetic captures, visible GT strand points (cyan dots)."""
     import cv2
 
-    from .pipeline.stage import Item
-
     v = capture.view(view)
     img = v.source.read(frame)[:, :, ::-1].copy()
     scale = max(1, 640 // v.camera.width)
     img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    if (capture.root / "gt" / "visibility").is_dir():
-        from .synth.capture import load_visibility
-
+    if has_gt_visibility(capture):
         gt = capture.load_ground_truth(frame, frame + 1)[0].reshape(-1, 3)
-        vis = load_visibility(capture.root, view)[frame].ravel()
+        vis = read_gt_visibility(capture, view, [frame])[0].ravel()
         uv, _ = v.camera.project(gt[vis])
         for x, y in (uv[:: max(1, len(uv) // 1500)] * scale).astype(int):
             cv2.circle(img, (int(x), int(y)), 1, (255, 255, 0), -1)
-    corners = np.load(run_dir / "chessboard" / Item(view=view, frame=frame).name / "corners.npy")
+    corners = read_corners(run_dir, view, frame)
     for x, y in corners[np.isfinite(corners).all(1)] * scale:
         cv2.circle(img, (int(x), int(y)), 3, (0, 255, 255), 1)
-    track = run_dir / "head_tracking" / "capture" / "head_track.npz"
-    if track.exists() and capture.chessboard:
-        with np.load(track) as z:
-            R, t = z["R"][frame], z["t"][frame]
+    if has_head_track(run_dir) and capture.chessboard:
+        track = read_head_track(run_dir)
+        R, t = track.R[frame], track.t[frame]
         P = np.asarray(capture.chessboard["corners_head"]) @ R.T + t
         uv, depth = v.camera.project(P)
         for x, y in uv[depth > 0] * scale:
@@ -70,62 +71,56 @@ def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: P
     cv2.imwrite(str(path), img)
 
 
-def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
-    """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
-    if not (run_dir / "paths").is_dir():
-        return []
-    from dynhair.figures.paths import slice_figure_for_view
+def _copy_figure(run_dir: Path, name: str, figs: Path) -> bool:
+    src = evaluation_figure(run_dir, name)
+    if src is None:
+        return False
+    shutil.copyfile(src, figs / f"{name}.png")
+    return True
 
-    stats = [json.loads((run_dir / "paths" / v / "stats.json").read_text())
-             for v in cap.view_names if (run_dir / "paths" / v / "stats.json").exists()]
+
+def _motion_section(cap, run_dir: Path, figs: Path, ev: dict) -> list[str]:
+    """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
+    if not has_paths(run_dir):
+        return []
+    stats = [s for s in (read_path_stats(run_dir, v) for v in cap.view_names) if s]
     lines = ["## Motion paths (§4.1)", "",
              f"{sum(s['paths'] for s in stats)} paths over {len(stats)} views, mean length "
              f"{np.mean([s['mean_length'] for s in stats]):.1f} frames, "
              f"{np.mean([s['seconds'] for s in stats]):.2f} s per view.", ""]
-    v = cap.view(view)
-    mask_dir = cap.root / "gt" / "masks" / view
-    row, crop = v.camera.height // 2, None
-    if mask_dir.is_dir():  # the row crossing the most hair in the middle frame, cropped to it
-        import cv2
-
-        cov = cv2.imread(str(mask_dir / f"{cap.num_frames // 2:04d}.png"), cv2.IMREAD_GRAYSCALE)
-        row = int(np.argmax((cov > 0).sum(1)))
-        cols = np.flatnonzero(cov[row] > 0)
-        crop = (max(0, int(cols[0]) - 10), min(v.camera.width, int(cols[-1]) + 11))
-    slice_figure_for_view(v.source, row, figs / "motion_paths.png", crop=crop,
-                          scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
-                          title=f"{view} row {row}: slice, direction, confidence, paths")
-    lines += ["![motion paths](figures/motion_paths.png)", "",
-              f"Row {row} of {view} over all frames (time runs down): the slice, the hybrid "
-              "detector's direction (pseudo-colour), its confidence, and the traced paths.", ""]
-    if cap.ground_truth is not None:
-        from .evaluate.motion import evaluate_motion
-
-        res = evaluate_motion(cap, run_dir, deltas=(1,), max_points=2000,
-                              methods=("paths", "dis", "zero"))
+    fig = ev["figures"].get("motion_paths")
+    if fig and _copy_figure(run_dir, "motion_paths", figs):
+        lines += ["![motion paths](figures/motion_paths.png)", "",
+                  f"Row {fig['row']} of {fig['view']} over all frames (time runs down): the "
+                  "slice, the hybrid detector's direction (pseudo-colour), its confidence, and "
+                  "the traced paths.", ""]
+    res = ev.get("motion")
+    if res is not None:
         lines += ["Against ground truth (Δ = 1 frame, point-to-curve error in px; *common*: "
                   "on the points every method predicts):", "",
                   "| method | coverage | median | p90 | common median | common p90 |",
                   "|---|---|---|---|---|---|"]
         for m, r in res["methods"].items():
-            c, cc = r["curve"][1], r["curve_common"][1]
-            lines.append(f"| {m} | {_fmt(100 * r['coverage'][1], 1)} % | {_fmt(c['median'])} | "
+            c, cc = r["curve"]["1"], r["curve_common"]["1"]
+            lines.append(f"| {m} | {_fmt(100 * r['coverage']['1'], 1)} % | {_fmt(c['median'])} | "
                          f"{_fmt(c['p90'])} | {_fmt(cc['median'])} | {_fmt(cc['p90'])} |")
-        lines += ["", f"GT motion at Δ = 1: median {_fmt(res['gt_motion_px'][1]['median'])} px "
+        lines += ["", f"GT motion at Δ = 1: median {_fmt(res['gt_motion_px']['1']['median'])} px "
                   f"({res['num_points']} query points).", ""]
     return lines
 
 
-def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
+def _share_of_no_motion(res: dict, method: str, subset: str = "point") -> float:
+    """Mean error of ``method`` at Δ = 1 as a share of no motion's (the evaluation's
+    ``share_of_no_motion``, on the stored result)."""
+    r = res["methods"][method][subset]["1"]["mean"]
+    z = res["methods"]["zero"][subset]["1"]["mean"]
+    return r / z if z > 0 else float("nan")
+
+
+def _prediction_section(run_dir: Path, figs: Path, ev: dict) -> list[str]:
     """§4.2: GT strands predicted one frame ahead, scored; and a picture (Δ = 3, so that the
     motion shows)."""
-    from dynhair.figures.prediction import prediction_figure
-
-    from .evaluate.prediction import evaluate_prediction, share_of_no_motion
-    from .evaluate.prediction_limits import capture_limits, describe_limits
-
-    res = evaluate_prediction(cap, run_dir, deltas=(1,), max_frames=2, max_strands=500,
-                              roots="head")
+    res = ev["prediction"]
     lines = ["## Strand prediction along motion paths (§4.2)", "",
              f"GT strands at t moved to t + 1 by the motion paths of every view "
              f"({res['num_strands']} strands, frames {res['frames']}, root held on the head, "
@@ -135,42 +130,49 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
              "| method | mean | p90 | % of no motion | located: % of no motion |",
              "|---|---|---|---|---|"]
     for m, r in res["methods"].items():
-        p = r["point"][1]
+        p = r["point"]["1"]
         lines.append(f"| {m} | {_fmt(p['mean'])} | {_fmt(p['p90'])} | "
-                     f"{_fmt(100 * share_of_no_motion(res, m, 1), 1)} % | "
-                     f"{_fmt(100 * share_of_no_motion(res, m, 1, 'point_located'), 1)} % |")
-    lines += ["", describe_limits(capture_limits(cap, res["frames"]))]
-    t = min(cap.num_frames // 2, cap.num_frames - 4)
-    if t >= 0:
-        fig = prediction_figure(cap, run_dir, view, t, figs / "prediction.png", delta=3)
+                     f"{_fmt(100 * _share_of_no_motion(res, m), 1)} % | "
+                     f"{_fmt(100 * _share_of_no_motion(res, m, 'point_located'), 1)} % |")
+    lines += ["", ev["limits_text"]]
+    fig = ev["figures"].get("prediction")
+    if fig and _copy_figure(run_dir, "prediction", figs):
+        t, d = fig["frame"], fig["delta"]
         lines += ["", "![prediction](figures/prediction.png)", "",
-                  f"{view}, {fig['strands']} strands visible there: grey at frame {t}, green "
-                  f"where they are at frame {t + 3}, red where the motion paths put them "
+                  f"{fig['view']}, {fig['strands']} strands visible there: grey at frame {t}, "
+                  f"green where they are at frame {t + d}, red where the motion paths put them "
                   f"(mean error {_fmt(fig['paths_mm'])} mm; {_fmt(fig['zero_mm'])} mm had they "
                   "not moved).", ""]
     return lines
 
 
 def write_report(capture_path, run_dir, out_dir) -> Path:
-    """Score the run against ground truth and write ``out_dir/report.md`` with figures.
+    """Write ``out_dir/report.md`` with figures from an evaluated run.
 
-    Returns the report's path; the figures dict is also written as ``report.json``.
+    Parameters
+    ----------
+    capture_path : the capture folder.
+    run_dir : the run folder, with the ``evaluation`` stage's output
+        (:func:`dynhair.stages.evaluation.evaluation_stages`).
+    out_dir : where ``report.md``, ``report.json`` (the preprocessing scores and the
+        synthetic capture's description) and ``figures/`` go.
+
+    Returns
+    -------
+    Path of ``report.md``.
     """
-    from .capture import load_capture
-    from .evaluate.preprocess import evaluate_preprocessing
-
     cap = load_capture(capture_path)
     run_dir, out_dir = Path(run_dir), Path(out_dir)
+    ev = read_evaluation(run_dir)
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    scores = evaluate_preprocessing(cap, run_dir)
+    scores = ev["preprocess"]
     synth_info = cap.root / "synth.json"
     synth = json.loads(synth_info.read_text()) if synth_info.exists() else None
     (out_dir / "report.json").write_text(json.dumps({"scores": scores, "synth": synth}, indent=1))
 
     mid = cap.num_frames // 2
-    facing = scores["chessboard"].get("facing_views") or cap.view_names[:1]
-    back = cap.view_names[len(cap.view_names) // 2]
+    facing, back = [ev["views"]["facing"]], ev["views"]["back"]
     _overlay_masks(cap, run_dir, back, mid, figs / "hair_mask.png")
     _overlay_board_and_gt(cap, run_dir, facing[0], mid, figs / "board_and_gt.png")
     lines = [f"# dynhair report — `{cap.root}`", ""]
@@ -217,9 +219,9 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     if gp:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
                   "flagged visible fall on rendered hair.", ""]
-    lines += _motion_section(cap, run_dir, figs, facing[0])
-    if cap.ground_truth is not None and (run_dir / "paths").is_dir():
-        lines += _prediction_section(cap, run_dir, figs, back)
+    lines += _motion_section(cap, run_dir, figs, ev)
+    if ev.get("prediction") is not None:
+        lines += _prediction_section(run_dir, figs, ev)
     lines += ["## What is not built yet", "",
               "Directed ribbons (§3), spacetime optimization (§5): see the project's open "
               "issues.", ""]

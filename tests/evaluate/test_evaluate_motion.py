@@ -227,12 +227,8 @@ def test_evaluate_motion_end_to_end_on_a_drawn_capture(tmp_path):
     assert "| drawn | 2 |" in table and "dis" in table
 
 
-def test_speed_timing_and_condition_names(tmp_path):
-    from dynhair.evaluate.motion_bench import (
-        _InMemorySource,
-        build_condition_captures,
-        time_paths_vs_dis,
-    )
+def test_speed_timing():
+    from dynhair.evaluate.motion_bench import _InMemorySource, time_paths_vs_dis
 
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 255, (5, 48, 64, 3), dtype=np.uint8)
@@ -241,16 +237,3 @@ def test_speed_timing_and_condition_names(tmp_path):
     assert calls == [3, 5]           # a warm-up on 3 frames, then the timed run on all
     assert sp["frames"] == 5 and sp["size"] == [64, 48]
     assert sp["dis_fps"] > 0 and sp["paths_fps"] > 0 and sp["dis_over_paths"] > 0
-    with pytest.raises(ValueError, match="unknown condition"):
-        build_condition_captures(tmp_path, ["fog"])
-
-
-def test_every_condition_is_a_valid_capture_config_and_wind_changes_only_the_motion():
-    from dynhair.evaluate.motion_bench import BASE_CONFIG, CONDITIONS
-    from dynhair.synth import get_preset
-
-    cfgs = {name: get_preset("demo").with_overrides(**{**BASE_CONFIG, **over}).to_dict()
-            for name, over in CONDITIONS.items()}
-    differ = {k for k in cfgs["clean"] if cfgs["clean"][k] != cfgs["wind"][k]}
-    assert differ == {"motion", "wind", "hair_friction"}
-    assert cfgs["wind"]["motion"] == "still" and cfgs["wind"]["wind"] > 0

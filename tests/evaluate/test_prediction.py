@@ -9,7 +9,6 @@ from dynhair.evaluate.prediction import (
     format_prediction_table,
     share_of_no_motion,
     strand_crossing_paths,
-    triangulate_points,
 )
 from dynhair.motion import PathIndex
 
@@ -66,20 +65,6 @@ def test_head_roots_are_held(tiny_capture):
 def test_too_few_frames_is_a_clear_error(tiny_capture):
     with pytest.raises(ValueError, match="too few"):
         evaluate_prediction(tiny_capture, {}, deltas=(-3, 3), methods=("zero",))
-
-
-def test_triangulation_recovers_points_from_two_views():
-    cams = [Camera.look_at(eye, [0, 0, 0], [0, -1, 0], 160, 120, 40.0)
-            for eye in ([0, 0, -0.5], [0.4, 0.0, -0.3], [0, 0.4, -0.3])]
-    rng = np.random.default_rng(0)
-    X = rng.uniform(-0.03, 0.03, (50, 3))
-    uv = np.stack([c.project(X)[0] for c in cams])
-    valid = np.ones((3, 50), bool)
-    valid[1:, :5] = False                                # seen by one view only
-    valid[2, 5:10] = False                               # two views
-    out, ok = triangulate_points(cams, uv, valid)
-    assert not ok[:5].any() and np.isnan(out[:5]).all()
-    np.testing.assert_allclose(out[5:], X[5:], atol=1e-9)
 
 
 def test_oracle_method_is_the_ceiling_of_noisy_paths(tiny_capture):
@@ -198,30 +183,32 @@ def test_constant_velocity_error_of_uniform_acceleration():
 def test_prediction_figure_draws_and_scores_the_drawn_strands(tiny_capture, tmp_path):
     import cv2
 
-    from dynhair.figures.prediction import prediction_figure
+    from dynhair.evaluate.prediction import prediction_sample
+    from dynhair.figures.prediction import draw_prediction
 
     view = tiny_capture.view_names[0]
     out = tmp_path / "fig" / "prediction.png"
-    res = prediction_figure(tiny_capture, _oracle(tiny_capture), view, 1, out, delta=2, draw=10,
-                            width=400)
+    res = prediction_sample(tiny_capture, _oracle(tiny_capture), view, 1, delta=2, draw=10)
+    draw_prediction(tiny_capture.view(view).camera, tiny_capture.view(view).source.read(3), res,
+                    out, width=400)
     img = cv2.imread(str(out))
     assert img is not None and img.shape[1] == 400
-    assert res["strands"] == 10 and res["paths_mm"] < res["zero_mm"]   # oracle paths help
+    assert len(res.start) == 10 and res.paths_mm < res.zero_mm   # oracle paths help
     # the three colours are there: grey start, green truth, red prediction
     b, g, r = (img[..., c].astype(int) for c in range(3))
     assert ((g > 150) & (r < 120) & (b < 120)).sum() > 100
     assert ((r > 150) & (g < 120) & (b < 120)).sum() > 100
     with pytest.raises(KeyError, match="no motion paths"):
-        prediction_figure(tiny_capture, {}, view, 1, out)
+        prediction_sample(tiny_capture, {}, view, 1)
     with pytest.raises(ValueError, match="must lie in"):
-        prediction_figure(tiny_capture, _oracle(tiny_capture), view, 3, out, delta=3)
+        prediction_sample(tiny_capture, _oracle(tiny_capture), view, 3, delta=3)
 
 
 def test_visibility_from_geometry_is_the_renderers(tiny_capture):
     """Visibility from geometry (what captures without GT visibility and reconstructed
     strands use) sees what the synthetic renderer's GT visibility says is seen."""
+    from dynhair.capture import read_gt_visibility
     from dynhair.geometry.visibility import strand_visibility
-    from dynhair.synth.capture import load_visibility
 
     cap, t = tiny_capture, 2
     strands = cap.load_ground_truth(t, t + 1)[0]
@@ -231,6 +218,6 @@ def test_visibility_from_geometry_is_the_renderers(tiny_capture):
                              cap.head.faces)
     assert ours.shape == (len(cap.view_names),) + strands.shape[:2]
     for v, seen in zip(cap.view_names, ours):
-        gt = load_visibility(cap.root, v)[t]
+        gt = read_gt_visibility(cap, v, [t])[0]
         assert 0.05 < gt.mean() < 0.95                  # some hair is hidden, some seen
         assert (seen == gt).mean() > 0.99

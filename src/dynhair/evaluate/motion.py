@@ -223,15 +223,3 @@ def summarize_errors(err) -> dict:
         return {"median": float("nan"), "p90": float("nan"), "mean": float("nan"), "n": 0}
     return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90)),
             "mean": float(x.mean()), "n": int(x.size)}
-
-
-def __getattr__(name):
-    # the whole-capture evaluation and the benchmark live in their own modules (they import
-    # this one); let ``dynhair.evaluate.motion.evaluate_motion`` etc. still resolve
-    if name == "evaluate_motion":
-        from .motion_eval import evaluate_motion
-        return evaluate_motion
-    if name in ("motion_benchmark", "format_motion_table"):
-        from . import motion_bench
-        return getattr(motion_bench, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,28 +1,12 @@
-"""Motion-path benchmark: motion paths vs OpenCV optical flow under controlled conditions.
+"""Motion-path benchmark: motion paths vs OpenCV optical flow on captures with ground truth.
 
-:func:`motion_benchmark` builds small synthetic captures that differ in one imaging
-condition (same seed, same hair, same motion), computes motion paths for every view,
+:func:`motion_benchmark` computes motion paths for every view of each capture it is given
+(the synthetic condition captures of :mod:`dynhair.synth.conditions`, a Blender render, …),
 scores paths, Farneback, DIS and "no motion" on the same query points
 (:func:`dynhair.evaluate.motion_eval.evaluate_motion`), times paths against DIS on one view,
-and renders the figures as Markdown (:func:`format_motion_table`).
-
-Conditions (:data:`CONDITIONS`), each a set of :class:`dynhair.synth.SynthConfig` overrides:
-
-* ``clean`` — no sensor noise, no motion blur (one sample per frame);
-* ``noise`` — sensor noise σ = 0.03 of full scale;
-* ``blur`` — motion blur: the shutter open 95 % of the frame interval, 5 sub-frame samples
-  (100 % makes a frame's last sample coincide with the next frame's first, which the
-  simulator rejects as non-increasing times);
-* ``aliasing`` — the camera keeps every 4th simulated frame (``frame_step = 4``): hair
-  moves several of its widths per frame;
-* ``wind`` — ``clean`` imaging, but a still head in a 10 m/s gusty wind with hair–hair
-  friction (the "coherent wind" of the §4.2 benchmark) instead of the head shake:
-  neighbouring strands flutter differently, and the tips move a pixel or more per frame
-  while the roots hardly move.
-
-Other captures with ground truth (e.g. one rendered by Blender) are added with ``captures=``.
+and renders the figures as Markdown (:func:`format_motion_table`). It builds no capture:
+the caller (``dynhair bench``) does, with :func:`dynhair.synth.conditions.build_condition_captures`.
 """
-
 from __future__ import annotations
 
 import json
@@ -34,63 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from .motion_eval import METHODS, evaluate_motion
-
-# straight_long: long hair that swings with the head shake (the wavy and curly styles of
-# the current simulator are stiffer to integrate; any style can be passed as an override)
-BASE_CONFIG = {"views": 4, "width": 320, "height": 240, "frames": 24, "strands": 3000,
-               "hairstyle": "straight_long", "motion": "shake", "masks": 1}
-QUICK_CONFIG = {**BASE_CONFIG, "views": 2, "width": 160, "height": 120, "frames": 8,
-                "strands": 600}
-_CLEAN = {"noise": 0.0, "shutter": 0.0, "blur_samples": 1}   # no noise, no motion blur
-CONDITIONS: dict[str, dict] = {
-    "clean": _CLEAN,
-    "noise": {"noise": 0.03, "shutter": 0.0, "blur_samples": 1},
-    "blur": {"noise": 0.0, "shutter": 0.95, "blur_samples": 5},
-    "aliasing": {**_CLEAN, "frame_step": 4},
-    "wind": {**_CLEAN, "motion": "still", "wind": 10.0, "hair_friction": 50.0},
-}
-
-
-def build_condition_captures(workdir, conditions=None, quick: bool = False, seed: int = 0,
-                             preset: str = "demo", **overrides) -> dict[str, Path]:
-    """Synthetic captures, one per condition, under ``workdir/<condition>``.
-
-    A capture already there with the same config and seed is reused (``synth.json``).
-
-    Parameters
-    ----------
-    workdir : folder for the captures.
-    conditions : names of :data:`CONDITIONS` (default all).
-    quick : tiny captures (2 views, 160×120, 8 frames, 600 strands) for smoke runs.
-    seed : int, the same for every condition.
-    preset : the :mod:`dynhair.synth.presets` preset the overrides apply to.
-    **overrides : more SynthConfig fields for every condition (e.g. ``strands=5000``).
-
-    Returns
-    -------
-    ``{condition: capture folder}``.
-    """
-    from ..synth import get_preset, make_capture
-
-    conditions = list(CONDITIONS) if conditions is None else list(conditions)
-    unknown = sorted(set(conditions) - set(CONDITIONS))
-    if unknown:
-        raise ValueError(f"unknown condition(s) {unknown}; use {sorted(CONDITIONS)}")
-    workdir = Path(workdir)
-    out = {}
-    for name in conditions:
-        cfg = {**(QUICK_CONFIG if quick else BASE_CONFIG), **CONDITIONS[name], **overrides}
-        want = get_preset(preset).with_overrides(**cfg).to_dict()
-        root = workdir / name
-        meta = root / "synth.json"
-        if meta.exists():
-            have = json.loads(meta.read_text())
-            if have.get("config") == want and have.get("seed") == seed:
-                out[name] = root
-                continue
-        out[name] = make_capture(root, preset=preset, seed=seed, progress=False,
-                                 overwrite=True, **cfg)
-    return out
 
 
 def compute_paths(capture, views=None, **config) -> dict:
@@ -195,17 +122,17 @@ class _InMemorySource:
         return f[:, index] if axis == "row" else f[:, :, index]
 
 
-def motion_benchmark(workdir, conditions=None, quick: bool = False, captures=None,
-                     deltas=(1, 2, 3), max_points: int = 4000, paths_config=None,
-                     paths_fn=None, seed: int = 0, progress=None) -> dict:
-    """Build the condition captures, compute paths, score every method, time paths vs DIS.
+def motion_benchmark(workdir, captures, quick: bool = False, deltas=(1, 2, 3),
+                     max_points: int = 4000, paths_config=None, paths_fn=None, seed: int = 0,
+                     progress=None) -> dict:
+    """Compute paths on every capture, score every method, time paths vs DIS.
 
     Parameters
     ----------
-    workdir : folder for captures (reused when their config matches) and results.
-    conditions : names of :data:`CONDITIONS` (default all).
-    quick : tiny captures, fewer points (a smoke run of the whole benchmark).
-    captures : ``{name: capture folder}`` of more captures with GT (e.g. a Blender render).
+    workdir : folder for the results (``motion_benchmark.json``).
+    captures : ``{name: capture folder}`` of captures with GT, in table order (e.g.
+        :func:`dynhair.synth.conditions.build_condition_captures` and a Blender render).
+    quick : fewer query points (a smoke run of the whole benchmark).
     deltas : frame offsets Δ.
     max_points : query points per view.
     paths_config : dict of :class:`dynhair.motion.MotionPathsConfig` overrides (e.g.
@@ -225,9 +152,7 @@ def motion_benchmark(workdir, conditions=None, quick: bool = False, captures=Non
     say = progress or (lambda msg: None)
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    say("building synthetic captures")
-    roots = build_condition_captures(workdir, conditions, quick=quick, seed=seed)
-    roots.update({k: Path(v) for k, v in (captures or {}).items()})
+    roots = {k: Path(v) for k, v in captures.items()}
     paths_fn = paths_fn or (lambda c: compute_paths(c, **(paths_config or {})))
     results = {}
     for name, root in roots.items():

@@ -18,12 +18,14 @@ method in the comparison covers (the fair comparison when coverages differ).
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
 from dynhair.geometry.visibility import hair_visibility
 
+from ..capture.ground_truth import has_gt_visibility, read_gt_visibility
+from ..capture.load import load_capture
+from ..motion import PathIndex
 from . import flow as _flow
 from .motion import GroundTruthMotion, gt_motion_2d, score_predictions, summarize_errors
 
@@ -33,8 +35,8 @@ METHODS = ("paths", "farneback", "dis", "zero")
 def load_view_visibility(capture, view: str, frames, strands=None) -> np.ndarray:
     """GT visibility of ``frames`` in ``view`` → (F, N, K) bool.
 
-    Synthetic captures carry it (``gt/visibility/<view>.npz``, unpacked only for the asked
-    frames); otherwise it is computed from the GT strands and the head with
+    Synthetic captures carry it (:func:`dynhair.capture.ground_truth.read_gt_visibility`,
+    unpacked only for the asked frames); otherwise it is computed from the GT strands and the head with
     :func:`dynhair.geometry.visibility.hair_visibility` (the renderer's definition: where the hair
     becomes half opaque, from the strands and the head).
 
@@ -45,12 +47,8 @@ def load_view_visibility(capture, view: str, frames, strands=None) -> np.ndarray
     strands : (F, N, K, 3) float GT strands of those frames, if already loaded.
     """
     frames = [int(f) for f in frames]
-    path = Path(capture.root) / "gt" / "visibility" / f"{view}.npz"
-    if path.exists():
-        with np.load(path) as z:
-            t, n, k = (int(x) for x in z["shape"])
-            bits = z["bits"][frames]
-        return np.unpackbits(bits, axis=1, count=n * k).astype(bool).reshape(len(frames), n, k)
+    if has_gt_visibility(capture):
+        return read_gt_visibility(capture, view, frames)
     cam = capture.view(view).camera
     out = []
     for i, f in enumerate(frames):
@@ -70,9 +68,10 @@ def evaluate_motion(capture, paths=None, deltas=(1, 2, 3), max_points: int = 400
     Parameters
     ----------
     capture : :class:`dynhair.capture.Capture` with ground truth (or a path to one).
-    paths : a run folder holding ``paths/<view>/paths.npz`` (and ``paths_vertical.npz``),
-        or ``{view: MotionPaths or PathIndex, or a list of them (one per slice direction:
-        the nearest path of all answers)}``, or None (then ``"paths"`` is dropped).
+    paths : ``{view: MotionPaths or PathIndex, or a list of them (one per slice direction:
+        the nearest path of all answers)}`` (a run folder's:
+        ``{v: dynhair.stages.motion.read_view_paths(run, v)}``), or None (then ``"paths"``
+        is dropped).
     deltas : positive frame offsets Δ.
     max_points : query points per view (split over the query frames), seeded subset.
     views : view names (default all; with ``paths`` given as a dict, its keys).
@@ -97,8 +96,6 @@ def evaluate_motion(capture, paths=None, deltas=(1, 2, 3), max_points: int = 400
     every method}), ``moving_share`` ({Δ: share of query points moving ≥ ``moving_px``});
     a summary is ``{"median", "p90", "mean", "n"}`` in pixels.
     """
-    from ..capture import load_capture
-
     if not hasattr(capture, "views"):
         capture = load_capture(capture)
     if capture.ground_truth is None:
@@ -271,20 +268,14 @@ class _FlowCache:
 
 
 def _path_index(paths, view: str) -> list:
-    """Queryable path indexes for ``view`` (one per slice direction) from a run folder or a
+    """Queryable path indexes for ``view`` (one per slice direction) from a
     ``{view: PathIndex | MotionPaths | list of them}`` mapping."""
-    from .. import motion as _motion
-
-    obj = paths.get(view) if isinstance(paths, dict) else None
-    if isinstance(paths, dict) and obj is None:
-        raise KeyError(f"no motion paths for view {view!r}; have {sorted(paths)}")
+    if not isinstance(paths, dict):
+        raise TypeError(f"paths must be {{view: MotionPaths | PathIndex | [one per direction]}}, "
+                        f"got {type(paths).__name__}; read a run folder's paths with "
+                        "dynhair.stages.motion.read_view_paths")
+    obj = paths.get(view)
     if obj is None:
-        folder = Path(paths) / "paths" / view
-        if not (folder / "paths.npz").exists():
-            raise FileNotFoundError(f"{folder / 'paths.npz'}: no motion paths for view "
-                                    f"{view!r}; run the paths stage on this run folder first")
-        obj = [_motion.load_view_paths(folder)]
-        if (folder / "paths_vertical.npz").exists() and obj[0].direction != "vertical":
-            obj.append(_motion.load_view_paths(folder, "vertical"))
+        raise KeyError(f"no motion paths for view {view!r}; have {sorted(paths)}")
     objs = list(obj) if isinstance(obj, (list, tuple)) else [obj]
-    return [o if hasattr(o, "query") else _motion.PathIndex.build(o) for o in objs]
+    return [o if hasattr(o, "query") else PathIndex.build(o) for o in objs]

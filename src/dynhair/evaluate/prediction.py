@@ -33,12 +33,16 @@ crosses each image row, tracked over frames) — for tests and the speed measure
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-__all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
-           "share_of_no_motion", "strand_crossing_paths", "triangulate_points"]
+from ..geometry.triangulate import triangulate_points
+
+__all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
+           "prediction_sample", "prediction_speed", "share_of_no_motion",
+           "strand_crossing_paths"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -173,41 +177,6 @@ def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
 
 
 # ----------------------------------------------------------------------------- flow baseline
-def triangulate_points(cameras, uv, valid) -> tuple[np.ndarray, np.ndarray]:
-    """Linear least-squares (DLT) triangulation of P points from V views.
-
-    Parameters
-    ----------
-    cameras : V Cameras (distortion is removed from the pixels first).
-    uv : (V, P, 2) float pixels; valid : (V, P) bool (and finite).
-
-    Returns
-    -------
-    points : (P, 3) float64 world metres (NaN where < 2 valid views); ok : (P,) bool.
-    """
-    V, P = uv.shape[:2]
-    A = np.zeros((P, 3, 3))
-    b = np.zeros((P, 3))
-    n = np.zeros(P, np.int64)
-    for v, cam in enumerate(cameras):
-        m = valid[v] & np.all(np.isfinite(uv[v]), axis=1)
-        if not m.any():
-            continue
-        xn = cam.pixel_to_normalized(uv[v][m])
-        # ray direction in world; a point X on the ray satisfies (I - d dᵀ)(X - C) = 0
-        d = np.concatenate([xn, np.ones((len(xn), 1))], 1) @ cam.R
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-        A[m] += proj
-        b[m] += proj @ cam.center
-        n[m] += 1
-    ok = n >= 2
-    out = np.full((P, 3), np.nan)
-    if ok.any():
-        out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
-    return out, ok
-
-
 class _Flows:
     """DIS flows of one view, each ordered pair of consecutive frames computed once."""
 
@@ -281,8 +250,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     ----------
     capture : Capture with ground truth (or its folder).
     paths : ``{view: PathIndex | MotionPaths | [one per slice direction]}`` (e.g.
-        :func:`dynhair.evaluate.motion_bench.compute_paths`) or a run folder with
-        ``paths/<view>/paths.npz``.
+        :func:`dynhair.evaluate.motion_bench.compute_paths`, or a run folder's
+        ``{v: dynhair.stages.motion.read_view_paths(run, v)}``).
     deltas : frame offsets Δ (negative ones read the paths backwards).
     max_strands : GT strands scored per query frame (seeded subset).
     frames : query frames t (default ``max_frames`` spread over those with every t + Δ).
@@ -517,3 +486,86 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
             "seconds": sec, "strands_per_second": n_strands / sec,
             "per_core": n_strands / sec / used, "targets_per_strand": float(sup.mean()),
             "error_mm": float(err), "zero_error_mm": float(err0)}
+
+
+# ----------------------------------------------------------------------------- one picture
+@dataclass(frozen=True)
+class PredictionSample:
+    """A few GT strands predicted from t to t + Δ, for a picture
+    (:func:`dynhair.figures.prediction.draw_prediction`).
+
+    Attributes
+    ----------
+    view : the view they were chosen in (at least half visible there at t).
+    frame, delta : t and Δ.
+    start : (D, K, 3) float64 GT strands at t, world metres.
+    truth : (D, K, 3) float64 the same strands at t + Δ.
+    predicted : (D, K, 3) float64 where the motion paths put them.
+    zero_mm, paths_mm : mean 3D point error of the D strands with no motion and predicted.
+    """
+
+    view: str
+    frame: int
+    delta: int
+    start: np.ndarray
+    truth: np.ndarray
+    predicted: np.ndarray
+    zero_mm: float
+    paths_mm: float
+
+
+def prediction_sample(capture, paths, view: str, frame: int, delta: int = 1, draw: int = 40,
+                      predict: int = 1500, seed: int = 0, params=None) -> PredictionSample:
+    """Predict GT strands that ``view`` sees at ``frame`` to ``frame + delta`` (§4.2), as the
+    evaluation does (root held on the head), and keep ``draw`` of them for a picture.
+
+    Parameters
+    ----------
+    capture : Capture with ground truth (strands and visibility).
+    paths : ``{view: PathIndex | MotionPaths | [...]}``.
+    view : the view the strands are chosen in.
+    frame : t.
+    delta : Δ.
+    draw : strands kept (seeded, among those at least half visible in ``view``).
+    predict : strands predicted together (the kept ones among them; the spatial coherence of
+        :func:`dynhair.predict.predict.predict_strands` needs their neighbours).
+    seed : int.
+    params : :class:`dynhair.predict.predict.PredictionParams` or None.
+
+    Returns
+    -------
+    PredictionSample
+    """
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
+    from .motion_eval import _path_index, load_view_visibility
+
+    views = list(paths) if isinstance(paths, dict) else capture.view_names
+    if view not in views:
+        raise KeyError(f"view {view!r} has no motion paths; have {views}")
+    t1 = frame + delta
+    if not (0 <= frame < capture.num_frames and 0 <= t1 < capture.num_frames):
+        raise ValueError(f"frames {frame} and {t1} must lie in [0, {capture.num_frames})")
+    lo = min(frame, t1)                            # read only the frames between t and t + Δ
+    span = capture.load_ground_truth(lo, max(frame, t1) + 1)
+    gt_t, gt_t1 = span[frame - lo], span[t1 - lo]
+    vis = np.stack([load_view_visibility(capture, v, [frame])[0] for v in views])
+    here = vis[views.index(view)]
+    rng = np.random.default_rng(seed)
+    seen = np.flatnonzero(here.mean(1) >= 0.5)
+    if not len(seen):
+        raise ValueError(f"no strand is half visible in {view} at frame {frame}")
+    chosen = np.sort(rng.choice(seen, size=min(predict, len(seen)), replace=False))
+    shown = np.sort(rng.choice(len(chosen), size=min(draw, len(chosen)), replace=False))
+    xi = gt_t[chosen].astype(np.float64)
+    head = capture.head_motion_between(frame, t1)
+    roots = xi[:, 0] @ head[0].T + head[1]
+    cams = [capture.view(v).camera for v in views]
+    pred, _ = predict_strands(xi, frame, t1, cams, [_path_index(paths, v) for v in views],
+                              vis[:, chosen], params or PredictionParams(), fix_root=roots,
+                              head_motion=head)
+    truth = gt_t1[chosen].astype(np.float64)
+    pred = np.asarray(pred, np.float64)
+    err = lambda a: float(1000 * np.linalg.norm(a[shown] - truth[shown], axis=2).mean())  # noqa: E731
+    return PredictionSample(view, int(frame), int(delta), xi[shown], truth[shown], pred[shown],
+                            err(xi), err(pred))

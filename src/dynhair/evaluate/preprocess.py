@@ -7,14 +7,38 @@
 * chessboard: share of (view, frame) pairs where OpenCV found the board, over the views
   that face it;
 * synthetic ground truth: share of GT points marked visible that fall on rendered hair.
+
+The functions take what the stages wrote as arrays or objects (a head track, a corners
+reader, a mask reader): the caller reads the run folder with the readers of
+:mod:`dynhair.stages.preprocess` (:class:`dynhair.stages.preprocess.PreprocessRun` implements
+:class:`PreprocessOutputs`), so this module knows no file names.
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
+
+from ..capture.ground_truth import has_gt_masks, has_gt_visibility, read_gt_mask, read_gt_visibility
+
+
+class PreprocessOutputs(Protocol):
+    """What the preprocessing stages of one run wrote, as the scores need it."""
+
+    def head_track(self):
+        """The tracked head: an object with ``R (T, 3, 3)``, ``t (T, 3)``, ``ok (T,)``,
+        ``source`` (str)."""
+
+    def corners(self, view: str, frame: int) -> np.ndarray:
+        """(M, 2) float32 chessboard corners, pixels, NaN where not found."""
+
+    def mask(self, view: str, frame: int) -> np.ndarray:
+        """(H, W) bool predicted hair mask."""
+
+    def trained_on(self) -> list[tuple[str, int]]:
+        """The (view, frame) painted masks the hair classifier was trained on."""
 
 
 def _summary(x) -> dict:
@@ -27,8 +51,14 @@ def _summary(x) -> dict:
             "min": float(x.min()), "max": float(x.max()), "n": int(x.size)}
 
 
-def evaluate_head_tracking(capture, run_dir) -> dict:
-    """Head pose error of ``RUN/head_tracking`` against the capture's head motion.
+def evaluate_head_tracking(capture, track) -> dict:
+    """Head pose error of a tracked head against the capture's head motion.
+
+    Parameters
+    ----------
+    capture : Capture.
+    track : the ``head_tracking`` stage's result (``R (T, 3, 3)``, ``t (T, 3)`` head → world,
+        ``ok (T,)``, ``source``), e.g. :func:`dynhair.stages.preprocess.read_head_track`.
 
     Returns ``{"rotation_deg": summary, "translation_mm": summary, "frames_ok": int,
     "frames": T, "source": str}`` (summary = median, p90, max, n), or ``{}`` when the
@@ -38,8 +68,7 @@ def evaluate_head_tracking(capture, run_dir) -> dict:
 
     if capture.head_motion is None:
         return {}
-    with np.load(Path(run_dir) / "head_tracking" / "capture" / "head_track.npz") as z:
-        R, t, ok, source = z["R"], z["t"], z["ok"], str(z["source"])
+    R, t, ok, source = track.R, track.t, np.asarray(track.ok), str(track.source)
     rot, trans = head_pose_error(R, t, capture.head_motion.R, capture.head_motion.t)
     return {"rotation_deg": _summary(rot), "translation_mm": _summary(trans),
             "frames_ok": int(ok.sum()), "frames": int(len(ok)), "source": source}
@@ -61,10 +90,19 @@ def _facing_views(capture) -> list[str]:
     return names
 
 
-def evaluate_chessboard(capture, run_dir) -> dict:
-    """Detection rate of OpenCV's chessboard finder in the views facing the board."""
-    from ..pipeline.stage import Item
+def evaluate_chessboard(capture, corners: Callable[[str, int], np.ndarray]) -> dict:
+    """Detection rate of OpenCV's chessboard finder in the views facing the board.
 
+    Parameters
+    ----------
+    capture : Capture.
+    corners : ``corners(view, frame) -> (M, 2)`` float32 pixels, NaN where not found (the
+        ``chessboard`` stage's result, e.g. :func:`dynhair.stages.preprocess.read_corners`).
+
+    Returns
+    -------
+    ``{"facing_views", "detection_rate", "per_view"}``, or ``{}`` without a chessboard.
+    """
     if not capture.chessboard:
         return {}
     facing = _facing_views(capture)
@@ -72,75 +110,83 @@ def evaluate_chessboard(capture, run_dir) -> dict:
     for v in facing:
         hits = 0
         for f in range(capture.num_frames):
-            name = Item(view=v, frame=f).name
-            c = np.load(Path(run_dir) / "chessboard" / name / "corners.npy")
+            c = corners(v, f)
             hits += bool(np.isfinite(c).all())
         found[v] = hits / capture.num_frames
     rate = float(np.mean(list(found.values()))) if found else float("nan")
     return {"facing_views": facing, "detection_rate": rate, "per_view": found}
 
 
-def evaluate_hair_masks(capture, run_dir) -> dict:
-    """IoU of ``RUN/hair_masks`` against GT coverage (> 50 %) or untrained painted masks."""
-    import cv2
+def evaluate_hair_masks(capture, masks: Callable[[str, int], np.ndarray], trained_on) -> dict:
+    """IoU of predicted hair masks against GT coverage (> 50 %) or untrained painted masks.
 
-    from ..pipeline.stage import Item
+    Parameters
+    ----------
+    capture : Capture.
+    masks : ``masks(view, frame) -> (H, W)`` bool, the ``hair_masks`` stage's result (e.g.
+        :func:`dynhair.stages.preprocess.read_mask`).
+    trained_on : (view, frame) pairs whose painted masks trained the classifier (they do not
+        score it).
+
+    Returns
+    -------
+    ``{"iou": summary, "against": str, "trained_on": sorted pairs}``.
+    """
     from ..preprocess.background import mask_iou
 
-    run_dir = Path(run_dir)
-    trained = {tuple(x) for x in json.loads(
-        (run_dir / "hair_classifier" / "capture" / "trained_on.json").read_text())}
-    gt_dir = capture.root / "gt" / "masks"
+    trained = {(str(v), int(f)) for v, f in trained_on}
     ious, kind = [], "none"
-    if gt_dir.is_dir():
+    if has_gt_masks(capture):
         kind = "gt coverage > 50%"
         for v in capture.view_names:
             for f in range(capture.num_frames):
-                cov = cv2.imread(str(gt_dir / v / f"{f:04d}.png"), cv2.IMREAD_GRAYSCALE)
-                pred = cv2.imread(str(run_dir / "hair_masks" / Item(view=v, frame=f).name /
-                                      "mask.png"), cv2.IMREAD_GRAYSCALE)
+                cov = read_gt_mask(capture, v, f)
                 if (cov > 127).any():  # an empty GT mask would score a trivial 1.0
-                    ious.append(mask_iou(pred > 127, cov > 127))
+                    ious.append(mask_iou(masks(v, f), cov > 127))
     else:
         for v, frames in capture.masks.items():
             for f in frames:
                 if (v, int(f)) in trained:
                     continue
                 kind = "painted masks not used for training"
-                pred = cv2.imread(str(run_dir / "hair_masks" / Item(view=v, frame=int(f)).name /
-                                      "mask.png"), cv2.IMREAD_GRAYSCALE)
-                ious.append(mask_iou(pred > 127, capture.load_mask(v, int(f))))
+                ious.append(mask_iou(masks(v, int(f)), capture.load_mask(v, int(f))))
     return {"iou": _summary(ious), "against": kind, "trained_on": sorted(trained)}
 
 
-def evaluate_preprocessing(capture, run_dir) -> dict:
-    """Every score of this module for one run:
-    ``{"head_tracking", "chessboard", "hair_masks", "gt_projection"}``."""
-    return {"head_tracking": evaluate_head_tracking(capture, run_dir),
-            "chessboard": evaluate_chessboard(capture, run_dir),
-            "hair_masks": evaluate_hair_masks(capture, run_dir),
+def evaluate_preprocessing(capture, outputs: PreprocessOutputs) -> dict:
+    """Every score of this module for one run.
+
+    Parameters
+    ----------
+    capture : Capture.
+    outputs : :class:`PreprocessOutputs` of the run (e.g.
+        :class:`dynhair.stages.preprocess.PreprocessRun`).
+
+    Returns
+    -------
+    ``{"head_tracking", "chessboard", "hair_masks", "gt_projection"}``.
+    """
+    return {"head_tracking": evaluate_head_tracking(capture, outputs.head_track())
+            if capture.head_motion is not None else {},
+            "chessboard": evaluate_chessboard(capture, outputs.corners),
+            "hair_masks": evaluate_hair_masks(capture, outputs.mask, outputs.trained_on()),
             "gt_projection": evaluate_gt_projection(capture)}
 
 
 def evaluate_gt_projection(capture, views=None, threshold: float = 0.05) -> dict:
     """Share of GT points flagged visible whose pixel is rendered hair (synthetic only)."""
-    import cv2
-
-    from ..synth.capture import load_visibility
-
-    if not (capture.root / "gt" / "visibility").is_dir():
+    if not has_gt_visibility(capture):
         return {}
     gt = capture.load_ground_truth()
     shares = []
     for v in capture.views if views is None else [capture.view(n) for n in views]:
-        vis = load_visibility(capture.root, v.name)
+        vis = read_gt_visibility(capture, v.name)
         for f in range(capture.num_frames):
             uv, _ = v.camera.project(gt[f].reshape(-1, 3))
             m = vis[f].ravel()
             if not m.any():
                 continue
-            cov = cv2.imread(str(capture.root / "gt" / "masks" / v.name / f"{f:04d}.png"),
-                             cv2.IMREAD_GRAYSCALE).astype(np.float32) / 255
+            cov = read_gt_mask(capture, v.name, f).astype(np.float32) / 255
             px = np.round(uv[m]).astype(int)
             px[:, 0] = np.clip(px[:, 0], 0, v.camera.width - 1)
             px[:, 1] = np.clip(px[:, 1], 0, v.camera.height - 1)

@@ -1,5 +1,5 @@
 """§4.1 motion paths: slices of the spatio-temporal volume, the hybrid direction detector,
-tracing, flat storage, the query index, and the ``paths`` pipeline stage.
+tracing, flat storage and the query index.
 
 Modules
 -------
@@ -10,11 +10,12 @@ response  the eq.-2 kernel rotated to a per-pixel path direction (numba kernel t
 tracing   polylines along the direction field, re-centred on the confidence ridge
 paths     :class:`MotionPaths`, the per-view container and its ``paths.npz`` format
 index     :class:`PathIndex`: paths within r px of many (x, y, t) queries, and their positions at t ± Δ
-stage     the ``paths`` stage (one task per view) and :class:`MotionPathsConfig`
-figures   pictures like the paper's Figs. 5–6
+extract   :class:`MotionPathsConfig` and :func:`extract_view_paths`: every slice of a view
 
-§4.2 (strand prediction along the paths) is in ``predict`` (with ``predict_targets``,
-``predict_solve``, ``coherence``) and ``visibility`` (which strand points each view sees).
+The ``paths`` pipeline stage and its readers are in :mod:`dynhair.stages.motion`, pictures
+like the paper's Figs. 5–6 in :mod:`dynhair.figures.paths`, §4.2 (strand prediction along
+the paths) in :mod:`dynhair.predict`, and which strand points each view sees in
+:mod:`dynhair.geometry.visibility`.
 
 Example: all of it on one slice
 
@@ -29,7 +30,7 @@ Example: all of it on one slice
 """
 
 from .detector import block_match, direction_response, path_angle, slice_directions, slice_ridges
-from .extract import MotionPathsConfig, extract_view_paths, load_view_paths, trace_slice_paths
+from .extract import MotionPathsConfig, extract_view_paths, trace_slice_paths
 from .index import PathIndex, PathMatches, PathQuery
 from .paths import MotionPaths
 from .slices import col_slice, line_slice, row_slice
@@ -37,7 +38,7 @@ from .tracing import smooth_paths, trace_slice
 
 __all__ = [
     "MotionPaths", "MotionPathsConfig", "PathIndex", "PathMatches", "PathQuery", "block_match",
-    "col_slice", "direction_response", "extract_view_paths", "line_slice", "load_view_paths",
+    "col_slice", "direction_response", "extract_view_paths", "line_slice",
     "path_angle", "row_slice", "slice_directions", "slice_ridges", "smooth_paths", "trace_slice",
     "trace_slice_paths",
 ]

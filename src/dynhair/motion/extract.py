@@ -1,16 +1,11 @@
-"""The ``paths`` pipeline stage: motion paths of every view (§4.1).
+"""Motion paths of a whole view (§4.1): :class:`MotionPathsConfig` and :func:`extract_view_paths`.
 
-One task per view. The view's slices are streamed band by band (all frames of a few rows
-at a time, never the whole video), each slice goes through the hybrid detector
+The view's slices are streamed band by band (all frames of a few rows at a time, never the
+whole video), each slice goes through the hybrid detector
 (:func:`dynhair.motion.detector.slice_ridges`) and the tracer
-(:func:`dynhair.motion.tracing.trace_slice`), and the paths are written as::
-
-    RUN/paths/<view>/paths.npz            horizontal slices (format: dynhair.motion.paths)
-    RUN/paths/<view>/paths_vertical.npz   vertical slices, only with direction="both" / "vertical"
-    RUN/paths/<view>/stats.json           {"paths", "samples", "mean_length", "seconds", ...}
-
-With ``direction="vertical"`` the vertical paths are in ``paths.npz`` (its ``direction``
-says so). Read them back with :func:`load_view_paths`.
+(:func:`dynhair.motion.tracing.trace_slice`); the result is one :class:`MotionPaths` per
+slice direction. The ``paths`` pipeline stage (:mod:`dynhair.stages.motion`) runs this on
+every view and writes the files.
 
 Memory: ``rows_per_band · T · W · 16`` bytes per band (frames, their luma, the shifts and
 costs; set by ``memory_mb``) plus per-slice work arrays (~60 bytes per slice pixel).
@@ -22,27 +17,20 @@ long videos with many bands are first copied into a temporary
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
 import tempfile
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from dynhair.pipeline.stage import Item, Stage
 
 from .detector import slice_ridges
 from .paths import MotionPaths
 from .slices import DIRECTIONS
 from .tracing import trace_slice
 
-__all__ = ["MotionPathsConfig", "extract_view_paths", "load_view_paths", "motion_stages",
-           "paths_stage", "trace_slice_paths"]
-
-_FILES = {"horizontal": "paths.npz", "vertical": "paths_vertical.npz"}
+__all__ = ["MotionPathsConfig", "extract_view_paths", "trace_slice_paths"]
 
 
 @dataclass(frozen=True)
@@ -237,60 +225,3 @@ def extract_view_paths(source, config: MotionPathsConfig = MotionPathsConfig(), 
     path = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
     return MotionPaths(path, *(np.concatenate(parts[k]) for k in ("slice", "t", "x", "confidence")),
                        direction=direction, width=w, height=h, num_frames=n_frames)
-
-
-def _stats(paths: MotionPaths, seconds: float) -> dict:
-    lengths = paths.lengths()
-    return {"paths": int(paths.num_paths), "samples": int(paths.num_samples),
-            "mean_length": float(lengths.mean()) if len(lengths) else 0.0,
-            "max_length": int(lengths.max()) if len(lengths) else 0,
-            "samples_per_frame": float(paths.num_samples / max(paths.num_frames, 1)),
-            "seconds": round(seconds, 3)}
-
-
-def paths_stage(item: Item, config: MotionPathsConfig, ctx, out: Path) -> None:
-    """Pipeline function of the ``paths`` stage (granularity ``view``)."""
-    cap = ctx.capture()
-    source = cap.view(item.view).source
-    stats = {"view": item.view, "config": asdict(config)}
-    total = 0.0
-    for i, direction in enumerate(config.directions):
-        start = time.perf_counter()
-        paths = extract_view_paths(source, config, direction)
-        seconds = time.perf_counter() - start
-        total += seconds
-        name = "paths.npz" if i == 0 else _FILES[direction]
-        paths.save(out / name)
-        stats[direction] = {"file": name, **_stats(paths, seconds)}
-    first = stats[config.directions[0]]
-    stats.update({k: first[k] for k in ("paths", "samples", "mean_length")})
-    stats.update({"seconds": round(total, 3), "frames": int(source.num_frames),
-                  "width": int(source.size[0]), "height": int(source.size[1])})
-    (out / "stats.json").write_text(json.dumps(stats, indent=2))
-
-
-def load_view_paths(folder, direction: str | None = None) -> MotionPaths:
-    """Paths of one view from its stage folder ``RUN/paths/<view>``.
-
-    ``direction=None`` reads ``paths.npz`` (the first direction traced); "horizontal" or
-    "vertical" picks that direction's file.
-    """
-    folder = Path(folder)
-    if direction is None:
-        return MotionPaths.load(folder / "paths.npz")
-    main = MotionPaths.load(folder / "paths.npz")
-    if main.direction == direction:
-        return main
-    other = folder / _FILES[direction]
-    if direction not in DIRECTIONS or other.name == "paths.npz" or not other.is_file():
-        raise FileNotFoundError(f"{folder}: no {direction} motion paths (run the paths stage "
-                                f"with direction='{direction}' or 'both')")
-    return MotionPaths.load(other)
-
-
-def motion_stages(config: MotionPathsConfig = MotionPathsConfig()) -> list[Stage]:
-    """The §4.1 stage(s) with the given config."""
-    outputs = ["paths.npz", "stats.json"]
-    if config.direction == "both":
-        outputs.append(_FILES["vertical"])
-    return [Stage("paths", paths_stage, config, outputs=tuple(outputs), granularity="view")]

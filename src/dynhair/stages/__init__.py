@@ -1,30 +1,93 @@
-"""The registry of reconstruction stages that ``dynhair run`` executes.
+"""The stage adapters: the reconstruction steps as pipeline stages, and readers of what they write.
 
-:func:`default_stages` returns the pipeline's :class:`dynhair.pipeline.Stage`
-objects with their default configs, in any order (the runner sorts them by
-their inputs). Each module that implements a step of the reconstruction adds
-its stage here; see :mod:`dynhair.pipeline.stage` for what a stage function
-receives and writes.
+Each module here wraps the array functions of one part of the paper as
+:class:`dynhair.pipeline.Stage` objects, says in its docstring which files its stages
+write under ``RUN/<stage>/<item>/``, and offers typed readers of them
+(:mod:`.preprocess`: ``read_corners``, ``read_head_track``, ``read_mask``, ``read_roots``, …;
+:mod:`.motion`: ``read_paths``, ``read_view_paths``, ``read_path_stats``;
+:mod:`.evaluation`: ``read_evaluation``). Above this package (``bench``, ``report``,
+``cli``) nothing spells a run-folder file name, and below it nothing imports the pipeline.
+
+:func:`default_stages` returns what ``dynhair run`` executes, in any order (the runner
+sorts them by their inputs); :func:`run_stages` runs stages for callers that do not deal
+with executors; see :mod:`dynhair.pipeline.stage` for what a stage function receives and
+writes.
 """
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+from dynhair.motion.extract import MotionPathsConfig
+from dynhair.pipeline import RunSummary, run_pipeline
+from dynhair.pipeline.runner import MANIFEST_NAME
 from dynhair.pipeline.stage import Stage
 
-__all__ = ["default_stages"]
+from .motion import motion_stages
+from .preprocess import HairClassifierConfig, preprocess_stages
+
+__all__ = ["default_stages", "has_stage_output", "read_item_seconds", "run_stages", "stage_names"]
 
 
-def default_stages() -> list[Stage]:
-    """Stages run by ``dynhair run``, with default configs.
+def default_stages(paths: MotionPathsConfig | None = None,
+                   hair_classifier: HairClassifierConfig | None = None) -> list[Stage]:
+    """Stages run by ``dynhair run``, with default configs unless given.
+
+    Parameters
+    ----------
+    paths : config of the §4.1 ``paths`` stage (default :class:`MotionPathsConfig()`).
+    hair_classifier : config of the ``hair_classifier`` stage (default
+        :class:`~dynhair.stages.preprocess.HairClassifierConfig()`).
 
     Returns
     -------
     list of Stage
-        §3 preprocessing (chessboard corners, head tracking, hair masks, scalp roots);
-        later steps of the paper add theirs here as they land.
+        §3 preprocessing (chessboard corners, head tracking, hair classifier and masks,
+        scalp roots) and §4.1 motion paths; later steps of the paper add theirs here.
     """
-    from dynhair.motion.extract import motion_stages
-    from dynhair.stages.preprocess import preprocess_stages
+    pre = preprocess_stages() if hair_classifier is None else preprocess_stages(hair_classifier)
+    mot = motion_stages() if paths is None else motion_stages(paths)
+    return [*pre, *mot]
 
-    stages: list[Stage] = [*preprocess_stages(), *motion_stages()]
-    return stages
+
+def stage_names(stages=None) -> list[str]:
+    """Names of ``stages`` (default: :func:`default_stages`), in their order."""
+    return [s.name for s in (default_stages() if stages is None else stages)]
+
+
+def run_stages(capture, run, stages=None, *, executor=None, only=None, force: bool = False,
+               progress: bool = True) -> RunSummary:
+    """Run ``stages`` (default :func:`default_stages`) over a capture into ``run``, resuming.
+
+    Parameters
+    ----------
+    capture : capture folder.
+    run : run folder (created; reused to resume).
+    stages : list of Stage, or None for :func:`default_stages`.
+    executor : LocalExecutor or DaskExecutor, or None (local threads, closed at the end).
+    only : names of the stages to run (plus the stages they need), or None for all.
+    force : recompute the selected stages even if cached.
+    progress : show progress bars.
+
+    Returns
+    -------
+    RunSummary
+    """
+    return run_pipeline(capture, run, default_stages() if stages is None else stages,
+                        executor=executor, only=only, force=force, progress=progress)
+
+
+def has_stage_output(run, stage: str) -> bool:
+    """Whether stage ``stage`` has written anything in the run folder ``run``."""
+    return (Path(run) / stage).is_dir()
+
+
+def read_item_seconds(run, stage: str) -> float:
+    """Compute seconds summed over the items of one stage of a run (from its manifest: the
+    time the items took when computed, even when this run found them cached)."""
+    manifest = Path(run) / stage / MANIFEST_NAME
+    if not manifest.is_file():
+        raise FileNotFoundError(f"{manifest}: stage {stage!r} has not run in {run}")
+    items = json.loads(manifest.read_text())["items"]
+    return float(sum(it.get("seconds", 0.0) for it in items.values()))

@@ -1,15 +1,23 @@
 """Pipeline stages of §3's preprocessing: chessboard corners, head tracking, hair masks,
-scalp roots. Thin wrappers: each reads its inputs from the capture or upstream folders,
-calls the array functions of :mod:`.head_tracking`, :mod:`.background`, :mod:`.scalp`,
-and writes plain files a user can open without dynhair.
+scalp roots, and the readers of what they write.
+
+Thin wrappers: each reads its inputs from the capture or upstream folders, calls the array
+functions of :mod:`dynhair.preprocess.head_tracking`, :mod:`dynhair.preprocess.background`,
+:mod:`dynhair.preprocess.scalp`, and writes plain files a user can open without dynhair.
 
 Outputs under ``RUN/``::
 
     chessboard/<view>_f<frame>/corners.npy     (M, 2) float32 px, NaN when not found
     head_tracking/capture/head_track.npz       R (T,3,3), t (T,3) head→world, rms_px, num_views, ok
     hair_classifier/capture/classifier.pkl     the trained GMM pair (pickle)
+    hair_classifier/capture/trained_on.json    [[view, frame], ...] painted masks it learnt from
     hair_masks/<view>_f<frame>/mask.png        8-bit hair mask (255 = hair)
     scalp_roots/capture/roots.npz              roots (N,3), normals (N,3) head coords, face_index (N,)
+
+Readers: :func:`read_corners`, :func:`read_head_track` (→ :class:`HeadTrack`),
+:func:`read_classifier`, :func:`read_trained_on`, :func:`read_mask`, :func:`read_roots`
+(→ :class:`ScalpRoots`), and :class:`PreprocessRun`, all of them over one run folder (what
+:func:`dynhair.evaluate.preprocess.evaluate_preprocessing` takes).
 """
 
 from __future__ import annotations
@@ -22,6 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from dynhair.pipeline.stage import Item, Stage
+
+__all__ = ["CHESSBOARD", "HAIR_CLASSIFIER", "HAIR_MASKS", "HEAD_TRACKING", "SCALP_ROOTS",
+           "ChessboardConfig", "HairClassifierConfig", "HairMaskConfig", "HeadTrack",
+           "HeadTrackingConfig", "PreprocessRun", "ScalpRoots", "ScalpRootsConfig",
+           "has_head_track", "preprocess_stages", "read_classifier", "read_corners", "read_head_track",
+           "read_mask", "read_roots", "read_trained_on"]
+
+# the stages' names (their folders under RUN/)
+CHESSBOARD, HEAD_TRACKING, HAIR_CLASSIFIER = "chessboard", "head_tracking", "hair_classifier"
+HAIR_MASKS, SCALP_ROOTS = "hair_masks", "scalp_roots"
 
 
 @dataclass(frozen=True)
@@ -99,7 +117,7 @@ def track_head_stage(item: Item, config: HeadTrackingConfig, ctx, out: Path) -> 
         raise ValueError(f"{cap.root / 'capture.json'}: head_tracking source='chessboard' but "
                          f"the capture has no chessboard (found: {source})")
     views = cap.view_names
-    detections = [np.stack([np.load(ctx.input("chessboard", Item(view=v, frame=f)) / "corners.npy")
+    detections = [np.stack([np.load(ctx.input(CHESSBOARD, Item(view=v, frame=f)) / "corners.npy")
                             for f in range(cap.num_frames)]) for v in views]
 
     class _Frames:  # lazy: only the frames the model fit asks for are decoded
@@ -139,7 +157,7 @@ def segment_stage(item: Item, config: HairMaskConfig, ctx, out: Path) -> None:
 
     from dynhair.preprocess.background import segment_hair
 
-    with open(ctx.input("hair_classifier") / "classifier.pkl", "rb") as fh:
+    with open(ctx.input(HAIR_CLASSIFIER) / "classifier.pkl", "rb") as fh:
         clf = pickle.load(fh)
     image = ctx.capture().view(item.view).source.read(item.frame)
     mask = segment_hair(image, clf, threshold=config.threshold, cleanup=config.cleanup)
@@ -158,14 +176,121 @@ def scalp_roots_stage(item: Item, config: ScalpRootsConfig, ctx, out: Path) -> N
 def preprocess_stages(hair_classifier: HairClassifierConfig = HairClassifierConfig()) -> list[Stage]:
     """The §3 preprocessing stages (default configs unless given)."""
     return [
-        Stage("chessboard", detect_corners, ChessboardConfig(), outputs=("corners.npy",),
+        Stage(CHESSBOARD, detect_corners, ChessboardConfig(), outputs=("corners.npy",),
               granularity="view_frame"),
-        Stage("head_tracking", track_head_stage, HeadTrackingConfig(), inputs=("chessboard",),
+        Stage(HEAD_TRACKING, track_head_stage, HeadTrackingConfig(), inputs=(CHESSBOARD,),
               outputs=("head_track.npz",), granularity="capture"),
-        Stage("hair_classifier", train_classifier_stage, hair_classifier,
+        Stage(HAIR_CLASSIFIER, train_classifier_stage, hair_classifier,
               outputs=("classifier.pkl",), granularity="capture"),
-        Stage("hair_masks", segment_stage, HairMaskConfig(), inputs=("hair_classifier",),
+        Stage(HAIR_MASKS, segment_stage, HairMaskConfig(), inputs=(HAIR_CLASSIFIER,),
               outputs=("mask.png",), granularity="view_frame"),
-        Stage("scalp_roots", scalp_roots_stage, ScalpRootsConfig(), outputs=("roots.npz",),
+        Stage(SCALP_ROOTS, scalp_roots_stage, ScalpRootsConfig(), outputs=("roots.npz",),
               granularity="capture"),
     ]
+
+
+# ----------------------------------------------------------------------------- readers
+@dataclass(frozen=True)
+class HeadTrack:
+    """The ``head_tracking`` stage's result.
+
+    Attributes
+    ----------
+    R : (T, 3, 3) float64 head → world rotations.
+    t : (T, 3) float64 head → world translations, metres.
+    rms_px : (T,) float64 reprojection error of the board, pixels (NaN: not measured).
+    num_views : (T,) int views whose corners were used.
+    ok : (T,) bool frames measured (the others interpolated).
+    source : ``"chessboard"`` or ``"given"``.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    rms_px: np.ndarray
+    num_views: np.ndarray
+    ok: np.ndarray
+    source: str
+
+
+@dataclass(frozen=True)
+class ScalpRoots:
+    """The ``scalp_roots`` stage's result: ``roots (N, 3)``, ``normals (N, 3)`` in head
+    coordinates (metres), ``face_index (N,)`` of the head mesh."""
+
+    roots: np.ndarray
+    normals: np.ndarray
+    face_index: np.ndarray
+
+
+def _item_file(run, stage: str, item: Item, name: str) -> Path:
+    path = Path(run) / stage / item.name / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no output of stage {stage!r} here; run "
+                                f"`dynhair run CAPTURE -o {run}` first")
+    return path
+
+
+def read_corners(run, view: str, frame: int) -> np.ndarray:
+    """Chessboard corners of ``view`` at ``frame``: (M, 2) float32 pixels, NaN if not found."""
+    return np.load(_item_file(run, CHESSBOARD, Item(view=view, frame=int(frame)), "corners.npy"))
+
+
+def read_head_track(run) -> HeadTrack:
+    """The tracked head motion of the run (:class:`HeadTrack`)."""
+    with np.load(_item_file(run, HEAD_TRACKING, Item(), "head_track.npz")) as z:
+        return HeadTrack(z["R"], z["t"], z["rms_px"], z["num_views"], z["ok"], str(z["source"]))
+
+
+def has_head_track(run) -> bool:
+    """Whether the ``head_tracking`` stage has written its result in ``run``."""
+    return (Path(run) / HEAD_TRACKING / Item().name / "head_track.npz").is_file()
+
+
+def read_classifier(run):
+    """The trained hair/background classifier (unpickled; trusted run folders only)."""
+    with open(_item_file(run, HAIR_CLASSIFIER, Item(), "classifier.pkl"), "rb") as fh:
+        return pickle.load(fh)
+
+
+def read_trained_on(run) -> list[tuple[str, int]]:
+    """The (view, frame) painted masks the hair classifier was trained on."""
+    doc = json.loads(_item_file(run, HAIR_CLASSIFIER, Item(), "trained_on.json").read_text())
+    return [(str(v), int(f)) for v, f in doc]
+
+
+def read_mask(run, view: str, frame: int) -> np.ndarray:
+    """The predicted hair mask of ``view`` at ``frame``: (H, W) bool."""
+    import cv2
+
+    path = _item_file(run, HAIR_MASKS, Item(view=view, frame=int(frame)), "mask.png")
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise OSError(f"{path}: not a readable mask image; rerun the hair_masks stage "
+                      f"(`dynhair run CAPTURE -o {run} --stages hair_masks --force`)")
+    return img > 127
+
+
+def read_roots(run) -> ScalpRoots:
+    """The sampled scalp roots of the run (:class:`ScalpRoots`)."""
+    with np.load(_item_file(run, SCALP_ROOTS, Item(), "roots.npz")) as z:
+        return ScalpRoots(z["roots"], z["normals"], z["face_index"])
+
+
+class PreprocessRun:
+    """The preprocessing outputs of one run folder, read on demand (the
+    :class:`dynhair.evaluate.preprocess.PreprocessOutputs` the scores take)."""
+
+    def __init__(self, run):
+        self.run = Path(run)
+
+    def head_track(self) -> HeadTrack:
+        return read_head_track(self.run)
+
+    def corners(self, view: str, frame: int) -> np.ndarray:
+        return read_corners(self.run, view, frame)
+
+    def mask(self, view: str, frame: int) -> np.ndarray:
+        return read_mask(self.run, view, frame)
+
+    def trained_on(self) -> list[tuple[str, int]]:
+        return read_trained_on(self.run)

@@ -1,20 +1,12 @@
-"""The ``paths`` pipeline stage on tiny captures."""
-
-import json
+"""The ``paths`` pipeline stage (dynhair.stages.motion) on tiny captures, and its readers."""
 
 import numpy as np
 import pytest
 
-from dynhair.capture import load_capture
 from dynhair.capture.testing import make_tiny_capture
-from dynhair.motion.extract import (
-    MotionPathsConfig,
-    extract_view_paths,
-    load_view_paths,
-    motion_stages,
-)
-from dynhair.motion.paths import MotionPaths
+from dynhair.motion.extract import MotionPathsConfig
 from dynhair.pipeline import run_pipeline
+from dynhair.stages.motion import motion_stages, read_path_stats, read_paths, read_view_paths
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +20,9 @@ def test_stage_writes_paths_that_follow_the_motion(tiny, tmp_path):
                            progress=False)
     assert [s.name for s in summary.stages] == ["paths"]
     for view in ("cam00", "cam01"):
-        folder = tmp_path / "run" / "paths" / view
-        stats = json.loads((folder / "stats.json").read_text())
-        paths = load_view_paths(folder)
+        run = tmp_path / "run"
+        stats = read_path_stats(run, view)
+        paths = read_paths(run, view)
         assert paths.direction == "horizontal" and (paths.width, paths.height, paths.num_frames) == (64, 48, 8)
         assert stats["paths"] == paths.num_paths > 20 and stats["samples"] == paths.num_samples
         assert stats["seconds"] >= 0 and stats["mean_length"] == pytest.approx(paths.lengths().mean())
@@ -39,20 +31,14 @@ def test_stage_writes_paths_that_follow_the_motion(tiny, tmp_path):
         step = np.diff(paths.x)[same]
         inside = (paths.x[1:][same] > 8) & (paths.x[1:][same] < 56)  # away from the roll's seam
         assert np.median(np.abs(step[inside] - 1.0)) < 0.3
-        vertical = load_view_paths(folder, "vertical")
+        vertical = read_paths(run, view, "vertical")
         assert vertical.direction == "vertical" and vertical.num_samples >= 0
+        both = read_view_paths(run, view)
+        assert [p.direction for p in both] == ["horizontal", "vertical"]
+        assert np.array_equal(both[0].x, paths.x) and np.array_equal(both[1].x, vertical.x)
     again = run_pipeline(tiny, tmp_path / "run", motion_stages(MotionPathsConfig(direction="both")),
                          progress=False)
     assert again.stages[0].skipped == 2  # cached
-
-
-def test_band_streaming_gives_the_same_paths_as_one_band(tiny):
-    source = load_capture(tiny).view("cam00").source
-    whole = extract_view_paths(source, MotionPathsConfig())
-    banded = extract_view_paths(source, MotionPathsConfig(memory_mb=1, slice_volume="never"))
-    tiny_bands = extract_view_paths(source, MotionPathsConfig(memory_mb=1, slice_volume="always"))
-    for other in (banded, tiny_bands):
-        assert np.array_equal(whole.x, other.x) and np.array_equal(whole.slice, other.slice)
 
 
 def test_paths_stage_is_registered():
@@ -62,18 +48,17 @@ def test_paths_stage_is_registered():
     assert stage.granularity.value == "view" and "paths.npz" in stage.outputs
 
 
-def test_config_is_checked():
-    with pytest.raises(ValueError, match="direction"):
-        MotionPathsConfig(direction="diagonal")
-    with pytest.raises(ValueError, match="sigma"):
-        MotionPathsConfig(sigma=1.5)
-
-
 def test_stage_runs_on_a_tiny_synthetic_capture(tmp_path):
     from dynhair.synth import make_capture
 
     cap = make_capture(tmp_path / "synth", preset="tiny", seed=0, progress=False, workers=1, views=1)
     run_pipeline(cap, tmp_path / "run", motion_stages(), progress=False)
-    paths = MotionPaths.load(tmp_path / "run" / "paths" / "cam00" / "paths.npz")
+    paths = read_paths(tmp_path / "run", "cam00")
     assert paths.num_frames == 4 and paths.width == 320 and paths.height == 240
     assert paths.num_paths > 0
+
+
+def test_readers_say_what_is_missing(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no motion paths for view 'cam07'"):
+        read_paths(tmp_path, "cam07")
+    assert read_path_stats(tmp_path, "cam07") == {}

@@ -1,0 +1,146 @@
+"""The ``evaluation`` stage: every score of a run against the capture's ground truth, and the
+pictures the report shows, computed once and written to disk (the report only reads them).
+
+It is not one of :func:`dynhair.stages.default_stages` (a real capture has no ground truth
+to score against): ``dynhair demo`` and ``dynhair evaluate --report`` add it with
+:func:`evaluation_stages`. One task per capture; it writes::
+
+    RUN/evaluation/capture/evaluation.json   {"preprocess": scores, "motion": ..., "prediction": ...,
+                                              "limits": ..., "limits_text": str, "figures": {...}}
+    RUN/evaluation/capture/motion_paths.png  one slice of one view (paper Figs. 5–6), with GT masks
+    RUN/evaluation/capture/prediction.png    GT strands predicted Δ = 3 frames ahead (with GT)
+
+``motion`` and ``prediction`` are None when the capture has no ground truth; the scores are
+those of :mod:`dynhair.evaluate.preprocess`, :func:`dynhair.evaluate.motion_eval.evaluate_motion`
+(Δ = 1, paths / DIS / no motion), :func:`dynhair.evaluate.prediction.evaluate_prediction`
+(Δ = 1, root held on the head) and :func:`dynhair.evaluate.prediction_limits.capture_limits`.
+Read them with :func:`read_evaluation` and :func:`evaluation_figure`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dynhair.capture.ground_truth import read_gt_mask
+from dynhair.pipeline.stage import Item, Stage
+
+from .motion import PATHS, read_view_paths
+from .preprocess import CHESSBOARD, HAIR_CLASSIFIER, HAIR_MASKS, HEAD_TRACKING, PreprocessRun
+
+__all__ = ["EVALUATION", "EvaluationConfig", "evaluation_figure", "evaluation_stage",
+           "evaluation_stages", "read_evaluation"]
+
+EVALUATION = "evaluation"   # the stage's name (its folder under RUN/)
+_FILE = "evaluation.json"
+_FIGURES = ("motion_paths.png", "prediction.png")
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """How much of the run is scored (what the demo report shows).
+
+    Attributes
+    ----------
+    motion_points : GT query points per view for the motion-path scores.
+    prediction_strands : GT strands predicted per query frame (§4.2 scores).
+    prediction_frames : query frames of the §4.2 scores.
+    figure_delta : Δ of the prediction picture (3: the motion shows).
+    """
+
+    motion_points: int = 2000
+    prediction_strands: int = 500
+    prediction_frames: int = 2
+    figure_delta: int = 3
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.integer, np.floating, np.bool_)):
+        return x.item()
+    return x
+
+
+def _slice_figure(cap, view: str, out: Path) -> dict:
+    """The row crossing the most GT hair in the middle frame (cropped to it), else the middle
+    row: slice, direction, confidence and traced paths."""
+    from dynhair.figures.paths import slice_figure_for_view
+
+    v = cap.view(view)
+    row, crop = v.camera.height // 2, None
+    cov = read_gt_mask(cap, view, cap.num_frames // 2)
+    if cov is not None:
+        row = int(np.argmax((cov > 0).sum(1)))
+        cols = np.flatnonzero(cov[row] > 0)
+        crop = (max(0, int(cols[0]) - 10), min(v.camera.width, int(cols[-1]) + 11))
+    slice_figure_for_view(v.source, row, out / "motion_paths.png", crop=crop,
+                          scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
+                          title=f"{view} row {row}: slice, direction, confidence, paths")
+    return {"file": "motion_paths.png", "view": view, "row": row}
+
+
+def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> None:
+    """Pipeline function of the ``evaluation`` stage (granularity ``capture``)."""
+    from dynhair.evaluate.motion_eval import evaluate_motion
+    from dynhair.evaluate.prediction import evaluate_prediction, prediction_sample
+    from dynhair.evaluate.prediction_limits import capture_limits, describe_limits
+    from dynhair.evaluate.preprocess import evaluate_preprocessing
+    from dynhair.figures.prediction import draw_prediction
+
+    cap = ctx.capture()
+    run = ctx.run_dir
+    scores = evaluate_preprocessing(cap, PreprocessRun(run))
+    facing = scores["chessboard"].get("facing_views") or cap.view_names[:1]
+    back = cap.view_names[len(cap.view_names) // 2]
+    doc = {"preprocess": scores, "views": {"facing": facing[0], "back": back},
+           "motion": None, "prediction": None, "limits": None, "limits_text": None,
+           "figures": {"motion_paths": _slice_figure(cap, facing[0], out)}}
+    if cap.ground_truth is not None:
+        paths = {v: read_view_paths(run, v) for v in cap.view_names}
+        doc["motion"] = evaluate_motion(cap, paths, deltas=(1,), max_points=config.motion_points,
+                                        methods=("paths", "dis", "zero"))
+        res = evaluate_prediction(cap, paths, deltas=(1,), max_frames=config.prediction_frames,
+                                  max_strands=config.prediction_strands, roots="head")
+        doc["prediction"] = res
+        doc["limits"] = capture_limits(cap, res["frames"])
+        doc["limits_text"] = describe_limits(doc["limits"])
+        t = min(cap.num_frames // 2, cap.num_frames - 1 - config.figure_delta)
+        if t >= 0:
+            s = prediction_sample(cap, paths, back, t, delta=config.figure_delta)
+            draw_prediction(cap.view(back).camera, cap.view(back).source.read(t + s.delta), s,
+                            out / "prediction.png")
+            doc["figures"]["prediction"] = {"file": "prediction.png", "view": back, "frame": t,
+                                            "delta": s.delta, "strands": len(s.start),
+                                            "paths_mm": s.paths_mm, "zero_mm": s.zero_mm}
+    (out / _FILE).write_text(json.dumps(_jsonable(doc), indent=1))
+
+
+def evaluation_stages(config: EvaluationConfig = EvaluationConfig()) -> list[Stage]:
+    """The ``evaluation`` stage (it needs the preprocessing and ``paths`` stages)."""
+    return [Stage(EVALUATION, evaluation_stage, config,
+                  inputs=(CHESSBOARD, HEAD_TRACKING, HAIR_CLASSIFIER, HAIR_MASKS, PATHS),
+                  outputs=(_FILE,), granularity="capture")]
+
+
+def read_evaluation(run) -> dict:
+    """The ``evaluation.json`` of a run (see the module docstring); dict keys of Δ are str."""
+    path = Path(run) / EVALUATION / Item().name / _FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the run has not been evaluated; run "
+                                f"`dynhair evaluate CAPTURE {run} --report DIR` first")
+    return json.loads(path.read_text())
+
+
+def evaluation_figure(run, name: str) -> Path | None:
+    """Path of one picture the evaluation drew (``"motion_paths"``, ``"prediction"``), or
+    None when it drew none (e.g. no ground truth)."""
+    path = Path(run) / EVALUATION / Item().name / f"{name}.png"
+    if f"{name}.png" not in _FIGURES:
+        raise ValueError(f"unknown evaluation figure {name!r}; use motion_paths or prediction")
+    return path if path.is_file() else None
