@@ -203,17 +203,17 @@ def paths(
     from dynhair.capture import CaptureError, load_capture
     from dynhair.figures.paths import slice_figure_for_view
     from dynhair.motion import MotionPathsConfig
-    from dynhair.motion.extract import motion_stages
     from dynhair.pipeline import make_executor
-    from dynhair.stages.preprocess import preprocess_stages
+    from dynhair.stages import default_stages
+    from dynhair.stages.motion import PATHS
 
     try:
         config = MotionPathsConfig(direction=direction)
         cap = load_capture(capture)
     except (CaptureError, ValueError) as exc:
         raise _fail(str(exc)) from None
-    _run_stages(capture, output, [*preprocess_stages(), *motion_stages(config)],
-                make_executor(None, workers), ["paths"], force, quiet)
+    _run_stages(capture, output, default_stages(paths=config), make_executor(None, workers),
+                [PATHS], force, quiet)
     typer.echo(f"paths: {Path(output) / 'paths'}/<view>/paths.npz (format in the README)")
     if figures:
         for view in cap.views:

@@ -5,8 +5,15 @@ Conventions (written once, converted only at the edges):
 * world → camera: ``x_cam = R @ X + t``; camera axes x right, y down, z forward.
 * pixels: OpenCV convention, the centre of the top-left pixel is (0, 0).
   COLMAP puts it at (0.5, 0.5); :mod:`dynhair.capture.colmap` converts.
-* ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``; ``dist = [k1, k2, p1, p2, k3]``
-  (OpenCV order, same model as ``cv2.projectPoints``).
+* ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (skew ``s`` usually 0);
+  ``dist = [k1, k2, p1, p2, k3]`` (OpenCV order, same model as ``cv2.projectPoints``).
+
+The camera model is written once, here: :func:`distort_normalized` (Brown–Conrady),
+:func:`distortion_jacobian` (its derivative, for the Gauss–Newton of §4.2) and
+:func:`normalized_to_pixel` are plain arithmetic on scalars or arrays, so the same code
+serves :meth:`Camera.project` (numpy arrays) and the numba kernels of
+:mod:`dynhair.geometry.projection` (compiled from these very functions), which the
+renderer, the visibility and the §4.2 solver use. No other module applies the distortion.
 
 Examples
 --------
@@ -23,6 +30,100 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+def distort_normalized(x, y, k1, k2, p1, p2, k3):
+    """Brown–Conrady distortion of ideal normalised image coordinates (OpenCV's model).
+
+    Plain arithmetic: ``x, y`` may be floats (numba kernels compile this function) or
+    arrays of one shape (numpy).
+
+    Parameters
+    ----------
+    x : float or array, ideal normalised x (``X_cam / Z_cam``).
+    y : float or array, ideal normalised y, the same shape.
+    k1 : float, radial coefficient of r².
+    k2 : float, radial coefficient of r⁴.
+    p1 : float, first tangential coefficient.
+    p2 : float, second tangential coefficient.
+    k3 : float, radial coefficient of r⁶.
+
+    Returns
+    -------
+    xd, yd : distorted normalised coordinates, the shape of ``x``.
+
+    Examples
+    --------
+    >>> [round(v, 6) for v in distort_normalized(0.1, 0.0, -0.2, 0.0, 0.0, 0.0, 0.0)]  # barrel
+    [0.0998, 0.0]
+    """
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return xd, yd
+
+
+def distortion_terms(x, y, k1, k2, p1, p2, k3):
+    """The two parts of :func:`distort_normalized`: ``xd = x · radial + dx``,
+    ``yd = y · radial + dy`` (what the inverse, :meth:`Camera.undistort_normalized`,
+    iterates on).
+
+    Parameters
+    ----------
+    x : float or array, ideal normalised x.
+    y : float or array, ideal normalised y.
+    k1, k2, p1, p2, k3 : float, the distortion coefficients (OpenCV order).
+
+    Returns
+    -------
+    radial, dx, dy : the radial factor and the tangential offsets.
+    """
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return radial, dx, dy
+
+
+def distortion_jacobian(x, y, k1, k2, p1, p2, k3):
+    """Derivative of :func:`distort_normalized`: ``d(xd, yd) / d(x, y)``.
+
+    Parameters
+    ----------
+    x : float or array, ideal normalised x.
+    y : float or array, ideal normalised y.
+    k1, k2, p1, p2, k3 : float, the distortion coefficients (OpenCV order).
+
+    Returns
+    -------
+    a00, a01, a11 : ``dxd/dx``, ``dxd/dy = dyd/dx``, ``dyd/dy`` (the matrix is symmetric).
+    """
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    a00 = radial + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+    a01 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    a11 = radial + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    return a00, a01, a11
+
+
+def normalized_to_pixel(xd, yd, fx, fy, cx, cy, skew):
+    """Distorted normalised coordinates → pixels: ``u = fx·x + s·y + cx``, ``v = fy·y + cy``.
+
+    Parameters
+    ----------
+    xd : float or array, distorted normalised x.
+    yd : float or array, distorted normalised y.
+    fx, fy : float, focal lengths in pixels.
+    cx, cy : float, principal point in pixels (OpenCV pixel-centre convention).
+    skew : float, ``K[0, 1]``.
+
+    Returns
+    -------
+    u, v : pixels, the shape of ``xd``.
+    """
+    return fx * xd + skew * yd + cx, fy * yd + cy
 
 
 def _as_points(x, name: str = "points") -> np.ndarray:
@@ -116,27 +217,18 @@ class Camera:
         return _as_points(X) @ self.R.T + self.t
 
     def distort(self, xn: np.ndarray) -> np.ndarray:
-        """(N, 2) ideal normalised coordinates → distorted normalised coordinates."""
-        k1, k2, p1, p2, k3 = self.dist
-        x, y = xn[:, 0], xn[:, 1]
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        """(N, 2) ideal normalised coordinates → distorted normalised coordinates
+        (:func:`distort_normalized`)."""
+        xd, yd = distort_normalized(xn[:, 0], xn[:, 1], *self.dist)
         return np.stack([xd, yd], axis=1)
 
     def undistort_normalized(self, xd: np.ndarray, iters: int = 20) -> np.ndarray:
         """Invert :meth:`distort` by fixed-point iteration (as ``cv2.undistortPoints``)."""
         if not self.has_distortion:
             return xd.copy()
-        k1, k2, p1, p2, k3 = self.dist
         x = xd.copy()
         for _ in range(iters):
-            u, v = x[:, 0], x[:, 1]
-            r2 = u * u + v * v
-            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dx = 2 * p1 * u * v + p2 * (r2 + 2 * u * u)
-            dy = p1 * (r2 + 2 * v * v) + 2 * p2 * u * v
+            radial, dx, dy = distortion_terms(x[:, 0], x[:, 1], *self.dist)
             x = np.stack([(xd[:, 0] - dx) / radial, (xd[:, 1] - dy) / radial], axis=1)
         return x
 
@@ -159,9 +251,35 @@ class Camera:
         xn = Xc[:, :2] / safe[:, None]
         if self.has_distortion:
             xn = self.distort(xn)
-        uv = xn * self.K[[0, 1], [0, 1]] + self.K[:2, 2]
-        uv[:, 0] += self.K[0, 1] * xn[:, 1]  # skew
-        return uv, z
+        K = self.K
+        u, v = normalized_to_pixel(xn[:, 0], xn[:, 1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1])
+        return np.stack([u, v], axis=1), z
+
+    def project_jacobian(self, X) -> np.ndarray:
+        """Derivative of :meth:`project`'s pixels with respect to the world point.
+
+        Parameters
+        ----------
+        X : (N, 3) float, world metres (in front of the camera).
+
+        Returns
+        -------
+        (N, 2, 3) float64, ``d(u, v) / d(X, Y, Z)`` in pixels per metre (what the §4.2
+        Gauss–Newton linearises; :func:`dynhair.geometry.projection.project_packed` computes
+        the same inside the solver).
+        """
+        Xc = self.world_to_camera(X)
+        z = Xc[:, 2]
+        z = np.where(np.abs(z) < 1e-12, 1e-12, z)
+        x, y = Xc[:, 0] / z, Xc[:, 1] / z
+        a00, a01, a11 = distortion_jacobian(x, y, *self.dist)
+        fx, fy, s = self.K[0, 0], self.K[1, 1], self.K[0, 1]
+        B = np.stack([np.stack([fx * a00 + s * a01, fx * a01 + s * a11], -1),
+                      np.stack([fy * a01, fy * a11], -1)], -2)           # (N, 2, 2) d(u,v)/d(x,y)
+        dxy = np.zeros((len(z), 2, 3))                                   # d(x,y)/d(Xc)
+        dxy[:, 0, 0] = dxy[:, 1, 1] = 1 / z
+        dxy[:, 0, 2], dxy[:, 1, 2] = -x / z, -y / z
+        return B @ dxy @ self.R
 
     def pixel_to_normalized(self, uv) -> np.ndarray:
         """(N, 2) pixels → (N, 2) undistorted normalised image coordinates."""

@@ -1,10 +1,13 @@
-"""Numba rasterisation kernels for the synthetic renderer: points, triangles, hair segments.
+"""Numba rasterisation kernels: triangles into a z-buffer, hair segments composited front to back.
+
+Used by the synthetic renderer (:mod:`dynhair.synth.render`) and by the visibility from
+geometry (:mod:`dynhair.geometry.visibility`), which therefore agree.
 
 Pixel convention (as :mod:`dynhair.capture.camera`): the centre of pixel ``(x, y)`` is at
 ``(x, y)``; a sample belongs to a triangle or a hair segment when its centre does.
 
-* :func:`project_points` — world points to pixels and camera depth, with the camera's
-  Brown–Conrady distortion (the same model as ``Camera.project``).
+* (projection: :func:`dynhair.geometry.projection.project_points` — world points to
+  pixels and camera depth with the one camera model, ``Camera.project``'s);
 * :func:`rasterize_triangles` — opaque triangles into a z-buffer with perspective-correct
   barycentrics (one sample per pixel; the renderer anti-aliases by jittering sub-frame
   samples).
@@ -31,45 +34,6 @@ import numpy as np
 from numba import prange
 
 NEAR = 1e-3  # metres: geometry closer to the camera plane than this is dropped
-
-
-@numba.njit(parallel=True, cache=True)
-def project_points(points, R, t, K, dist, offset_u, offset_v):
-    """World points → pixels, like ``Camera.project`` but in float32 and with a pixel offset.
-
-    Parameters
-    ----------
-    points : (P, 3) float32, world metres.
-    R : (3, 3) float64; t : (3,) float64; K : (3, 3) float64; dist : (5,) float64.
-    offset_u, offset_v : float, added to the pixel coordinates (sub-pixel jitter).
-
-    Returns
-    -------
-    uv : (P, 2) float32 pixels; depth : (P,) float32 camera z in metres (≤ 0 behind).
-    """
-    n = points.shape[0]
-    uv = np.empty((n, 2), np.float32)
-    depth = np.empty(n, np.float32)
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    distorted = (k1 != 0) or (k2 != 0) or (p1 != 0) or (p2 != 0) or (k3 != 0)
-    for i in prange(n):
-        X, Y, Z = points[i, 0], points[i, 1], points[i, 2]
-        xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-        yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-        zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
-        zs = zc if abs(zc) > 1e-12 else 1e-12
-        x = xc / zs
-        y = yc / zs
-        if distorted:
-            r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-            x, y = xd, yd
-        uv[i, 0] = K[0, 0] * x + K[0, 1] * y + K[0, 2] + offset_u
-        uv[i, 1] = K[1, 1] * y + K[1, 2] + offset_v
-        depth[i] = zc
-    return uv, depth
 
 
 @numba.njit(cache=True)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynhair.geometry import raster
+from dynhair.geometry.projection import project_points
 
 __all__ = ["FIBRE_OPACITY", "FIBRE_WIDTH_M", "FIBRE_WIDTH_SCALE", "STRAND_WIDTH_M",
            "VISIBILITY_TOLERANCE_M", "hair_visibility", "project_visible", "strand_visibility"]
@@ -92,9 +93,9 @@ def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
             camera.K.astype(np.float64), camera.dist.astype(np.float64), 0.0, 0.0)
     zbuf = np.full((h, w), np.inf, np.float32)
     if head_vertices is not None and len(head_faces):
-        huv, hz = raster.project_points(np.asarray(head_vertices, np.float32), *args)
+        huv, hz = project_points(np.asarray(head_vertices, np.float32), *args)
         zbuf, _, _ = raster.rasterize_triangles(huv, hz, np.asarray(head_faces, np.int64), w, h)
-    uv, z = raster.project_points(s.reshape(-1, 3), *args)
+    uv, z = project_points(s.reshape(-1, 3), *args)
     focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
     _, _, hair_depth = raster.composite_segments(
         uv, z, np.zeros((n * k, 3), np.float32), n, k, zbuf, strand_width_m * focal, opacity,

@@ -9,7 +9,8 @@ and a list of *targets*: 2D points ``φ_{t,t'}(x_φ, y_φ, t')`` in some view. O
 2. for each target, the closest point on that projected polyline: segment ``j`` and
    parameter ``a`` (``ξ(s_φ) = (1 - a) ξ(j) + a ξ(j + 1)``, eq. 3's piecewise-linear form);
 3. linearise the projection of that point (D = 3: Gauss–Newton, Jacobian of the pinhole
-   with OpenCV's k1, k2, p1, p2, k3 distortion), assemble the normal equations of eq. 4 in
+   with OpenCV's k1, k2, p1, p2, k3 distortion: the one camera model,
+   :func:`dynhair.geometry.projection.project_packed`), assemble the normal equations of eq. 4 in
    banded form (unknowns ordered particle-major, half-bandwidth ``3 D - 1``), and solve them
    with a banded Cholesky factorisation;
 4. stop when no particle moves more than ``tol`` pixels (D = 3: metres × the strand's
@@ -36,52 +37,9 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["solve_strands"]
+from dynhair.geometry.projection import pack_cameras, project_packed
 
-
-@numba.njit(cache=True, nogil=True)
-def _project(X, cam, v, out_uv, jac, want_jac):
-    """Project the (D=3) point X into view v → out_uv (2,), jac (2, 3). cam: (V, 22) packed
-    [fx, fy, cx, cy, skew, R (9), t (3), k1, k2, p1, p2, k3]."""
-    c = cam[v]
-    xc = c[5] * X[0] + c[6] * X[1] + c[7] * X[2] + c[14]
-    yc = c[8] * X[0] + c[9] * X[1] + c[10] * X[2] + c[15]
-    zc = c[11] * X[0] + c[12] * X[1] + c[13] * X[2] + c[16]
-    if abs(zc) < 1e-12:
-        zc = 1e-12
-    x = xc / zc
-    y = yc / zc
-    k1, k2, p1, p2, k3 = c[17], c[18], c[19], c[20], c[21]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    fx, fy, cx, cy, sk = c[0], c[1], c[2], c[3], c[4]
-    out_uv[0] = fx * xd + sk * yd + cx
-    out_uv[1] = fy * yd + cy
-    if not want_jac:
-        return
-    drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    # d(xd, yd) / d(x, y)
-    a00 = radial + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
-    a01 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    a10 = a01
-    a11 = radial + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
-    # d(u, v) / d(x, y)
-    b00 = fx * a00 + sk * a10
-    b01 = fx * a01 + sk * a11
-    b10 = fy * a10
-    b11 = fy * a11
-    # d(x, y) / d(xc, yc, zc) = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-    iz = 1.0 / zc
-    for col in range(3):
-        dxc = c[5 + col]
-        dyc = c[8 + col]
-        dzc = c[11 + col]
-        dx = (dxc - x * dzc) * iz
-        dy = (dyc - y * dzc) * iz
-        jac[0, col] = b00 * dx + b01 * dy
-        jac[1, col] = b10 * dx + b11 * dy
+__all__ = ["pack_cameras", "solve_strands"]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -239,7 +197,7 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                 v = view[m]
                 if D == 3 and v != cur_view:
                     for i in range(K):
-                        _project(X[i], cam, v, uv, jac, False)
+                        project_packed(X[i], cam, v, uv, jac, False)
                         q[i, 0] = uv[0]
                         q[i, 1] = uv[1]
                     cur_view = v
@@ -300,7 +258,7 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                 else:
                     for c in range(3):
                         Y[c] = beta0 * X[j, c] + beta1 * X[j + 1, c]
-                    _project(Y, cam, v, uv, jac, True)
+                    project_packed(Y, cam, v, uv, jac, True)
                     rho = nx * (target[m, 0] - uv[0]) + ny * (target[m, 1] - uv[1])
                     for c in range(3):
                         g[c] = nx * jac[0, c] + ny * jac[1, c]
@@ -470,13 +428,3 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
            float(robust_factor), bool(rotate), bool(edge_length),
            int(max_iter), float(tol), out, iters)
     return out, iters
-
-
-def pack_cameras(cameras) -> np.ndarray:
-    """Cameras → (V, 22) float64 rows ``[fx, fy, cx, cy, skew, R (9), t (3), k1, k2, p1, p2,
-    k3]`` for the numba kernels."""
-    rows = []
-    for c in cameras:
-        K = c.K
-        rows.append(np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], c.R.ravel(), c.t, c.dist])
-    return np.asarray(rows, np.float64).reshape(-1, 22)

@@ -47,6 +47,7 @@ import numpy as np
 
 from dynhair.capture.camera import Camera
 from dynhair.geometry import raster
+from dynhair.geometry.projection import project_points
 from dynhair.geometry.visibility import FIBRE_OPACITY, FIBRE_WIDTH_M, FIBRE_WIDTH_SCALE
 from dynhair.synth import shading
 from dynhair.synth.shadows import build_shadow_grid
@@ -338,7 +339,7 @@ def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_fa
         du, dv = offsets[s]
         base = background.copy()
         if len(faces):
-            uv_v, z_v = raster.project_points(verts[s], camera.R, camera.t, K, camera.dist, du, dv)
+            uv_v, z_v = project_points(verts[s], camera.R, camera.t, K, camera.dist, du, dv)
             zbuf, face_id, bary = raster.rasterize_triangles(uv_v, z_v, faces, width, height)
             vn, fn = shading.vertex_normals(verts[s], faces)
             shading.shade_head(face_id, bary, verts[s], vn, fn, faces, albedo, eye, light_dirs,
@@ -346,7 +347,7 @@ def render_frame(camera: Camera, strands_samples, head_vertices_samples, head_fa
                                crease_cos, base)
         else:
             zbuf = np.full((height, width), np.inf, np.float32)
-        uv_h, z_h = raster.project_points(strands[s].reshape(-1, 3), camera.R, camera.t, K,
+        uv_h, z_h = project_points(strands[s].reshape(-1, 3), camera.R, camera.t, K,
                                           camera.dist, du, dv)
         rad, trans, hair_depth = raster.composite_segments(
             uv_h, z_h, hair_rgb, n, k, zbuf, fiber_width * focal, params.hair_opacity,
