@@ -13,9 +13,8 @@ GT visibility), and scores the 3D point error against GT at t + Δ (mm), togethe
   crossings (and column crossings, where the paths have column slices) of the sampled GT
   strands where they are visible (:func:`strand_crossing_paths`), tracked from
   ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap between
-  ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
-  crossings of the strands not sampled changed nothing measurable on the head-shake and wind
-  captures, 31.2 % and 78.9 % of no motion both ways, and made the solve 10× slower.)
+  ``paths`` and ``oracle`` is what better motion paths could still gain. (Only the sampled
+  strands' crossings: the others changed nothing measurable and made the solve 10× slower.)
 
 Metrics per method and Δ: mean and 90th percentile of ‖x̂ − x_gt‖ (``point``) over every
 particle of the sampled strands, the same over the particles of strands the paths support

@@ -17,10 +17,9 @@ segment lengths at t (follow-the-leader from the root: directions kept, lengths 
 and roots given as fixed keep their displacement.
 
 The paper has no such step (its prediction is per strand; its spacetime optimisation
-couples strands later). Measured in :func:`dynhair.predict.predict.predict_strands`
-(synthetic head shake, Δ = 1, root on the head, 2000 strands): 47.6 % of the no-motion
-error without it, 34.7 % with σ = 8 mm; figures for wind and ``blender_dev`` are in
-:mod:`dynhair.predict.predict`.
+couples strands later); hair millimetres apart moves alike, and one strand's solution from
+its few paths is noisy. What it gains is measured in BENCHMARKS.md and docs/DESIGN.md
+("Where §4.2 is extended").
 
 Example
 -------

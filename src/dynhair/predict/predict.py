@@ -24,8 +24,8 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
   the end segment's normal past either end). ``ρ_φ`` is then the Gauss–Newton
   linearisation of the point-to-curve distance of eq. 3 ("point-to-line" ICP). A
   point-to-point residual at a frozen ``s_φ`` instead holds every particle at its
-  parameter with weight α_Φ, so the strand cannot slide along itself between iterations:
-  measured, a strand rotated by 12° converged to a 5 % shorter, unevenly spaced polyline.
+  parameter with weight α_Φ, so the strand cannot slide along itself between iterations
+  (a rotated strand then converges to a shorter, unevenly spaced polyline).
 * **Why not the paper's E_len = Σ‖X(i+1) − X(i)‖²**: taken literally it is minimised by a
   strand collapsed to a point, so every unconstrained part (past the last path, between
   sparse paths) shrinks toward its neighbours. Its purpose is to *preserve* length, so it is
@@ -37,26 +37,22 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
 * ``rotate=True`` (default): ``R_i = R'_i = R``, the rotation best aligning ξ to the current
   estimate (2D closed form, 3D Kabsch), re-estimated every iteration, so a strand that
   swings rigidly pays nothing and only non-rigid change of edges and bending is penalised.
-  A per-edge variant (each edge's own minimal rotation, as-rigid-as-possible) was tried
-  and dropped: with the sparse, noisy paths of real captures it let strands fold (shake
-  capture, Δ = 1: 82 % of the no-motion error vs 79 % without rotation); the rigid one
-  measured 69 % vs 67 % without rotation, and keeps rotated strands' length exactly.
+  A per-edge variant (each edge's own minimal rotation, as-rigid-as-possible) was dropped:
+  with sparse, noisy paths it lets strands fold (docs/DESIGN.md has the figures).
 * ``s`` (3D only): the strand's mean pixels per metre in its views (focal / depth); 2D: 1.
 * ``w_φ``: with ``robust_px = c₀``, the Cauchy IRLS weight ``1 / (1 + (d_φ / c)²)`` of the
   current distance ``d_φ``, ``c = max(c₀, robust_factor · median_φ d_φ)`` (annealed: large
   while the whole strand is far from its targets); times ``min(1, density_cap · K / M)`` for a
   strand with M targets. Paths crossing a strand include those of hair crossing it and moving
-  otherwise; with plain least squares (the paper) one such crossing pulls the strand off
-  (measured on the shake capture: 2663 % of the no-motion error at Δ = 1). The density cap
+  otherwise; with plain least squares (the paper) one such crossing pulls the strand off.
+  The density cap
   keeps the data term of densely sampled strands (hundreds of paths in 12 views) from
   drowning the shape terms; the paper's "motion paths are typically sparse" regime (M ≤
   density_cap · K) is unchanged.
 * ``E_stay``: in 3D, directions no view observes (depth with one view, sliding along the
   strand — the barber pole) are otherwise free; this prior keeps them at ξ_t, or, with the
-  head's motion given, at ξ_t moved with the head (where the solve also starts; Δ = 1, root on
-  the head, scratch, frames 5 and 8: shake 33.9 → 33.4 %, ``blender_dev`` 14.3 → 13.8 %, wind
-  unchanged as the head is still). The paper has no such term (it has no depth null space in
-  2D).
+  head's motion given, at ξ_t moved with the head (where the solve also starts). The paper
+  has no such term (it has no depth null space in 2D).
 * A small Levenberg–Marquardt damping ``s² μ ‖X − X_current‖²`` (μ = 1e-3) keeps each
   linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
@@ -70,17 +66,14 @@ the paper's energy with the length/Laplacian terms made shape-preserving.
 **Slice directions**: given row and column paths of a view (``direction="both"``), each part
 of a strand collects the paths of the slices that cross it best (rows where its projection
 is steeper than 45°, columns elsewhere; :func:`dynhair.predict.targets.collect_targets`),
-the paper's remedy (§6, Fig. 11) for slices that run along the hair. Coherent wind at
-10 m/s: 91.6 → 74.7 % of the no-motion error; head shake unchanged (34.7 → 34.5 %).
+the paper's remedy (§6, Fig. 11) for slices that run along the hair (wind lifts hair until
+rows run along it).
 
 **Spatial coherence** (multi view, ``coherence_sigma`` > 0, the default): the per-strand
 solutions are then averaged over 3D neighbours (:mod:`dynhair.predict.coherence`), each
 strand weighted by its support, and their segment lengths restored. Paths are sparse (~50
 per strand over 8 views on the synthetic captures, most from neighbouring hair), so one
-strand's solution is noisy; hair millimetres apart moves alike. Measured (Δ = 1, root on
-the head, 2000 strands, 3 frames, % of the no-motion error): head shake 47.6 → 34.7,
-wind 117 → 95, ``blender_dev`` 94.5 → 58.2 with σ = 8 mm (4 mm: 35.9, 97, 63.9; 16 mm:
-34.0, 96, 54.9). The paper predicts each strand alone (``coherence_sigma=0``). A strand
+strand's solution is noisy; hair millimetres apart moves alike. The paper predicts each strand alone (``coherence_sigma=0``). A strand
 with no supporting path then follows its neighbours (``support = 0``, its own weight is 0);
 without coherence it stays where it is (its root, if held, goes where it is held).
 
@@ -89,14 +82,8 @@ a particle that one view sees has a free depth, one that no view sees has no dat
 shape terms and the neighbours' average move them with the seen hair, which under wind is
 the wrong guess (the outer hair is blown, the hair under it is sheltered) and on a moving
 head a poor one. They are put where the head's rigid motion takes them instead, after the
-seen parts' lengths are restored, and the lengths restored again. Measured (Δ = 1, root on
-the head, 1000 strands, frames 5 and 8, % of the no-motion error; off → 1 view → 2 views →
-3 views): ``blender_dev`` 45.9 → 20.1 → 14.3 → 13.1; wind preset 104.1 → 92.5 → 86.4 →
-84.2; steady 10 m/s wind 93.2 → 81.6 → 77.1 → 77.0; wind without friction 102.1 → 95.7 →
-91.5 → 89.5; head shake 32.4 → 33.0 → 33.9 → 35.6; 10 m/s wind as it starts 76.0 → 76.0 →
-78.1 → 82.0. Fewer than two views see 87 % of the particles on ``blender_dev``, 30 % on the
-wind captures and 19 % on the shake. Two views are what a point needs to be
-triangulated at all. The paper's prediction only has the strand's visible parts and
+seen parts' lengths are restored, and the lengths restored again. Two views are what a
+point needs to be triangulated at all (the threshold's figures are in docs/DESIGN.md). The paper's prediction only has the strand's visible parts and
 leaves the rest to §5.
 
 Example
