@@ -73,9 +73,10 @@ rows run along it).
 solutions are then averaged over 3D neighbours (:mod:`dynhair.predict.coherence`), each
 strand weighted by its support, and their segment lengths restored. Paths are sparse (~50
 per strand over 8 views on the synthetic captures, most from neighbouring hair), so one
-strand's solution is noisy; hair millimetres apart moves alike. The paper predicts each strand alone (``coherence_sigma=0``). A strand
-with no supporting path then follows its neighbours (``support = 0``, its own weight is 0);
-without coherence it stays where it is (its root, if held, goes where it is held).
+strand's solution is noisy; hair millimetres apart moves alike. The paper predicts each
+strand alone (``coherence_sigma=0``). A strand with no supporting path then follows its
+neighbours (``support = 0``, its own weight is 0); without coherence it stays where it is
+(its root, if held, goes where it is held).
 
 **Parts no two views see** (multi view, ``head_motion`` given, ``min_views_located = 2``):
 a particle that one view sees has a free depth, one that no view sees has no data; the
@@ -83,8 +84,8 @@ shape terms and the neighbours' average move them with the seen hair, which unde
 the wrong guess (the outer hair is blown, the hair under it is sheltered) and on a moving
 head a poor one. They are put where the head's rigid motion takes them instead, after the
 seen parts' lengths are restored, and the lengths restored again. Two views are what a
-point needs to be triangulated at all (the threshold's figures are in docs/DESIGN.md). The paper's prediction only has the strand's visible parts and
-leaves the rest to §5.
+point needs to be triangulated at all (the threshold's figures are in docs/DESIGN.md). The
+paper's prediction only has the strand's visible parts and leaves the rest to §5.
 
 Example
 -------
