@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from dynhair.capture import load_capture
+from dynhair.capture import load_capture, read_gt_visibility
 from dynhair.synth import make_capture
-from dynhair.synth.capture import load_visibility, sample_times
+from dynhair.synth.capture import sample_times
 from dynhair.synth.presets import SynthConfig, get_preset
 
 TINY = dict(views=3, frames=3, strands=400, width=160, height=120)
@@ -64,7 +64,7 @@ def test_visible_gt_points_fall_on_rendered_hair(tiny):
     gt = cap.load_ground_truth()
     shares = []
     for v in cap.views:
-        vis = load_visibility(tiny, v.name)
+        vis = read_gt_visibility(tiny, v.name)
         assert vis.shape == gt.shape[:3]
         for f in range(cap.num_frames):
             uv, _ = v.camera.project(gt[f].reshape(-1, 3))
@@ -73,7 +73,7 @@ def test_visible_gt_points_fall_on_rendered_hair(tiny):
             shares.append(np.mean(cov[px[:, 1], px[:, 0]] > 0))
     assert np.mean(shares) > 0.9
     # and not everything is visible: the head and nearer hair occlude
-    assert 0.02 < np.mean([load_visibility(tiny, v).mean() for v in cap.view_names]) < 0.9
+    assert 0.02 < np.mean([read_gt_visibility(tiny, v).mean() for v in cap.view_names]) < 0.9
 
 
 def test_same_seed_same_capture_other_seed_differs(tiny, tmp_path):

@@ -13,6 +13,7 @@ Layout written (in addition to the capture format itself)::
     gt/strands.npz             strands (T, N, K, 3) float32 world metres (frame centres)
     gt/rest_strands.npz        rest (N, K, 3) head coords; colors (N, 3) linear RGB
     gt/visibility/<view>.npz   bits: packed (T, N*K) visibility; shape (T, N, K)
+                               (read with dynhair.capture.ground_truth.read_gt_visibility)
     gt/masks/<view>/%04d.png   hair coverage, 8-bit (255 = pixel fully covered)
     synth.json                 config, seed, timings, simulation report
     contact_sheet.png          every view of the middle frame
@@ -287,21 +288,6 @@ def _render_view(job: _RenderJob, advance=None) -> dict:
     np.savez_compressed(vis_dir / f"{job.name}.npz", bits=bits,
                         shape=np.array([job.frames, n, k]))
     return {"seconds_per_frame": elapsed / job.frames}
-
-
-def load_visibility(capture_root, view: str) -> np.ndarray:
-    """GT visibility of every strand point in ``view`` → (T, N, K) bool.
-
-    True where the point is in the image, in front of the camera and not hidden by the
-    head or by nearer hair (see :func:`dynhair.geometry.visibility.project_visible`).
-    """
-    path = Path(capture_root) / "gt" / "visibility" / f"{view}.npz"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no visibility ground truth (only synthetic captures "
-                                "made by `dynhair synth` have it)")
-    with np.load(path) as z:
-        t, n, k = (int(x) for x in z["shape"])
-        return np.unpackbits(z["bits"], axis=1, count=n * k).astype(bool).reshape(t, n, k)
 
 
 def _write_painted_masks(root: Path, names: list[str], cfg: SynthConfig) -> dict:
