@@ -38,7 +38,8 @@ def test_two_identical_runs_write_identical_manifests(tmp_path):
 
 def test_paths_stage_manifests_are_reproducible(tmp_path):
     from dynhair.capture.testing import make_tiny_capture
-    from dynhair.motion.stage import MotionPathsConfig, motion_stages, read_paths_seconds
+    from dynhair.motion.extract import MotionPathsConfig
+    from dynhair.stages.motion import motion_stages, read_paths_seconds
 
     capture = make_tiny_capture(tmp_path / "cap", views=2, frames=6, size=(48, 32))
     stages = motion_stages(MotionPathsConfig(direction="both"))

@@ -1,7 +1,7 @@
 """Score §4.2 multi-view strand prediction against ground truth, next to two baselines.
 
 :func:`evaluate_prediction` takes GT strands at frame t of a synthetic capture, predicts them
-to t + Δ with :func:`dynhair.motion.predict.predict_strands` (motion paths of every view,
+to t + Δ with :func:`dynhair.predict.predict.predict_strands` (motion paths of every view,
 GT visibility), and scores the 3D point error against GT at t + Δ (mm), together with
 
 * ``zero`` — no motion (ξ_t′ = ξ_t), the floor any predictor must beat;
@@ -13,9 +13,8 @@ GT visibility), and scores the 3D point error against GT at t + Δ (mm), togethe
   crossings (and column crossings, where the paths have column slices) of the sampled GT
   strands where they are visible (:func:`strand_crossing_paths`), tracked from
   ``min(t, t + Δ)`` to ``max(t, t + Δ)``. It is the solver's ceiling: the gap between
-  ``paths`` and ``oracle`` is what better motion paths could still gain. (Adding the
-  crossings of the strands not sampled changed nothing measurable on the head-shake and wind
-  captures, 31.2 % and 78.9 % of no motion both ways, and made the solve 10× slower.)
+  ``paths`` and ``oracle`` is what better motion paths could still gain. (Only the sampled
+  strands' crossings: the others changed nothing measurable and made the solve 10× slower.)
 
 Metrics per method and Δ: mean and 90th percentile of ‖x̂ − x_gt‖ (``point``) over every
 particle of the sampled strands, the same over the particles of strands the paths support
@@ -33,12 +32,16 @@ crosses each image row, tracked over frames) — for tests and the speed measure
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-__all__ = ["evaluate_prediction", "format_prediction_table", "prediction_speed",
-           "share_of_no_motion", "strand_crossing_paths", "triangulate_points"]
+from ..geometry.triangulate import triangulate_points
+
+__all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
+           "prediction_sample", "prediction_speed", "share_of_no_motion",
+           "strand_crossing_paths"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -173,41 +176,6 @@ def _oracle_index(camera, gt_all, visible, t: int, delta: int, num_frames: int,
 
 
 # ----------------------------------------------------------------------------- flow baseline
-def triangulate_points(cameras, uv, valid) -> tuple[np.ndarray, np.ndarray]:
-    """Linear least-squares (DLT) triangulation of P points from V views.
-
-    Parameters
-    ----------
-    cameras : V Cameras (distortion is removed from the pixels first).
-    uv : (V, P, 2) float pixels; valid : (V, P) bool (and finite).
-
-    Returns
-    -------
-    points : (P, 3) float64 world metres (NaN where < 2 valid views); ok : (P,) bool.
-    """
-    V, P = uv.shape[:2]
-    A = np.zeros((P, 3, 3))
-    b = np.zeros((P, 3))
-    n = np.zeros(P, np.int64)
-    for v, cam in enumerate(cameras):
-        m = valid[v] & np.all(np.isfinite(uv[v]), axis=1)
-        if not m.any():
-            continue
-        xn = cam.pixel_to_normalized(uv[v][m])
-        # ray direction in world; a point X on the ray satisfies (I - d dᵀ)(X - C) = 0
-        d = np.concatenate([xn, np.ones((len(xn), 1))], 1) @ cam.R
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-        A[m] += proj
-        b[m] += proj @ cam.center
-        n[m] += 1
-    ok = n >= 2
-    out = np.full((P, 3), np.nan)
-    if ok.any():
-        out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
-    return out, ok
-
-
 class _Flows:
     """DIS flows of one view, each ordered pair of consecutive frames computed once."""
 
@@ -281,20 +249,20 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     ----------
     capture : Capture with ground truth (or its folder).
     paths : ``{view: PathIndex | MotionPaths | [one per slice direction]}`` (e.g.
-        :func:`dynhair.evaluate.motion_bench.compute_paths`) or a run folder with
-        ``paths/<view>/paths.npz``.
+        :func:`dynhair.evaluate.motion_bench.compute_paths`, or a run folder's
+        ``{v: dynhair.stages.motion.read_view_paths(run, v)}``).
     deltas : frame offsets Δ (negative ones read the paths backwards).
     max_strands : GT strands scored per query frame (seeded subset).
     frames : query frames t (default ``max_frames`` spread over those with every t + Δ).
     max_frames : int.
-    params : :class:`dynhair.motion.predict.PredictionParams` or None (defaults).
+    params : :class:`dynhair.predict.predict.PredictionParams` or None (defaults).
     methods : subset of ``("paths", "oracle", "zero", "dis")`` (default: all but the oracle,
         whose dense perfect paths make it ~30 s per frame and Δ for 2000 strands × 8 views).
     roots : ``"free"`` (no root constraint) or ``"head"``: the root of each predicted strand
         is held at its position moved by the head's rigid motion from t to t + Δ
         (``capture.head_motion_between``), as §5.3's E-step holds it, and the parts no two
         views see move with the head (``head_motion`` of
-        :func:`dynhair.motion.predict.predict_strands`); the baselines are unchanged.
+        :func:`dynhair.predict.predict.predict_strands`); the baselines are unchanged.
     seed : int.
 
     Returns
@@ -306,8 +274,9 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
     path}), ``dis_coverage`` ({Δ: share of particles triangulated}), ``seconds`` ({method:
     s}), ``strands_per_second`` (prediction incl. target collection, all cores).
     """
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
     from ..capture import load_capture
-    from ..motion.predict import PredictionParams, predict_strands
     from .motion_eval import _path_index, load_view_visibility
 
     if not hasattr(capture, "views"):
@@ -449,12 +418,12 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
     vertical axis plus a per-strand sway; the paths of each view are
     :func:`strand_crossing_paths` of the strands it sees (visibility from
-    :func:`dynhair.motion.visibility.hair_visibility`), which is also the visibility passed
+    :func:`dynhair.geometry.visibility.hair_visibility`), which is also the visibility passed
     to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
     strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
     targets per strand over 12 views at 10 000 strands, the order of the real captures'
     ~50 over 8 views). Times
-    :func:`dynhair.motion.predict.predict_strands` from 0 to 1 (after a warm-up call).
+    :func:`dynhair.predict.predict.predict_strands` from 0 to 1 (after a warm-up call).
 
     Returns
     -------
@@ -463,10 +432,11 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
     """
     import numba as nb
 
+    from dynhair.geometry.visibility import hair_visibility
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
     from ..capture import Camera
     from ..motion import MotionPaths, PathIndex
-    from ..motion.predict import PredictionParams, predict_strands
-    from ..motion.visibility import hair_visibility
 
     rng = np.random.default_rng(seed)
     w, h = size
@@ -515,3 +485,86 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
             "seconds": sec, "strands_per_second": n_strands / sec,
             "per_core": n_strands / sec / used, "targets_per_strand": float(sup.mean()),
             "error_mm": float(err), "zero_error_mm": float(err0)}
+
+
+# ----------------------------------------------------------------------------- one picture
+@dataclass(frozen=True)
+class PredictionSample:
+    """A few GT strands predicted from t to t + Δ, for a picture
+    (:func:`dynhair.figures.prediction.draw_prediction`).
+
+    Attributes
+    ----------
+    view : the view they were chosen in (at least half visible there at t).
+    frame, delta : t and Δ.
+    start : (D, K, 3) float64 GT strands at t, world metres.
+    truth : (D, K, 3) float64 the same strands at t + Δ.
+    predicted : (D, K, 3) float64 where the motion paths put them.
+    zero_mm, paths_mm : mean 3D point error of the D strands with no motion and predicted.
+    """
+
+    view: str
+    frame: int
+    delta: int
+    start: np.ndarray
+    truth: np.ndarray
+    predicted: np.ndarray
+    zero_mm: float
+    paths_mm: float
+
+
+def prediction_sample(capture, paths, view: str, frame: int, delta: int = 1, draw: int = 40,
+                      predict: int = 1500, seed: int = 0, params=None) -> PredictionSample:
+    """Predict GT strands that ``view`` sees at ``frame`` to ``frame + delta`` (§4.2), as the
+    evaluation does (root held on the head), and keep ``draw`` of them for a picture.
+
+    Parameters
+    ----------
+    capture : Capture with ground truth (strands and visibility).
+    paths : ``{view: PathIndex | MotionPaths | [...]}``.
+    view : the view the strands are chosen in.
+    frame : t.
+    delta : Δ.
+    draw : strands kept (seeded, among those at least half visible in ``view``).
+    predict : strands predicted together (the kept ones among them; the spatial coherence of
+        :func:`dynhair.predict.predict.predict_strands` needs their neighbours).
+    seed : int.
+    params : :class:`dynhair.predict.predict.PredictionParams` or None.
+
+    Returns
+    -------
+    PredictionSample
+    """
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
+    from .motion_eval import _path_index, load_view_visibility
+
+    views = list(paths) if isinstance(paths, dict) else capture.view_names
+    if view not in views:
+        raise KeyError(f"view {view!r} has no motion paths; have {views}")
+    t1 = frame + delta
+    if not (0 <= frame < capture.num_frames and 0 <= t1 < capture.num_frames):
+        raise ValueError(f"frames {frame} and {t1} must lie in [0, {capture.num_frames})")
+    lo = min(frame, t1)                            # read only the frames between t and t + Δ
+    span = capture.load_ground_truth(lo, max(frame, t1) + 1)
+    gt_t, gt_t1 = span[frame - lo], span[t1 - lo]
+    vis = np.stack([load_view_visibility(capture, v, [frame])[0] for v in views])
+    here = vis[views.index(view)]
+    rng = np.random.default_rng(seed)
+    seen = np.flatnonzero(here.mean(1) >= 0.5)
+    if not len(seen):
+        raise ValueError(f"no strand is half visible in {view} at frame {frame}")
+    chosen = np.sort(rng.choice(seen, size=min(predict, len(seen)), replace=False))
+    shown = np.sort(rng.choice(len(chosen), size=min(draw, len(chosen)), replace=False))
+    xi = gt_t[chosen].astype(np.float64)
+    head = capture.head_motion_between(frame, t1)
+    roots = xi[:, 0] @ head[0].T + head[1]
+    cams = [capture.view(v).camera for v in views]
+    pred, _ = predict_strands(xi, frame, t1, cams, [_path_index(paths, v) for v in views],
+                              vis[:, chosen], params or PredictionParams(), fix_root=roots,
+                              head_motion=head)
+    truth = gt_t1[chosen].astype(np.float64)
+    pred = np.asarray(pred, np.float64)
+    err = lambda a: float(1000 * np.linalg.norm(a[shown] - truth[shown], axis=2).mean())  # noqa: E731
+    return PredictionSample(view, int(frame), int(delta), xi[shown], truth[shown], pred[shown],
+                            err(xi), err(pred))
