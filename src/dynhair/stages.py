@@ -25,6 +25,7 @@ def default_stages() -> list[Stage]:
     """
     from dynhair.motion.stage import motion_stages
     from dynhair.preprocess.stages import preprocess_stages
+    from dynhair.static.mvs_stage import mvs_stages
 
-    stages: list[Stage] = [*preprocess_stages(), *motion_stages()]
+    stages: list[Stage] = [*preprocess_stages(), *motion_stages(), *mvs_stages()]
     return stages

@@ -615,7 +615,7 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
             # random refinement, ranges halving
             dz = 0.25 * (hi[p] - lo[p]) / (1.0 + it)
             dt = 0.5 * max_tilt / (1.0 + it)
-            for r in range(refine_steps):
+            for _ in range(refine_steps):
                 zp = depth[p] + (2.0 * np.random.random() - 1.0) * dz
                 tp = tilt[p] + (2.0 * np.random.random() - 1.0) * dt
                 dz *= 0.5

@@ -1,0 +1,117 @@
+"""Measure §3's line-stereo hair points on a capture: precision / recall, ablations, speed.
+
+    PYTHONPATH=src NUMBA_NUM_THREADS=1 python scripts/bench_hair_points.py CAPTURE \
+        --frames 0 --masks gt --out /tmp/lpmvs/bench.json [--variants full,orient,photo]
+
+``--masks gt`` reads a synthetic capture's GT coverage masks (``gt/masks/<view>/%04d.png``,
+any coverage); ``--masks run:RUN`` the ``hair_masks`` stage of a ``dynhair run`` folder.
+Visibility of the GT (for the recall of hair two views see) is computed from the geometry
+(:func:`dynhair.motion.visibility.strand_visibility`, the renderer's definition).
+Timings are per frame·view, one thread (set ``NUMBA_NUM_THREADS=1``); peak memory is the
+process's maximum resident set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dynhair.capture import load_capture
+from dynhair.evaluate.hair_points import score_hair_points
+from dynhair.motion.visibility import strand_visibility
+from dynhair.orient import orientation_field
+from dynhair.static.fusion import fuse_depth_maps
+from dynhair.static.mvs import MVSParams, _gray, depth_map, head_depth, stack_views
+
+VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0}}
+
+
+def _masks(cap, frame, spec):
+    out = []
+    for v in cap.view_names:
+        if spec == "gt":
+            path = cap.root / "gt" / "masks" / v / f"{frame:04d}.png"
+        else:
+            path = Path(spec.split(":", 1)[1]) / "hair_masks" / f"{v}_f{frame:06d}" / "mask.png"
+        m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if m is None:
+            raise FileNotFoundError(f"{path}: no mask (use --masks gt on synthetic captures or "
+                                    "--masks run:RUN after `dynhair run --stages hair_masks`)")
+        out.append(m > (0 if spec == "gt" else 127))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("capture")
+    ap.add_argument("--frames", default="0")
+    ap.add_argument("--masks", default="gt")
+    ap.add_argument("--variants", default="full,orient,photo")
+    ap.add_argument("--set", action="append", default=[], help="MVSParams field=value")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    cap = load_capture(a.capture)
+    cams = [cap.view(v).camera for v in cap.view_names]
+    base = MVSParams()
+    for kv in a.set:
+        k, v = kv.split("=")
+        base = replace(base, **{k: type(getattr(base, k))(v)})
+    report = {"capture": str(cap.root), "views": len(cams),
+              "size": [cams[0].width, cams[0].height], "params": {k: getattr(base, k) for k in base.__dataclass_fields__}, "frames": {}}
+    gt_all = cap.load_ground_truth()
+    for frame in [int(f) for f in a.frames.split(",")]:
+        images = [cap.view(v).source.read(frame) for v in cap.view_names]
+        masks = _masks(cap, frame, a.masks)
+        R, t = cap.head_pose(frame)
+        verts = cap.head.vertices.astype(np.float64) @ R.T + t
+        faces = cap.head.faces
+        t0 = time.perf_counter()
+        th, cf = zip(*[orientation_field(_gray(im), n_orientations=base.n_orientations,
+                                         refine_passes=base.refine_passes, mask=m)
+                       for im, m in zip(images, masks)])
+        t_orient = (time.perf_counter() - t0) / len(cams)
+        stack = stack_views(cams, images, masks, th, cf, base)
+        t0 = time.perf_counter()
+        hz = [head_depth(c, verts, faces) for c in cams]
+        t_head = (time.perf_counter() - t0) / len(cams)
+        gt = gt_all[frame]
+        vis = strand_visibility(cams, gt, verts, faces)
+        fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
+              round(t_head, 3), "hair_pixels_per_view": int(np.mean([m.sum() for m in masks])),
+              "variants": {}}
+        for name in a.variants.split(","):
+            p = replace(base, **VARIANTS[name])
+            t0 = time.perf_counter()
+            maps = [depth_map(stack, cams, r, verts.mean(0), hz[r], p) for r in range(len(cams))]
+            t_pm = (time.perf_counter() - t0) / len(cams)
+            t0 = time.perf_counter()
+            pts = fuse_depth_maps(maps, cams, p)
+            t_fuse = (time.perf_counter() - t0) / len(cams)
+            score = score_hair_points(pts.points, pts.tangents, gt, vis)
+            # per-pixel hypotheses before fusion (below max_cost), pooled over views
+            raw_p = np.concatenate([m.points[m.valid & (m.cost <= p.max_cost)] for m in maps])
+            raw_d = np.concatenate([m.direction[m.valid & (m.cost <= p.max_cost)] for m in maps])
+            sub = np.random.default_rng(0).permutation(len(raw_p))[:200000]
+            raw = score_hair_points(raw_p[sub], raw_d[sub], gt, vis, thresholds=((0.003, 30.0),))
+            fr["variants"][name] = {
+                "depth_map_s_per_view": round(t_pm, 3), "fusion_s_per_view": round(t_fuse, 3),
+                "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
+                "fused": score, "raw_3mm_30deg": raw["3mm_30deg"]}
+            print(frame, name, json.dumps(fr["variants"][name]), flush=True)
+        report["frames"][frame] = fr
+    report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    text = json.dumps(report, indent=1)
+    if a.out:
+        Path(a.out).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

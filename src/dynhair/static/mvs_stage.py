@@ -1,0 +1,164 @@
+"""Pipeline stages of §3's oriented hair points: orientation maps, line-stereo depth maps, fusion.
+
+Thin adapters over :mod:`dynhair.static.mvs` and :mod:`dynhair.static.fusion`. Outputs
+under ``RUN/`` (item folder names are the pipeline's, :attr:`dynhair.pipeline.stage.Item.name`)::
+
+    hair_orientation/<view>_f<frame>/orientation.npz   theta (H, W) float16 radians [0, pi),
+                                                       confidence (H, W) float16 [0, 1]
+    hair_depth/<view>_f<frame>/depth.npz               sparse line-stereo map of the view:
+        width, height, view (int), pixels (P,) int32 flat index y * W + x, depth (P,) float32
+        camera z metres, points (P, 3) float32 world metres, direction (P, 3) float32 unit
+        world, cost (P,) float32 [0, 1], tilt (P,) float32 radians; plus stats.json
+    hair_points/f<frame>/points.npz                    :func:`dynhair.static.points.write_oriented_points`
+                                                       (+ stats.json)
+
+Masks come from the ``hair_masks`` stage, the head pose from ``head_tracking``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..pipeline.stage import Item, Stage
+from .mvs import DepthMap, MVSParams
+
+__all__ = ["HairOrientationConfig", "load_depth_map", "mvs_stages", "save_depth_map"]
+
+
+@dataclass(frozen=True)
+class HairOrientationConfig:
+    """Orientation fields for the stereo: bank size and Chai refinement passes
+    (:func:`dynhair.orient.orientation_field`; the Gabor sigma, lambda are the paper's 2, 4 px)."""
+
+    n_orientations: int = 36
+    refine_passes: int = 1
+
+
+def save_depth_map(path, dm: DepthMap) -> Path:
+    """Write a DepthMap sparsely (its valid pixels) to ``.npz`` (format in the module doc)."""
+    ok = dm.valid.reshape(-1)
+    flat = np.flatnonzero(ok).astype(np.int32)
+    h, w = dm.depth.shape
+    np.savez_compressed(Path(path), width=w, height=h, view=dm.view, pixels=flat,
+                        depth=dm.depth.reshape(-1)[flat], points=dm.points.reshape(-1, 3)[flat],
+                        direction=dm.direction.reshape(-1, 3)[flat],
+                        cost=dm.cost.reshape(-1)[flat], tilt=dm.tilt.reshape(-1)[flat])
+    return Path(path)
+
+
+def load_depth_map(path) -> DepthMap:
+    """Read what :func:`save_depth_map` wrote (dense again, NaN off the hypotheses)."""
+    with np.load(Path(path), allow_pickle=False) as z:
+        w, h, flat = int(z["width"]), int(z["height"]), z["pixels"]
+        out = []
+        for key, c in (("depth", 1), ("points", 3), ("direction", 3), ("cost", 1), ("tilt", 1)):
+            a = np.full((h * w, c), np.nan, np.float32)
+            a[flat] = z[key].reshape(len(flat), c)
+            out.append(a.reshape(h, w) if c == 1 else a.reshape(h, w, 3))
+        return DepthMap(int(z["view"]), *out[:3], out[3], out[4])
+
+
+def _head_world(cap, ctx, frame):
+    """Head mesh at ``frame`` in world metres, posed by the head_tracking stage."""
+    with np.load(ctx.input("head_tracking") / "head_track.npz") as z:
+        R, t = z["R"][frame], z["t"][frame]
+    return cap.head.vertices.astype(np.float64) @ R.T + t, cap.head.faces
+
+
+def _mask(ctx, view, frame):
+    import cv2
+
+    path = ctx.input("hair_masks", Item(view=view, frame=frame)) / "mask.png"
+    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if m is None:
+        raise FileNotFoundError(f"{path}: hair mask unreadable; re-run the hair_masks stage")
+    return m > 127
+
+
+def orientation_stage(item: Item, config: HairOrientationConfig, ctx, out: Path) -> None:
+    """``hair_orientation`` (per view·frame): the 2D orientation field inside the hair mask."""
+    from dynhair.orient import orientation_field
+
+    from .mvs import _gray
+
+    start = time.perf_counter()
+    image = ctx.capture().view(item.view).source.read(item.frame)
+    mask = _mask(ctx, item.view, item.frame)
+    theta, conf = orientation_field(_gray(image), n_orientations=config.n_orientations,
+                                    refine_passes=config.refine_passes, mask=mask)
+    np.savez_compressed(out / "orientation.npz", theta=theta.astype(np.float16),
+                        confidence=conf.astype(np.float16))
+    (out / "stats.json").write_text(json.dumps(
+        {"seconds": round(time.perf_counter() - start, 3), "hair_pixels": int(mask.sum())}))
+
+
+def _frame_stack(ctx, frame, params):
+    from .mvs import stack_views
+
+    cap = ctx.capture()
+    names = cap.view_names
+    cams = [cap.view(v).camera for v in names]
+    images, masks, thetas, confs = [], [], [], []
+    for v in names:
+        images.append(cap.view(v).source.read(frame))
+        masks.append(_mask(ctx, v, frame))
+        with np.load(ctx.input("hair_orientation", Item(view=v, frame=frame)) / "orientation.npz") as z:
+            thetas.append(z["theta"].astype(np.float32))
+            confs.append(z["confidence"].astype(np.float32))
+    return cams, stack_views(cams, images, masks, thetas, confs, params)
+
+
+def depth_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
+    """``hair_depth`` (per view·frame): the line-stereo map of one reference view."""
+    from .mvs import depth_map, head_depth
+
+    start = time.perf_counter()
+    cap = ctx.capture()
+    cams, stack = _frame_stack(ctx, item.frame, config)
+    ref = cap.view_names.index(item.view)
+    verts, faces = _head_world(cap, ctx, item.frame)
+    loaded = time.perf_counter()
+    hz = head_depth(cams[ref], verts, faces)
+    dm = depth_map(stack, cams, ref, verts.mean(0), hz, config)
+    save_depth_map(out / "depth.npz", dm)
+    kept = dm.valid & (dm.cost <= config.max_cost)
+    (out / "stats.json").write_text(json.dumps({
+        "view": item.view, "frame": item.frame, "hypotheses": int(dm.valid.sum()),
+        "below_max_cost": int(kept.sum()), "load_seconds": round(loaded - start, 3),
+        "seconds": round(time.perf_counter() - loaded, 3)}))
+
+
+def points_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
+    """``hair_points`` (per frame): every view's map checked against the others and fused."""
+    from .fusion import fuse_depth_maps
+    from .points import write_oriented_points
+
+    start = time.perf_counter()
+    cap = ctx.capture()
+    names = cap.view_names
+    maps = [load_depth_map(ctx.input("hair_depth", Item(view=v, frame=item.frame)) / "depth.npz")
+            for v in names]
+    pts = fuse_depth_maps(maps, [cap.view(v).camera for v in names], config)
+    write_oriented_points(out / "points.npz", pts)
+    (out / "stats.json").write_text(json.dumps({
+        "frame": item.frame, "points": len(pts), "seconds": round(time.perf_counter() - start, 3),
+        "config": asdict(config)}))
+
+
+def mvs_stages(orientation: HairOrientationConfig = HairOrientationConfig(),
+               params: MVSParams = MVSParams()) -> list[Stage]:
+    """The §3 oriented-points stages: ``hair_orientation``, ``hair_depth``, ``hair_points``."""
+    return [
+        Stage("hair_orientation", orientation_stage, orientation, inputs=("hair_masks",),
+              outputs=("orientation.npz",), granularity="view_frame"),
+        Stage("hair_depth", depth_stage, params,
+              inputs=("hair_masks", "hair_orientation", "head_tracking"),
+              outputs=("depth.npz",), granularity="view_frame"),
+        Stage("hair_points", points_stage, params, inputs=("hair_depth",),
+              outputs=("points.npz",), granularity="frame"),
+    ]
