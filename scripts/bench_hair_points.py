@@ -64,7 +64,8 @@ def main():
         k, v = kv.split("=")
         base = replace(base, **{k: type(getattr(base, k))(v)})
     report = {"capture": str(cap.root), "views": len(cams),
-              "size": [cams[0].width, cams[0].height], "params": {k: getattr(base, k) for k in base.__dataclass_fields__}, "frames": {}}
+              "size": [cams[0].width, cams[0].height],
+              "params": {k: getattr(base, k) for k in base.__dataclass_fields__}, "frames": {}}
     gt_all = cap.load_ground_truth()
     for frame in [int(f) for f in a.frames.split(",")]:
         images = [cap.view(v).source.read(frame) for v in cap.view_names]
