@@ -7,8 +7,9 @@
 any coverage); ``--masks run:RUN`` the ``hair_masks`` stage of a ``dynhair run`` folder.
 Visibility of the GT (for the recall of hair two views see) is computed from the geometry
 (:func:`dynhair.motion.visibility.strand_visibility`, the renderer's definition).
-Timings are per frame·view, one thread (set ``NUMBA_NUM_THREADS=1``); peak memory is the
-process's maximum resident set.
+Timings are per frame·view, CPU seconds of this process (``time.process_time``: the machine
+is shared, wall time is not this code's), one thread (set ``NUMBA_NUM_THREADS=1`` and
+``OMP_NUM_THREADS=1``); peak memory is the process's maximum resident set.
 """
 
 from __future__ import annotations
@@ -73,15 +74,15 @@ def main():
         R, t = cap.head_pose(frame)
         verts = cap.head.vertices.astype(np.float64) @ R.T + t
         faces = cap.head.faces
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         th, cf = zip(*[orientation_field(_gray(im), n_orientations=base.n_orientations,
                                          refine_passes=base.refine_passes, mask=m)
                        for im, m in zip(images, masks)])
-        t_orient = (time.perf_counter() - t0) / len(cams)
+        t_orient = (time.process_time() - t0) / len(cams)
         stack = stack_views(cams, images, masks, th, cf, base)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         hz = [head_depth(c, verts, faces) for c in cams]
-        t_head = (time.perf_counter() - t0) / len(cams)
+        t_head = (time.process_time() - t0) / len(cams)
         gt = gt_all[frame]
         vis = strand_visibility(cams, gt, verts, faces)
         fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
@@ -89,12 +90,12 @@ def main():
               "variants": {}}
         for name in a.variants.split(","):
             p = replace(base, **VARIANTS[name])
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             maps = [depth_map(stack, cams, r, verts.mean(0), hz[r], p) for r in range(len(cams))]
-            t_pm = (time.perf_counter() - t0) / len(cams)
-            t0 = time.perf_counter()
+            t_pm = (time.process_time() - t0) / len(cams)
+            t0 = time.process_time()
             pts = fuse_depth_maps(maps, cams, p)
-            t_fuse = (time.perf_counter() - t0) / len(cams)
+            t_fuse = (time.process_time() - t0) / len(cams)
             score = score_hair_points(pts.points, pts.tangents, gt, vis)
             # per-pixel hypotheses before fusion (below max_cost), pooled over views
             raw_p = np.concatenate([m.points[m.valid & (m.cost <= p.max_cost)] for m in maps])

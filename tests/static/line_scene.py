@@ -60,3 +60,40 @@ def make_scene(n_views=5, size=(160, 120), n_curves=14, seed=0, spread_deg=80.0)
         depths.append(np.where(np.isfinite(zb), zb, np.nan))
         dirs.append(dd)
     return cams, images, masks, curves, np.stack(depths), np.stack(dirs)
+
+
+def write_scene_capture(root, n_views=5, size=(160, 120), seed=0):
+    """The scene as a 1-frame capture folder: images, painted masks for every view, a small
+    head (icosphere of 1 cm, 10 cm below the curves), identity head motion, GT strands."""
+    import trimesh
+
+    from dynhair.capture.format import write_capture_json, write_ground_truth
+    from dynhair.capture.head import write_head_motion_json, write_obj, write_scalp_json
+
+    cams, images, masks, curves, _, _ = make_scene(n_views, size, seed=seed)
+    root = __import__("pathlib").Path(root)
+    views, painted = [], {}
+    for i, (cam, img, m) in enumerate(zip(cams, images, masks)):
+        name = f"cam{i:02d}"
+        (root / "views" / name).mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(root / "views" / name / "0000.png"), img[..., ::-1])
+        (root / "masks").mkdir(exist_ok=True)
+        cv2.imwrite(str(root / "masks" / f"{name}_0000.png"), m.astype(np.uint8) * 255)
+        views.append({"name": name, "camera": cam, "frames": f"views/{name}/%04d.png"})
+        painted[name] = {"0": f"masks/{name}_0000.png"}
+    sphere = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
+    write_obj(root / "head.obj", np.asarray(sphere.vertices) + [0, 0, -0.1], sphere.faces)
+    write_scalp_json(root / "scalp.json", [0])
+    write_head_motion_json(root / "head_motion.json", np.eye(3)[None], np.zeros((1, 3)))
+    write_ground_truth(root / "gt" / "strands.npz", curves[None].astype(np.float32))
+    write_capture_json(root, fps=30.0, num_frames=1, views=views,
+                       head={"mesh": "head.obj", "scalp_vertices": "scalp.json"},
+                       head_motion="head_motion.json", masks=painted,
+                       ground_truth="gt/strands.npz")
+    return root, cams, curves
+
+
+def painted_mask_stage(item, config, ctx, out):
+    """Test stand-in for ``hair_masks``: the capture's painted mask of the item."""
+    m = ctx.capture().load_mask(item.view, item.frame)
+    cv2.imwrite(str(out / "mask.png"), m.astype(np.uint8) * 255)
