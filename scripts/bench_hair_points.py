@@ -4,7 +4,8 @@
         --frames 0 --masks gt --out /tmp/lpmvs/bench.json [--variants full,orient,photo]
 
 ``--masks gt`` reads a synthetic capture's GT coverage masks (``gt/masks/<view>/%04d.png``,
-any coverage); ``--masks run:RUN`` the ``hair_masks`` stage of a ``dynhair run`` folder.
+any coverage); ``--masks run:RUN`` the ``hair_masks`` stage of a ``dynhair run`` folder; ``--masks gtproj``
+oracle masks, the GT points each view sees projected and dilated 2 px (captures without masks).
 Visibility of the GT (for the recall of hair two views see) is computed from the geometry
 (:func:`dynhair.motion.visibility.strand_visibility`, the renderer's definition).
 Timings are per frame·view, CPU seconds of this process (``time.process_time``: the machine
@@ -34,7 +35,26 @@ from dynhair.static.mvs import MVSParams, _gray, depth_map, head_depth, stack_vi
 VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0}}
 
 
-def _masks(cap, frame, spec):
+def _projected_masks(cams, gt, vis, dilate=2):
+    """Oracle hair masks: the GT points each view sees, projected and dilated ``dilate`` px."""
+    from dynhair.evaluate.hair_points import densify_strands
+
+    pts, _, src = densify_strands(gt, 0.0005)
+    out = []
+    for c, v in zip(cams, vis):
+        keep = v.reshape(-1)[src]
+        uv, z = c.project(pts[keep])
+        m = np.zeros((c.height, c.width), np.uint8)
+        ok = c.in_image(uv) & (z > 0)
+        iu, iv = np.floor(uv[ok] + 0.5).astype(int).T
+        m[iv, iu] = 1
+        out.append(cv2.dilate(m, np.ones((2 * dilate + 1,) * 2, np.uint8)) > 0)
+    return out
+
+
+def _masks(cap, frame, spec, cams=None, gt=None, vis=None):
+    if spec == "gtproj":
+        return _projected_masks(cams, gt, vis)
     out = []
     for v in cap.view_names:
         if spec == "gt":
@@ -70,10 +90,12 @@ def main():
     gt_all = cap.load_ground_truth()
     for frame in [int(f) for f in a.frames.split(",")]:
         images = [cap.view(v).source.read(frame) for v in cap.view_names]
-        masks = _masks(cap, frame, a.masks)
         R, t = cap.head_pose(frame)
         verts = cap.head.vertices.astype(np.float64) @ R.T + t
         faces = cap.head.faces
+        gt = gt_all[frame]
+        vis = strand_visibility(cams, gt, verts, faces)
+        masks = _masks(cap, frame, a.masks, cams, gt, vis)
         t0 = time.process_time()
         th, cf = zip(*[orientation_field(_gray(im), n_orientations=base.n_orientations,
                                          refine_passes=base.refine_passes, mask=m)
@@ -83,8 +105,6 @@ def main():
         t0 = time.process_time()
         hz = [head_depth(c, verts, faces) for c in cams]
         t_head = (time.process_time() - t0) / len(cams)
-        gt = gt_all[frame]
-        vis = strand_visibility(cams, gt, verts, faces)
         fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
               round(t_head, 3), "hair_pixels_per_view": int(np.mean([m.sum() for m in masks])),
               "variants": {}}
