@@ -480,7 +480,9 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
         iv = int(math.floor(vc + 0.5))
         if zc < _NEAR or iu < 0 or iv < 0 or iu >= wj or iv >= hj or mask[j, iv, iu] == 0:
             costs[k] = 1.0
+            costs[nb.shape[0] + k] = 1.0
             continue
+        costs[nb.shape[0] + k] = alpha * max(conf[j, iv, iu], 0.05) + w_photo
         c = 0.0
         if alpha > 0.0:
             a0 = centre - line_half
@@ -490,8 +492,7 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
             ang = math.atan2(v1 - v0, u1 - u0)
             diff = abs(ang - theta[j, iv, iu]) % math.pi
             diff = min(diff, math.pi - diff)
-            wc = conf[j, iv, iu]
-            c += alpha * (wc * min(diff / tau, 1.0) + (1.0 - wc) * 0.5)
+            c += alpha * min(diff / tau, 1.0)
         if w_photo > 0.0:
             mean_n = 0.0
             bad = False
@@ -517,19 +518,25 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
                 ncc = cov / math.sqrt((var_r + floor) * (var_n + floor))
                 c += w_photo * 0.5 * (1.0 - ncc)
         costs[k] = c
-    # mean of the best_k lowest
-    kk = min(best_k, nb.shape[0])
+    # confidence-weighted mean of the best_k lowest (weights in costs[n:])
+    n = nb.shape[0]
+    kk = min(best_k, n)
     total = 0.0
+    wsum = 0.0
     for i in range(kk):
         bi = i
-        for k in range(i + 1, nb.shape[0]):
+        for k in range(i + 1, n):
             if costs[k] < costs[bi]:
                 bi = k
         tmp = costs[i]
         costs[i] = costs[bi]
         costs[bi] = tmp
-        total += costs[i]
-    return total / kk
+        tmp = costs[n + i]
+        costs[n + i] = costs[n + bi]
+        costs[n + bi] = tmp
+        total += costs[n + i] * costs[i]
+        wsum += costs[n + i]
+    return total / wsum
 
 
 @numba.njit(cache=True, inline="always")
@@ -578,7 +585,7 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
     vals_r = np.empty(ns)
     vals_n = np.empty(ns)
     samples = np.empty((ns, 3))
-    costs = np.empty(nb.shape[0])
+    costs = np.empty(2 * nb.shape[0])
     depth = np.empty(P)
     tilt = np.empty(P)
     cost = np.empty(P)
@@ -724,7 +731,7 @@ def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, 
                        stack.mask, stack.theta, stack.conf, params.alpha,
                        math.radians(params.tau_deg), min(params.best_k, len(nb)),
                        params.line_half, params.across, params.step_px, np.empty(ns),
-                       np.empty(ns), np.empty((ns, 3)), np.empty(len(nb)))
+                       np.empty(ns), np.empty(2 * len(nb)), np.empty((ns, 3)))
     return out
 
 
