@@ -76,6 +76,8 @@ def main():
     ap.add_argument("--masks", default="gt")
     ap.add_argument("--variants", default="full,orient,photo")
     ap.add_argument("--set", action="append", default=[], help="MVSParams field=value")
+    ap.add_argument("--sweep", default="", help="fusion settings tried on the full variant's "
+                    "maps: min_views:depth_tol_m:max_cost,... e.g. 3:0.002:0.3")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     cap = load_capture(a.capture)
@@ -127,6 +129,16 @@ def main():
                 "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
                 "fused": score, "raw_3mm_30deg": raw["3mm_30deg"]}
             print(frame, name, json.dumps(fr["variants"][name]), flush=True)
+            if name == "full" and a.sweep:
+                fr["sweep"] = {}
+                for spec in a.sweep.split(","):
+                    mv, dt, mc = spec.split(":")
+                    q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc))
+                    fp = fuse_depth_maps(maps, cams, q)
+                    sc = score_hair_points(fp.points, fp.tangents, gt, vis,
+                                           thresholds=((0.003, 30.0),))
+                    fr["sweep"][spec] = {"points": len(fp), **sc["3mm_30deg"]}
+                    print(frame, "sweep", spec, json.dumps(fr["sweep"][spec]), flush=True)
         report["frames"][frame] = fr
     report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     text = json.dumps(report, indent=1)
