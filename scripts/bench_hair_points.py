@@ -32,6 +32,7 @@ from dynhair.orient import orientation_field
 from dynhair.static.fusion import fuse_depth_maps
 from dynhair.static.mvs import MVSParams, _gray, depth_map, head_depth, stack_views
 
+THR = ((0.003, 30.0),)  # --all-thresholds: the HairGS three
 VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0}}
 
 
@@ -78,8 +79,13 @@ def main():
     ap.add_argument("--set", action="append", default=[], help="MVSParams field=value")
     ap.add_argument("--sweep", default="", help="fusion settings tried on the full variant's "
                     "maps: min_views:depth_tol_m:max_cost,... e.g. 3:0.002:0.3")
+    ap.add_argument("--all-thresholds", action="store_true")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    global THR
+    if a.all_thresholds:
+        from dynhair.evaluate.geometry import THRESHOLDS
+        THR = THRESHOLDS
     cap = load_capture(a.capture)
     cams = [cap.view(v).camera for v in cap.view_names]
     base = MVSParams()
@@ -118,12 +124,14 @@ def main():
             t0 = time.process_time()
             pts = fuse_depth_maps(maps, cams, p)
             t_fuse = (time.process_time() - t0) / len(cams)
-            score = score_hair_points(pts.points, pts.tangents, gt, vis)
+            score = score_hair_points(pts.points, pts.tangents, gt, vis, thresholds=THR,
+                                      recall_all=False)
             # per-pixel hypotheses before fusion (below max_cost), pooled over views
             raw_p = np.concatenate([m.points[m.valid & (m.cost <= p.max_cost)] for m in maps])
             raw_d = np.concatenate([m.direction[m.valid & (m.cost <= p.max_cost)] for m in maps])
             sub = np.random.default_rng(0).permutation(len(raw_p))[:200000]
-            raw = score_hair_points(raw_p[sub], raw_d[sub], gt, vis, thresholds=((0.003, 30.0),))
+            raw = score_hair_points(raw_p[sub], raw_d[sub], gt, vis, thresholds=((0.003, 30.0),),
+                                    recall_all=False)
             fr["variants"][name] = {
                 "depth_map_s_per_view": round(t_pm, 3), "fusion_s_per_view": round(t_fuse, 3),
                 "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
@@ -136,7 +144,7 @@ def main():
                     q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc))
                     fp = fuse_depth_maps(maps, cams, q)
                     sc = score_hair_points(fp.points, fp.tangents, gt, vis,
-                                           thresholds=((0.003, 30.0),))
+                                           thresholds=((0.003, 30.0),), recall_all=False)
                     fr["sweep"][spec] = {"points": len(fp), **sc["3mm_30deg"]}
                     print(frame, "sweep", spec, json.dumps(fr["sweep"][spec]), flush=True)
         report["frames"][frame] = fr

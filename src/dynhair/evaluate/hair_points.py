@@ -61,7 +61,7 @@ def densify_strands(strands, step_m: float = 0.001):
 
 
 def score_hair_points(points, tangents, gt_strands, visibility=None, step_m: float = 0.001,
-                      thresholds=THRESHOLDS, min_views: int = 2) -> dict:
+                      thresholds=THRESHOLDS, min_views: int = 2, recall_all: bool = True) -> dict:
     """Precision / recall of oriented points against one frame's GT strands.
 
     Parameters
@@ -72,6 +72,8 @@ def score_hair_points(points, tangents, gt_strands, visibility=None, step_m: flo
     step_m : float, GT resampling step, metres.
     thresholds : sequence of (metres, degrees).
     min_views : int, "seen" GT points are those at least this many views see.
+    recall_all : bool, also score recall over every GT point (False: one pass fewer, and
+        ``recall_all`` is NaN where visibility is given).
 
     Returns
     -------
@@ -89,9 +91,12 @@ def score_hair_points(points, tangents, gt_strands, visibility=None, step_m: flo
     out = {"num_points": int(len(points)), "num_gt": int(len(gp)),
            "seen_share": float(seen.mean()) if seen is not None else 1.0}
     for d, a in thresholds:
-        r_all = precision_recall(points, tangents, gp, gt_t, dist_m=d, angle_deg=a)
+        if seen is None or recall_all:
+            r_all = precision_recall(points, tangents, gp, gt_t, dist_m=d, angle_deg=a)
         r_seen = (precision_recall(points, tangents, gp, gt_t, dist_m=d, angle_deg=a,
                                    gt_weight=seen) if seen is not None else r_all)
+        if seen is not None and not recall_all:
+            r_all = r_seen.__class__(**{**r_seen.as_dict(), "recall": float("nan")})
         f1 = (2 * r_all.precision * r_seen.recall / (r_all.precision + r_seen.recall)
               if r_all.precision + r_seen.recall > 0 else 0.0)
         out[f"{round(d * 1000)}mm_{round(a)}deg"] = {
