@@ -45,7 +45,7 @@ def densify_strands(strands, step_m: float = 0.001):
     n, k = s.shape[:2]
     seg = s[:, 1:] - s[:, :-1]                                   # (N, K-1, 3)
     length = np.linalg.norm(seg, axis=2)
-    sub = np.maximum(np.ceil(length / step_m).astype(np.int64), 1).reshape(-1)
+    sub = np.maximum(np.ceil(length / step_m - 1e-6).astype(np.int64), 1).reshape(-1)
     seg_id = np.repeat(np.arange(n * (k - 1)), sub)
     start = np.cumsum(sub) - sub
     frac = (np.arange(len(seg_id)) - start[seg_id]) / sub[seg_id]
