@@ -60,7 +60,10 @@ class MVSParams:
     Attributes
     ----------
     min_confidence : orientation confidence (of :func:`dynhair.orient.orientation_field`, in
-        [0, 1]) a reference pixel needs to get a hypothesis (0.2).
+        [0, 1]) a reference pixel needs to get a hypothesis (0.1). Standard synthetic capture
+        (12 views, 640x480, 10k strands), fused points at 3 mm / 30°: 0.1 with ``max_cost``
+        0.5 gives precision 0.878, recall of the 2-view-seen hair 0.346, 3.7 CPU s per
+        view; 0.2 with ``max_cost`` 0.35 gives 0.898 / 0.179 at 1.9 s.
     n_orientations, refine_passes : the orientation field's bank size and Chai refinement
         passes (36, 1) when the maps are computed here.
     neighbors : neighbour views per reference view, chosen by baseline angle (6).
@@ -82,7 +85,7 @@ class MVSParams:
     mask_dilate_px : hair masks are dilated by this many pixels before carving and before the
         in-mask test of the cost (2), so a mask a little too tight does not carve hair away.
     head_margin_m : a hypothesis stays this far in front of the head surface, metres (0.001).
-    max_cost : pixels whose best cost exceeds this are dropped before fusion (0.35).
+    max_cost : pixels whose best cost exceeds this are dropped before fusion (0.5).
     depth_tol_m : fusion: a point agrees with another view's map when its depth there differs
         by at most this, metres (0.003).
     angle_tol_deg : ... and its direction by at most this, degrees (20).
@@ -92,7 +95,7 @@ class MVSParams:
     seed : random seed of the PatchMatch initialisation and refinement.
     """
 
-    min_confidence: float = 0.2
+    min_confidence: float = 0.1
     n_orientations: int = 36
     refine_passes: int = 1
     neighbors: int = 6
@@ -111,7 +114,7 @@ class MVSParams:
     hull_radius_m: float = 0.45
     mask_dilate_px: int = 2
     head_margin_m: float = 0.001
-    max_cost: float = 0.35
+    max_cost: float = 0.5
     depth_tol_m: float = 0.003
     angle_tol_deg: float = 20.0
     min_views: int = 2
