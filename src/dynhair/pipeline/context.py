@@ -99,6 +99,8 @@ class StageContext:
         The item this task computes (with its pass, for a multi-pass stage).
     window : int
         The stage's window half-width k in frames.
+    all_views : bool
+        The stage's ``all_views``: a view item may read every view of its upstream stages.
     own : UpstreamInfo or None
         The running stage itself (read by :meth:`previous`), for a multi-pass stage.
     """
@@ -112,6 +114,7 @@ class StageContext:
     upstream: dict[str, UpstreamInfo] = field(default_factory=dict)
     item: Item = Item()
     window: int = 0
+    all_views: bool = False
     own: UpstreamInfo | None = None
 
     def capture(self):
@@ -145,7 +148,8 @@ class StageContext:
         the window's frames for a windowed item.
         """
         info = self._upstream(stage)
-        return item_dependencies(self.item, self.window, info.granularity, self.views, self.frames)
+        return item_dependencies(self.item, self.window, info.granularity, self.views, self.frames,
+                                 self.all_views)
 
     def _check(self, stage: str, info: UpstreamInfo, item: Item) -> None:
         if item.pass_index is not None:
@@ -161,7 +165,7 @@ class StageContext:
         bad_frame = item.frame is not None and not 0 <= item.frame < self.frames
         if bad_frame or (item.view is not None and item.view not in self.views):
             raise UndeclaredInputError(f"stage {self.stage!r}: {stage!r} has no item {item.name!r} in this capture")
-        if not depends_on(self.item, self.window, item):
+        if not depends_on(self.item, self.window, item, self.all_views):
             raise UndeclaredInputError(
                 f"stage {self.stage!r} item {self.item.in_pass(None)} reads {stage!r} item {item.name}, "
                 f"outside what it declared: {_window_text(self.item, self.window, self.frames)}; "

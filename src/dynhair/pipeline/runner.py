@@ -348,10 +348,11 @@ class _StageJob:
         entries = []
         for u in st.upstream:
             table = self.hashes[u]
-            for dep in item_dependencies(item, st.window, self.by_name[u].granularity, views, frames):
+            for dep in item_dependencies(item, st.window, self.by_name[u].granularity, views, frames,
+                                         st.all_views):
                 entries.append((u, dep.name, table[dep.name]))
         if (item.pass_index or 1) > 1:
-            for dep in item_dependencies(item, st.window, st.granularity, views, frames):
+            for dep in item_dependencies(item, st.window, st.granularity, views, frames, st.all_views):
                 name = dep.in_pass(item.pass_index - 1).name
                 entries.append((st.name, name, own[name]))
         return inputs_hash(entries)
@@ -378,6 +379,7 @@ class _StageJob:
             frames=index.frames,
             upstream=upstream,
             window=stage.window,
+            all_views=stage.all_views,
             own=own_info if stage.passes > 1 else None,
         )
         func_ref = stage.func_ref

@@ -276,10 +276,11 @@ def window_frames(item: Item, window: int, frames: int) -> range:
     return range(max(0, item.frame - window), min(frames, item.frame + window + 1))
 
 
-def depends_on(item: Item, window: int, upstream: Item) -> bool:
+def depends_on(item: Item, window: int, upstream: Item, all_views: bool = False) -> bool:
     """Whether ``item`` (of a stage with ``window``) may read ``upstream`` (pass ignored).
 
-    The rule of the module docstring: same view where both name one, a frame
+    The rule of the module docstring: same view where both name one (any view with
+    ``all_views``, e.g. multi-view stereo reading every view's mask at its frame), a frame
     within the window where both name one.
 
     Examples
@@ -288,8 +289,10 @@ def depends_on(item: Item, window: int, upstream: Item) -> bool:
     True
     >>> depends_on(Item(view="cam00", frame=5), 1, Item(view="cam01", frame=5))
     False
+    >>> depends_on(Item(view="cam00", frame=5), 0, Item(view="cam01", frame=5), all_views=True)
+    True
     """
-    if item.view is not None and upstream.view is not None and item.view != upstream.view:
+    if not all_views and item.view is not None and upstream.view is not None and item.view != upstream.view:
         return False
     if item.frame is not None and upstream.frame is not None and abs(item.frame - upstream.frame) > window:
         return False
@@ -297,7 +300,8 @@ def depends_on(item: Item, window: int, upstream: Item) -> bool:
 
 
 def item_dependencies(
-    item: Item, window: int, upstream: Granularity | str, views: Sequence[str], frames: int
+    item: Item, window: int, upstream: Granularity | str, views: Sequence[str], frames: int,
+    all_views: bool = False,
 ) -> list[Item]:
     """The items of an upstream stage that ``item`` depends on, in order (views, then frames).
 
@@ -313,6 +317,8 @@ def item_dependencies(
         View names of the capture.
     frames : int
         Number of frames T.
+    all_views : bool
+        The reading stage's ``all_views``: every view of the upstream, not only its own.
 
     Returns
     -------
@@ -327,7 +333,7 @@ def item_dependencies(
     g = Granularity(upstream)
     if not (g.has_view or g.has_frame):
         return enumerate_items(g, views, frames)
-    vs = [item.view] if (g.has_view and item.view is not None) else list(views)
+    vs = [item.view] if (g.has_view and item.view is not None and not all_views) else list(views)
     ts = window_frames(item, window, frames)
     if g is Granularity.VIEW:
         return [Item(view=v) for v in vs]
@@ -459,6 +465,10 @@ class Stage:
     passes : int
         Run the function n times over all items, pass p reading pass p − 1 of
         itself (see the module docstring). Not part of the cache key.
+    all_views : bool
+        A view item reads every view of its upstream stages (at the frames of its
+        window), not only its own: multi-view stereo needs the other views' masks
+        and orientations at its frame. Part of the cache key when set.
 
     Examples
     --------
@@ -475,6 +485,7 @@ class Stage:
     version: int = 1
     window: int = 0
     passes: int = 1
+    all_views: bool = False
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not _SAFE_NAME.match(self.name) or self.name == CAPTURE_INPUT:
@@ -549,6 +560,7 @@ def stage_key(stage: Stage, upstream_keys: dict[str, str], capture_fingerprint: 
         "func": stage.func_ref,
         "granularity": stage.granularity.value,
         "window": stage.window,
+        **({"all_views": True} if stage.all_views else {}),
         "config": canonical_config_json(stage.config),
         "upstream": {name: upstream_keys[name] for name in sorted(stage.upstream)},
         "capture": capture_fingerprint,

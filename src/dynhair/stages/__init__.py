@@ -26,6 +26,7 @@ from dynhair.pipeline.stage import Stage
 
 from .motion import motion_stages
 from .preprocess import HairClassifierConfig, preprocess_stages
+from .static import mvs_stages
 
 __all__ = ["default_stages", "has_stage_output", "read_item_seconds", "run_stages", "stage_names"]
 
@@ -44,11 +45,12 @@ def default_stages(paths: MotionPathsConfig | None = None,
     -------
     list of Stage
         §3 preprocessing (chessboard corners, head tracking, hair classifier and masks,
-        scalp roots) and §4.1 motion paths; later steps of the paper add theirs here.
+        scalp roots), §4.1 motion paths and §3's oriented hair points (orientation maps,
+        line-stereo depth maps, fused points); later steps of the paper add theirs here.
     """
     pre = preprocess_stages() if hair_classifier is None else preprocess_stages(hair_classifier)
     mot = motion_stages() if paths is None else motion_stages(paths)
-    return [*pre, *mot]
+    return [*pre, *mot, *mvs_stages()]
 
 
 def stage_names(stages=None) -> list[str]:
