@@ -212,3 +212,129 @@ def score_sequence(strands, valid, gt_strands, gt_seen_by=None, **options
     return [score_strands(strands[i], valid[i], gt_strands[i],
                           None if gt_seen_by is None else gt_seen_by[i], **options)
             for i in range(t)]
+
+
+def _gt_root_frame(capture, gt0, frame):
+    """GT roots and first-segment directions of one frame, in head coordinates."""
+    R, t = capture.head_pose(frame)
+    roots = (gt0[:, 0].astype(np.float64) - t) @ R
+    d = (gt0[:, 1] - gt0[:, 0]).astype(np.float64) @ R
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return roots, d
+
+
+def per_frame_ceiling(capture, frames=None, *, roots: str = "scalp", root_dirs: str = "geodesic",
+                      ribbons: str = "gt", num_roots=None, params=None, seed: int = 0,
+                      ribbon_options=None, length_correction: bool = True) -> dict:
+    """The per-frame §5.2 baseline grown from GT ribbons, scored against GT (issue 17 item 9).
+
+    Parameters
+    ----------
+    capture : dynhair.capture.Capture or path
+        A capture with ground truth (synthetic or Blender).
+    frames : sequence of int, optional
+        Frames to run (default all), in order (each warm-starts the next's field).
+    roots : ``"scalp"`` or ``"gt"``
+        ``"scalp"``: ``num_roots`` blue-noise roots on the scalp (the ``scalp_roots`` stage;
+        default as many as GT strands); ``"gt"`` (oracle): the GT strands' roots.
+    root_dirs : ``"geodesic"`` or ``"gt"``
+        §5.1's root directions, or (oracle, needs ``roots="gt"``) the GT first segments.
+    ribbons : ``"gt"`` or ``"all"``
+        The GT ribbons stand-in (2-view hair, pieces, noise), or (oracle) every GT strand
+        whole and exact.
+    num_roots : int, optional
+        Roots for ``roots="scalp"``.
+    params : dynhair.spacetime.frame.GrowParams, optional
+        Growing parameters.
+    seed : int
+        Seed of the roots and the ribbons' noise.
+    ribbon_options : dict, optional
+        Keyword arguments of :func:`dynhair.synth.gt_ribbons.gt_ribbons`.
+    length_correction : bool
+        Also score after §5.2's length correction over the frames run.
+
+    Returns
+    -------
+    dict
+        ``frames``: per frame ``scores`` (:meth:`StrandScores.as_dict`), ``f1_seen_3mm``
+        (signed), ``seconds`` per step, ``ribbon_points``; ``f1_seen_3mm_corrected`` per
+        frame when ``length_correction``; ``root_dir_error_deg`` (median, against the GT
+        first segments, ``roots="gt"`` only); ``peak_rss_mb``.
+    """
+    import resource
+
+    from ..capture import load_capture
+    from ..preprocess.scalp import sample_scalp_roots
+    from ..spacetime.frame import GrowParams, frame_strands
+    from ..spacetime.lengths import correct_lengths
+    from ..spacetime.roots import root_directions
+    from ..synth.gt_ribbons import gt_ribbons, views_seeing
+
+    cap = load_capture(capture) if not hasattr(capture, "views") else capture
+    params = GrowParams() if params is None else params
+    frames = list(range(cap.num_frames)) if frames is None else [int(f) for f in frames]
+    head = cap.head
+    rng = np.random.default_rng(seed)
+    gt0 = cap.load_ground_truth(frames[0], frames[0] + 1)[0]
+    out = {"capture": str(cap.root), "frames": [], "roots": roots, "root_dirs": root_dirs,
+           "ribbons": ribbons}
+    if roots == "scalp":
+        n = len(gt0) if num_roots is None else int(num_roots)
+        r_head, normals, face = sample_scalp_roots(head.vertices, head.faces,
+                                                   head.scalp_vertices, n, seed=seed)
+        if root_dirs != "geodesic":
+            raise ValueError("root_dirs='gt' needs roots='gt'")
+        d_head = root_directions(head.vertices, head.faces, r_head, normals, head.parting_line,
+                                 face_index=face)
+    elif roots == "gt":
+        r_head, d_gt = _gt_root_frame(cap, gt0, frames[0])
+        from scipy.spatial import cKDTree
+
+        tri = head.vertices[head.faces].astype(np.float64)
+        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-20)
+        face = cKDTree(tri.mean(1)).query(r_head)[1]
+        geo = root_directions(head.vertices, head.faces, r_head, fn[face], head.parting_line,
+                              face_index=face)
+        ang = np.degrees(np.arccos(np.clip((geo * d_gt).sum(1), -1, 1)))
+        out["root_dir_error_deg"] = float(np.median(ang))
+        d_head = d_gt if root_dirs == "gt" else geo
+    else:
+        raise ValueError(f"roots must be 'scalp' or 'gt', got {roots!r}")
+    prev = None
+    strands_all, valid_all, gts, seens = [], [], [], []
+    for f in frames:
+        gt = cap.load_ground_truth(f, f + 1)[0]
+        seen = views_seeing(cap, f, gt)
+        if ribbons == "gt":
+            p, o, _, conf = gt_ribbons(gt, seen, rng, **(ribbon_options or {}))
+        elif ribbons == "all":
+            p, o = gt.reshape(-1, 3), np.arange(len(gt) + 1) * gt.shape[1]
+            conf = None
+        else:
+            raise ValueError(f"ribbons must be 'gt' or 'all', got {ribbons!r}")
+        R, t = cap.head_pose(f)
+        fs = frame_strands(p, o, r_head @ R.T + t, d_head @ R.T,
+                           head.vertices.astype(np.float64) @ R.T + t, head.faces, params,
+                           prev, ribbon_confidence=conf)
+        prev = fs
+        sc = score_strands(fs.strands, fs.valid, gt, seen)
+        out["frames"].append({"frame": f, "scores": sc.as_dict(),
+                              "f1_seen_3mm": sc.at(0.003, signed=True, seen=True).f1,
+                              "f1_seen_3mm_unsigned": sc.at(0.003, signed=False, seen=True).f1,
+                              "f1_all_3mm": sc.at(0.003, signed=True, seen=False).f1,
+                              "seconds": fs.seconds, "ribbon_points": int(len(p)),
+                              "grown": sc.num_grown, "mean_valid": float(fs.valid.mean()),
+                              "grid": list(fs.grid.shape)})
+        if length_correction:
+            strands_all.append(fs.strands)
+            valid_all.append(fs.valid)
+            gts.append(gt)
+            seens.append(seen)
+    if length_correction and frames:
+        corrected = correct_lengths(np.stack(valid_all))
+        for i, rec in enumerate(out["frames"]):
+            sc = score_strands(strands_all[i], corrected[i], gts[i], seens[i])
+            rec["f1_seen_3mm_corrected"] = sc.at(0.003, signed=True, seen=True).f1
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out

@@ -18,7 +18,7 @@ solutions of a Laplace equation with Dirichlet conditions on a set of voxels:
   D > d_bound. ``method="euclidean"`` returns the plain Euclidean distance instead.
 
 The Laplacian is the 7-point graph Laplacian over the solved voxels and their Dirichlet
-neighbours; a tiny ``1e-6`` pull toward the initial guess keeps components without any
+neighbours; a tiny ``1e-8`` pull toward the initial guess keeps components without any
 Dirichlet neighbour well posed (they keep the initial guess).
 
 Examples
@@ -178,7 +178,7 @@ def solve_laplace(shape, region, fixed, fixed_values, x0=None, *, tol: float = 1
             np.add.at(rhs, src[isfix], fv[nb[isfix]])
     rows = np.concatenate(rows)
     cols = np.concatenate(cols)
-    eps = 1e-6
+    eps = 1e-8
     guess = np.zeros((r, c)) if x0 is None else np.asarray(x0, np.float64).reshape(r, c)
     a_mat = sp.csr_matrix((np.full(len(rows), -1.0), (rows, cols)), shape=(r, r))
     a_mat = (a_mat + sp.diags(degree + eps)).tocsr()
