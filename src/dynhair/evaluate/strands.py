@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import THRESHOLDS, PrecisionRecall, polyline_tangents, precision_recall_table
+from .geometry import THRESHOLDS, PrecisionRecall, polyline_tangents, precision_recall
 
 __all__ = ["StrandScores", "resample_polylines_every", "score_sequence", "score_strands"]
 
@@ -90,6 +90,13 @@ def resample_polylines_every(points, offsets, spacing_m: float):
     return out, np.concatenate([[0], np.cumsum(total)]).astype(np.int64), vertex
 
 
+def _combine(prec: PrecisionRecall, recall: float, num_pred: int, num_gt: int
+             ) -> PrecisionRecall:
+    p = prec.precision if num_pred else 0.0
+    f1 = 2 * p * recall / (p + recall) if p + recall > 0 else 0.0
+    return PrecisionRecall(prec.dist_m, prec.angle_deg, p, float(recall), f1, num_pred, num_gt)
+
+
 @dataclass(frozen=True)
 class StrandScores:
     """One frame's scores at every threshold.
@@ -136,7 +143,8 @@ class StrandScores:
 
 
 def score_strands(strands, valid, gt_strands, gt_seen_by=None, *, min_views: int = 2,
-                  spacing_m: float = 0.001, thresholds=THRESHOLDS) -> StrandScores:
+                  spacing_m: float = 0.001, thresholds=THRESHOLDS,
+                  max_queries: int | None = 100_000, seed: int = 0) -> StrandScores:
     """Precision / recall / F1 of one frame's strands against its GT strands.
 
     Parameters
@@ -156,6 +164,13 @@ def score_strands(strands, valid, gt_strands, gt_seen_by=None, *, min_views: int
         Resampling of both, metres.
     thresholds : sequence of (metres, degrees)
         The thresholds.
+    max_queries : int or None
+        Precision is estimated on a random subset of at most this many reconstructed points
+        (matched against all GT points) and recall on as many GT points (against all
+        reconstructed points): unbiased, ±0.3 % at 100k, and a 13.5k-strand frame (3.4M GT
+        points at 1 mm) scores in seconds. None: every point.
+    seed : int
+        Seed of the subsets.
 
     Returns
     -------
@@ -191,12 +206,31 @@ def score_strands(strands, valid, gt_strands, gt_seen_by=None, *, min_views: int
             raise ValueError(f"gt_seen_by {sb.shape} must be (M, K') = {g.shape[:2]}")
         sb = sb.reshape(-1)
         seen = (sb if sb.dtype == bool else sb >= min_views)[gv]
+    rng = np.random.default_rng(seed)
+
+    def subset(n):
+        if max_queries is None or n <= max_queries:
+            return np.arange(n)
+        return np.sort(rng.choice(n, int(max_queries), replace=False))
+
+    ip = subset(len(pp))
+    ig_all = subset(len(gp))
+    seen_idx = np.flatnonzero(seen)
+    ig_seen = seen_idx[subset(len(seen_idx))]
     tab = {}
     for signed in (True, False):
-        tab[signed, False] = precision_recall_table(pp, pt, gp, gtan, signed=signed,
-                                                    thresholds=thresholds)
-        tab[signed, True] = precision_recall_table(pp, pt, gp, gtan, signed=signed,
-                                                   gt_weight=seen, thresholds=thresholds)
+        # precision: the reconstructed subset against every GT point (recall side skipped)
+        prec = [precision_recall(pp[ip], pt[ip], gp, gtan, dist_m=d, angle_deg=a,
+                                 signed=signed, gt_weight=np.zeros(len(gp), bool))
+                for d, a in thresholds]
+        for key, ig in ((False, ig_all), (True, ig_seen)):
+            # recall: the GT subset as "predictions" against every reconstructed point
+            rec = [precision_recall(gp[ig], gtan[ig], pp, pt, dist_m=d, angle_deg=a,
+                                    signed=signed, gt_weight=np.zeros(len(pp), bool))
+                   for d, a in thresholds]
+            num_gt = int(seen.sum()) if key else len(gp)
+            tab[signed, key] = [_combine(a, b.precision if len(pp) else 0.0, len(pp), num_gt)
+                                for a, b in zip(prec, rec, strict=True)]
     return StrandScores(tab[True, False], tab[False, False], tab[True, True], tab[False, True],
                         len(s), int((v >= 2).sum()), float(seen.mean()) if len(seen) else 0.0)
 
