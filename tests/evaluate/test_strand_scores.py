@@ -45,3 +45,19 @@ def test_resampling_spacing():
     inner = np.ones(len(seg), bool)
     inner[o[1:-1] - 1] = False
     assert seg[inner].max() <= 0.001 + 1e-9 and len(o) == 4
+
+
+def test_match_oriented_agrees_with_precision_recall():
+    from dynhair.evaluate.geometry import THRESHOLDS, precision_recall
+    from dynhair.evaluate.strands import match_oriented
+
+    rng = np.random.default_rng(7)
+    a, b = rng.uniform(0, 0.02, (3000, 3)), rng.uniform(0, 0.02, (2000, 3))
+    ta, tb = rng.normal(size=(3000, 3)), rng.normal(size=(2000, 3))
+    ta /= np.linalg.norm(ta, axis=1, keepdims=True)
+    tb /= np.linalg.norm(tb, axis=1, keepdims=True)
+    hit = match_oriented(a, ta, b, tb)
+    for k, (d, ang) in enumerate(THRESHOLDS):
+        for col, signed in ((0, True), (1, False)):
+            ref = precision_recall(a, ta, b, tb, dist_m=d, angle_deg=ang, signed=signed)
+            assert abs(hit[:, k, col].mean() - ref.precision) < 1e-12
