@@ -1,0 +1,465 @@
+"""Per-frame scores of grown strands against the GT strands (§5, issue 17 item 9).
+
+Arrays in, scores out (no pipeline): a frame's strands ``(N, K, 3)`` with their ``valid``
+counts against the GT strands ``(M, K', 3)`` of that frame and how many views see each GT
+point. Both are resampled every ``spacing_m`` (1 mm, half the tightest threshold, as
+:func:`dynhair.evaluate.geometry.precision_recall` asks) and scored with its point-and-tangent
+test at 2 mm / 20°, 3 mm / 30° and 4 mm / 40°:
+
+* **signed** (directed: the strand grows root → tip like the GT) and **unsigned** tangents;
+* recall over **all** the GT hair, and over the hair **two views see** (``min_views``; the
+  part the ribbons can reconstruct). Precision is always against all GT points.
+
+Strands with fewer than 2 valid points (roots that did not grow) carry no geometry and are
+left out of the points scored; :attr:`StrandScores.num_grown` counts the rest.
+
+Examples
+--------
+>>> z = np.linspace(0, -0.1, 21)
+>>> gt = np.stack([np.zeros(21), np.zeros(21), z], 1)[None]
+>>> pred = gt[:, :11] + [0.0005, 0, 0]                      # the root half, 0.5 mm off
+>>> sc = score_strands(pred, [11], gt, np.full((1, 21), 2))
+>>> round(sc.at(0.003, signed=True).precision, 2), round(sc.at(0.003, signed=True).recall, 1)
+(1.0, 0.5)
+>>> round(score_strands(pred[:, ::-1], [11], gt).at(0.003, signed=True).precision, 2)
+0.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .geometry import THRESHOLDS, PrecisionRecall, polyline_tangents
+
+__all__ = ["StrandScores", "match_oriented", "per_frame_ceiling", "resample_polylines_every",
+           "score_sequence", "score_strands"]
+
+
+def resample_polylines_every(points, offsets, spacing_m: float):
+    """Resample ragged polylines every ``spacing_m`` of arc length (ends kept).
+
+    Parameters
+    ----------
+    points : (P, 3) float array
+        Vertices, metres.
+    offsets : (C+1,) int array
+        CSR offsets; polylines of fewer than 2 points are dropped.
+    spacing_m : float
+        Spacing, metres.
+
+    Returns
+    -------
+    points : (Q, 3) float64
+        Samples: 0, spacing, 2·spacing, … along each polyline, and its last vertex.
+    offsets : (C'+1,) int64
+        CSR offsets of the kept polylines.
+    vertex : (Q,) int64
+        Index into ``points`` of the input vertex nearest (along the polyline) to each sample.
+
+    Examples
+    --------
+    >>> p, o, v = resample_polylines_every(np.array([[0, 0, 0], [0, 0, 0.0025]]), [0, 2], 0.001)
+    >>> p[:, 2].round(4).tolist(), v.tolist()
+    ([0.0, 0.001, 0.002, 0.0025], [0, 0, 1, 1])
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    o = np.asarray(offsets, np.int64)
+    cnt = np.diff(o)
+    keep = np.flatnonzero(cnt >= 2)
+    if len(keep) == 0 or spacing_m <= 0:
+        return np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(0, np.int64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)          # across polylines too: unused
+    cum = np.concatenate([[0.0], np.cumsum(seg)])            # global arc at every vertex
+    start, end = o[keep], o[keep + 1] - 1
+    length = cum[end] - cum[start]
+    n = np.floor(length / spacing_m + 1e-9).astype(np.int64) + 1
+    extra = length - (n - 1) * spacing_m > 1e-9 * (1 + length)        # add the last vertex
+    total = n + extra
+    sid = np.repeat(np.arange(len(keep)), total)
+    first = np.concatenate([[0], np.cumsum(total)[:-1]])
+    local = np.arange(total.sum()) - first[sid]
+    arc = np.minimum(local * spacing_m, length[sid])
+    garc = cum[start[sid]] + arc
+    j = np.searchsorted(cum, garc, side="right") - 1
+    j = np.clip(j, start[sid], end[sid] - 1)
+    c0, c1 = cum[j], cum[j + 1]
+    w = np.clip(np.where(c1 > c0, (garc - c0) / np.where(c1 > c0, c1 - c0, 1.0), 0.0), 0, 1)
+    out = p[j] + w[:, None] * (p[j + 1] - p[j])
+    vertex = j + (w >= 0.5)
+    return out, np.concatenate([[0], np.cumsum(total)]).astype(np.int64), vertex
+
+
+@numba.njit(cache=True, parallel=True)
+def _match_kernel(q, qt, pts, tan, start, origin, cell, dims, d2s, coss, out
+                  ):  # pragma: no cover - compiled
+    nt = d2s.shape[0]
+    maxd2 = d2s.max()
+    for m in numba.prange(q.shape[0]):
+        cx = int(np.floor((q[m, 0] - origin[0]) / cell))
+        cy = int(np.floor((q[m, 1] - origin[1]) / cell))
+        cz = int(np.floor((q[m, 2] - origin[2]) / cell))
+        left = 2 * nt
+        for ix in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for iy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for iz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (ix * dims[1] + iy) * dims[2] + iz
+                    for j in range(start[c], start[c + 1]):
+                        dx = pts[j, 0] - q[m, 0]
+                        dy = pts[j, 1] - q[m, 1]
+                        dz = pts[j, 2] - q[m, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > maxd2:
+                            continue
+                        dot = tan[j, 0] * qt[m, 0] + tan[j, 1] * qt[m, 1] + tan[j, 2] * qt[m, 2]
+                        for k in range(nt):
+                            if d2 <= d2s[k]:
+                                if dot >= coss[k] and not out[m, k, 0]:
+                                    out[m, k, 0] = True
+                                    left -= 1
+                                if abs(dot) >= coss[k] and not out[m, k, 1]:
+                                    out[m, k, 1] = True
+                                    left -= 1
+                        if left == 0:
+                            break
+                    if left == 0:
+                        break
+                if left == 0:
+                    break
+            if left == 0:
+                break
+
+
+def match_oriented(query, query_tangents, points, tangents, thresholds=THRESHOLDS
+                   ) -> np.ndarray:
+    """For every query point: does a point lie within each threshold, tangent within its angle?
+
+    The test of :func:`dynhair.evaluate.geometry.precision_recall` (same answers), for all
+    thresholds and both tangent conventions in one pass: a uniform grid of cells as large as
+    the largest distance, searched in numba with an early exit once every test has matched.
+
+    Parameters
+    ----------
+    query : (Q, 3) float array
+        Points to test, metres.
+    query_tangents : (Q, 3) float array
+        Their unit tangents.
+    points : (P, 3) float array
+        Points matched against, metres.
+    tangents : (P, 3) float array
+        Their unit tangents.
+    thresholds : sequence of (metres, degrees)
+        The thresholds.
+
+    Returns
+    -------
+    (Q, len(thresholds), 2) bool
+        ``[..., 0]``: matched with signed tangents, ``[..., 1]``: up to sign.
+
+    Examples
+    --------
+    >>> p = np.array([[0, 0, 0.0]]); t = np.array([[1.0, 0, 0]])
+    >>> match_oriented(p + [0.0025, 0, 0], -t, p, t).tolist()
+    [[[False, False], [False, True], [False, True]]]
+    """
+    q = np.asarray(query, np.float64).reshape(-1, 3)
+    qt = np.asarray(query_tangents, np.float64).reshape(-1, 3)
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    t = np.asarray(tangents, np.float64).reshape(-1, 3)
+    th = np.asarray(thresholds, np.float64).reshape(-1, 2)
+    out = np.zeros((len(q), len(th), 2), bool)
+    if len(q) == 0 or len(p) == 0:
+        return out
+    cell = float(th[:, 0].max())
+    origin = p.min(0) - cell
+    dims = (np.floor((p.max(0) - origin) / cell).astype(np.int64) + 2)
+    ijk = np.floor((p - origin) / cell).astype(np.int64)
+    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cid, kind="stable")
+    start = np.searchsorted(cid[order], np.arange(int(np.prod(dims)) + 1)).astype(np.int64)
+    _match_kernel(q, qt, np.ascontiguousarray(p[order]), np.ascontiguousarray(t[order]), start,
+                  origin, cell, dims, th[:, 0] ** 2, np.cos(np.deg2rad(th[:, 1])), out)
+    return out
+
+
+@dataclass(frozen=True)
+class StrandScores:
+    """One frame's scores at every threshold.
+
+    Attributes
+    ----------
+    all_signed, all_unsigned : list of PrecisionRecall
+        Recall over all GT points; tangents with / without their sign.
+    seen_signed, seen_unsigned : list of PrecisionRecall
+        Recall over the GT points ``min_views`` or more views see.
+    num_strands : int
+        Strands scored (N).
+    num_grown : int
+        Of them, strands with ≥ 2 valid points.
+    seen_fraction : float
+        Share of the (resampled) GT points that ``min_views`` views see.
+    """
+
+    all_signed: list
+    all_unsigned: list
+    seen_signed: list
+    seen_unsigned: list
+    num_strands: int
+    num_grown: int
+    seen_fraction: float
+
+    def at(self, dist_m: float = 0.003, *, signed: bool = True, seen: bool = True
+           ) -> PrecisionRecall:
+        """The scores at the threshold whose distance is ``dist_m``."""
+        table = {(True, True): self.seen_signed, (False, True): self.seen_unsigned,
+                 (True, False): self.all_signed, (False, False): self.all_unsigned}
+        for r in table[(bool(signed), bool(seen))]:
+            if abs(r.dist_m - dist_m) < 1e-9:
+                return r
+        raise KeyError(f"no scores at {dist_m} m")
+
+    def as_dict(self) -> dict:
+        return {"all_signed": [r.as_dict() for r in self.all_signed],
+                "all_unsigned": [r.as_dict() for r in self.all_unsigned],
+                "seen_signed": [r.as_dict() for r in self.seen_signed],
+                "seen_unsigned": [r.as_dict() for r in self.seen_unsigned],
+                "num_strands": self.num_strands, "num_grown": self.num_grown,
+                "seen_fraction": self.seen_fraction}
+
+
+def score_strands(strands, valid, gt_strands, gt_seen_by=None, *, min_views: int = 2,
+                  spacing_m: float = 0.001, thresholds=THRESHOLDS,
+                  max_queries: int | None = 100_000, seed: int = 0) -> StrandScores:
+    """Precision / recall / F1 of one frame's strands against its GT strands.
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float array
+        Reconstructed strands, world metres, root first.
+    valid : (N,) int array
+        Valid leading points of each.
+    gt_strands : (M, K', 3) float array
+        GT strands of the same frame, world metres, root first.
+    gt_seen_by : (M, K') int array, optional
+        Views seeing each GT point (or a bool "seen" mask); None: the "seen" scores equal the
+        "all" ones.
+    min_views : int
+        Views that must see a GT point for the "seen" recall.
+    spacing_m : float
+        Resampling of both, metres.
+    thresholds : sequence of (metres, degrees)
+        The thresholds.
+    max_queries : int or None
+        Precision is estimated on a random subset of at most this many reconstructed points
+        (matched against all GT points) and recall on as many GT points (against all
+        reconstructed points): unbiased, ±0.3 % at 100k, and a 13.5k-strand frame (3.4M GT
+        points at 1 mm) scores in seconds. None: every point.
+    seed : int
+        Seed of the subsets.
+
+    Returns
+    -------
+    StrandScores
+
+    References
+    ----------
+    Nam et al. 2019 (LPMVS) / HairGS point-and-tangent protocol; issue 17 item 9.
+    """
+    s = np.asarray(strands, np.float64)
+    if s.ndim != 3 or s.shape[2] != 3:
+        raise ValueError(f"strands must be (N, K, 3), got {s.shape}")
+    v = np.clip(np.asarray(valid, np.int64).reshape(-1), 0, s.shape[1])
+    if len(v) != len(s):
+        raise ValueError(f"valid has {len(v)} entries for {len(s)} strands")
+    g = np.asarray(gt_strands, np.float64)
+    if g.ndim != 3 or g.shape[2] != 3:
+        raise ValueError(f"gt_strands must be (M, K', 3), got {g.shape}")
+    k = s.shape[1]
+    mask = np.arange(k)[None] < v[:, None]
+    pp, po, _ = resample_polylines_every(s[mask], np.concatenate([[0], np.cumsum(v)]),
+                                         spacing_m)
+    pt = polyline_tangents(pp, po)
+    kg = g.shape[1]
+    gp, go, gv = resample_polylines_every(g.reshape(-1, 3), np.arange(len(g) + 1) * kg,
+                                          spacing_m)
+    gtan = polyline_tangents(gp, go)
+    if gt_seen_by is None:
+        seen = np.ones(len(gp), bool)
+    else:
+        sb = np.asarray(gt_seen_by)
+        if sb.shape != g.shape[:2]:
+            raise ValueError(f"gt_seen_by {sb.shape} must be (M, K') = {g.shape[:2]}")
+        sb = sb.reshape(-1)
+        seen = (sb if sb.dtype == bool else sb >= min_views)[gv]
+    rng = np.random.default_rng(seed)
+
+    def subset(n):
+        if max_queries is None or n <= max_queries:
+            return np.arange(n)
+        return np.sort(rng.choice(n, int(max_queries), replace=False))
+
+    ip = subset(len(pp))
+    ig_all = subset(len(gp))
+    seen_idx = np.flatnonzero(seen)
+    ig_seen = seen_idx[subset(len(seen_idx))]
+    thresholds = tuple(tuple(x) for x in thresholds)
+    hit_p = match_oriented(pp[ip], pt[ip], gp, gtan, thresholds)          # precision
+    both = np.union1d(ig_all, ig_seen)
+    hit_g = match_oriented(gp[both], gtan[both], pp, pt, thresholds)      # recall
+    sel_all = np.searchsorted(both, ig_all)
+    sel_seen = np.searchsorted(both, ig_seen)
+    tab = {}
+    for signed in (True, False):
+        col = 0 if signed else 1
+        for key, sel in ((False, sel_all), (True, sel_seen)):
+            num_gt = int(seen.sum()) if key else len(gp)
+            rows = []
+            for k, (d, a) in enumerate(thresholds):
+                prec = float(hit_p[:, k, col].mean()) if len(ip) else 0.0
+                rec = float(hit_g[sel, k, col].mean()) if len(sel) and len(pp) else 0.0
+                f1 = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
+                rows.append(PrecisionRecall(d, a, prec, rec, f1, len(pp), num_gt))
+            tab[signed, key] = rows
+    return StrandScores(tab[True, False], tab[False, False], tab[True, True], tab[False, True],
+                        len(s), int((v >= 2).sum()), float(seen.mean()) if len(seen) else 0.0)
+
+
+def score_sequence(strands, valid, gt_strands, gt_seen_by=None, **options
+                   ) -> list[StrandScores]:
+    """:func:`score_strands` for every frame of ``(T, N, K, 3)`` strands and ``(T, N)`` valid
+    against ``(T, M, K', 3)`` GT (and ``(T, M, K')`` views seeing it, or None)."""
+    t = len(strands)
+    if len(valid) != t or len(gt_strands) != t:
+        raise ValueError(f"strands, valid and gt_strands need the same T, got {t}, "
+                         f"{len(valid)}, {len(gt_strands)}")
+    return [score_strands(strands[i], valid[i], gt_strands[i],
+                          None if gt_seen_by is None else gt_seen_by[i], **options)
+            for i in range(t)]
+
+
+def _gt_root_frame(capture, gt0, frame):
+    """GT roots and first-segment directions of one frame, in head coordinates."""
+    R, t = capture.head_pose(frame)
+    roots = (gt0[:, 0].astype(np.float64) - t) @ R
+    d = (gt0[:, 1] - gt0[:, 0]).astype(np.float64) @ R
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return roots, d
+
+
+def per_frame_ceiling(capture, frames=None, *, roots: str = "scalp", root_dirs: str = "geodesic",
+                      ribbons: str = "gt", num_roots=None, params=None, seed: int = 0,
+                      ribbon_options=None, length_correction: bool = True) -> dict:
+    """The per-frame §5.2 baseline grown from GT ribbons, scored against GT (issue 17 item 9).
+
+    Parameters
+    ----------
+    capture : dynhair.capture.Capture or path
+        A capture with ground truth (synthetic or Blender).
+    frames : sequence of int, optional
+        Frames to run (default all), in order (each warm-starts the next's field).
+    roots : ``"scalp"`` or ``"gt"``
+        ``"scalp"``: ``num_roots`` blue-noise roots on the scalp (the ``scalp_roots`` stage;
+        default as many as GT strands); ``"gt"`` (oracle): the GT strands' roots.
+    root_dirs : ``"geodesic"`` or ``"gt"``
+        §5.1's root directions, or (oracle, needs ``roots="gt"``) the GT first segments.
+    ribbons : ``"gt"`` or ``"all"``
+        The GT ribbons stand-in (2-view hair, pieces, noise), or (oracle) every GT strand
+        whole and exact.
+    num_roots : int, optional
+        Roots for ``roots="scalp"``.
+    params : dynhair.spacetime.frame.GrowParams, optional
+        Growing parameters.
+    seed : int
+        Seed of the roots and the ribbons' noise.
+    ribbon_options : dict, optional
+        Keyword arguments of :func:`dynhair.synth.gt_ribbons.gt_ribbons`.
+    length_correction : bool
+        Also score after §5.2's length correction over the frames run.
+
+    Returns
+    -------
+    dict
+        ``frames``: per frame ``scores`` (:meth:`StrandScores.as_dict`), ``f1_seen_3mm``
+        (signed), ``seconds`` per step, ``ribbon_points``; ``f1_seen_3mm_corrected`` per
+        frame when ``length_correction``; ``root_dir_error_deg`` (median, against the GT
+        first segments, ``roots="gt"`` only); ``peak_rss_mb``.
+    """
+    import resource
+
+    from ..capture import load_capture
+    from ..preprocess.scalp import sample_scalp_roots
+    from ..spacetime.frame import GrowParams, frame_strands
+    from ..spacetime.lengths import correct_lengths
+    from ..spacetime.roots import root_directions
+    from ..synth.gt_ribbons import gt_ribbons, views_seeing
+
+    cap = load_capture(capture) if not hasattr(capture, "views") else capture
+    params = GrowParams() if params is None else params
+    frames = list(range(cap.num_frames)) if frames is None else [int(f) for f in frames]
+    head = cap.head
+    rng = np.random.default_rng(seed)
+    gt0 = cap.load_ground_truth(frames[0], frames[0] + 1)[0]
+    out = {"capture": str(cap.root), "frames": [], "roots": roots, "root_dirs": root_dirs,
+           "ribbons": ribbons}
+    if roots == "scalp":
+        n = len(gt0) if num_roots is None else int(num_roots)
+        r_head, normals, face = sample_scalp_roots(head.vertices, head.faces,
+                                                   head.scalp_vertices, n, seed=seed)
+        if root_dirs != "geodesic":
+            raise ValueError("root_dirs='gt' needs roots='gt'")
+        d_head = root_directions(head.vertices, head.faces, r_head, normals, head.parting_line,
+                                 face_index=face)
+    elif roots == "gt":
+        r_head, d_gt = _gt_root_frame(cap, gt0, frames[0])
+        from scipy.spatial import cKDTree
+
+        tri = head.vertices[head.faces].astype(np.float64)
+        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-20)
+        face = cKDTree(tri.mean(1)).query(r_head)[1]
+        geo = root_directions(head.vertices, head.faces, r_head, fn[face], head.parting_line,
+                              face_index=face)
+        ang = np.degrees(np.arccos(np.clip((geo * d_gt).sum(1), -1, 1)))
+        out["root_dir_error_deg"] = float(np.median(ang))
+        d_head = d_gt if root_dirs == "gt" else geo
+    else:
+        raise ValueError(f"roots must be 'scalp' or 'gt', got {roots!r}")
+    prev = None
+    strands_all, valid_all, gts, seens = [], [], [], []
+    for f in frames:
+        gt = cap.load_ground_truth(f, f + 1)[0]
+        seen = views_seeing(cap, f, gt)
+        if ribbons == "gt":
+            p, o, _, conf = gt_ribbons(gt, seen, rng, **(ribbon_options or {}))
+        elif ribbons == "all":
+            p, o = gt.reshape(-1, 3), np.arange(len(gt) + 1) * gt.shape[1]
+            conf = None
+        else:
+            raise ValueError(f"ribbons must be 'gt' or 'all', got {ribbons!r}")
+        R, t = cap.head_pose(f)
+        fs = frame_strands(p, o, r_head @ R.T + t, d_head @ R.T,
+                           head.vertices.astype(np.float64) @ R.T + t, head.faces, params,
+                           prev, ribbon_confidence=conf)
+        prev = fs
+        sc = score_strands(fs.strands, fs.valid, gt, seen)
+        out["frames"].append({"frame": f, "scores": sc.as_dict(),
+                              "f1_seen_3mm": sc.at(0.003, signed=True, seen=True).f1,
+                              "f1_seen_3mm_unsigned": sc.at(0.003, signed=False, seen=True).f1,
+                              "f1_all_3mm": sc.at(0.003, signed=True, seen=False).f1,
+                              "seconds": fs.seconds, "ribbon_points": int(len(p)),
+                              "grown": sc.num_grown, "mean_valid": float(fs.valid.mean()),
+                              "grid": list(fs.grid.shape)})
+        if length_correction:
+            strands_all.append(fs.strands)
+            valid_all.append(fs.valid)
+            gts.append(gt)
+            seens.append(seen)
+    if length_correction and frames:
+        corrected = correct_lengths(np.stack(valid_all))
+        for i, rec in enumerate(out["frames"]):
+            sc = score_strands(strands_all[i], corrected[i], gts[i], seens[i])
+            rec["f1_seen_3mm_corrected"] = sc.at(0.003, signed=True, seen=True).f1
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
