@@ -8,7 +8,8 @@ this test) — and checked against the floors below (bottom up; nothing imports 
 1. ``geometry``: projection with the one camera model, rasterising, visibility;
 2. the algorithms: ``orient``, ``preprocess``, ``motion`` (§4.1), ``predict`` (§4.2),
    ``static`` (§3), ``spacetime`` (§5), ``export``;
-3. ``synth`` (synthetic captures), ``evaluate`` (metrics), ``figures`` (pictures);
+3. ``synth`` (synthetic captures), then ``evaluate`` (metrics; may use synth's stand-ins),
+   ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
 4. ``stages``: the stage adapters, the only place besides ``cli`` that imports ``pipeline``;
 5. ``bench``, ``report``, ``cli``.
@@ -43,7 +44,9 @@ ALLOWED: dict[str, set[str]] = {
     "static": _BASE | {"orient", "preprocess", "motion"},
     "spacetime": _BASE | {"orient", "preprocess", "motion", "predict", "static"},
     "synth": _BASE | _ALGORITHMS,
-    "evaluate": _BASE | _ALGORITHMS,
+    # evaluate sits just above synth: ceilings are scored on synthetic stand-ins
+    # (e.g. §5 grown from GT ribbons); synth never imports evaluate
+    "evaluate": _BASE | _ALGORITHMS | {"synth"},
     "figures": _BASE | _ALGORITHMS,
     "pipeline": {"capture"},
     "stages": _BASE | _ALGORITHMS | {"evaluate", "figures", "pipeline"},

@@ -170,7 +170,7 @@ def views_seeing(capture, frame: int, strands=None) -> np.ndarray:
 
     Synthetic captures carry the GT visibility (``gt/visibility/<view>.npz``); for others
     (e.g. the Blender captures) it is computed from the GT strands and the head mesh with
-    :func:`dynhair.motion.visibility.hair_visibility`, the renderer's definition.
+    :func:`dynhair.geometry.visibility.hair_visibility`, the renderer's definition.
 
     Parameters
     ----------
@@ -181,18 +181,17 @@ def views_seeing(capture, frame: int, strands=None) -> np.ndarray:
     strands : (N, K, 3) float array, optional
         The GT strands of that frame, if already loaded.
     """
-    from ..motion.visibility import hair_visibility
-    from .capture import load_visibility
+    from ..capture import has_gt_visibility, read_gt_visibility
+    from ..geometry.visibility import hair_visibility
 
-    vis_dir = Path(capture.root) / "gt" / "visibility"
     if strands is None:
         strands = capture.load_ground_truth(frame, frame + 1)[0]
     count = np.zeros(np.shape(strands)[:2], np.int16)
     R, t = capture.head_pose(frame)
     head = capture.head.vertices.astype(np.float64) @ R.T + t
     for v in capture.views:
-        if (vis_dir / f"{v.name}.npz").exists():
-            count += load_visibility(capture.root, v.name)[frame]
+        if has_gt_visibility(capture):
+            count += read_gt_visibility(capture, v.name, frames=[frame])[0]
         else:
             count += hair_visibility(v.camera, strands, head, capture.head.faces)
     return count
