@@ -1,0 +1,248 @@
+"""Temporal quality of dynamic strands against ground truth: jitter, identity, motion.
+
+All functions take dense arrays ``(T, N, K, 3)`` world metres (NaN where a strand does not
+exist in a frame); reconstructed and GT strands need not have the same N or K.
+
+* :func:`jitter` — mean ‖x(t+1) − 2x(t) + x(t−1)‖ per strand point (the mean second
+  temporal difference), and :func:`jitter_ratio` the reconstruction's over GT's. Points are
+  compared by index, so strands should be evenly resampled (the §5 output is).
+* :func:`identity_share` — match each strand to a GT strand at the first frame; then, over
+  time, its distance to that same GT strand against its distance to whichever GT strand is
+  nearest in that frame; a strand keeps its identity when the first is within ``factor`` ×
+  (1.5) the second on average.
+* :func:`motion_error` — the frame-to-frame motion of the reconstructed strand points
+  against the GT motion of the GT point nearest each of them, as a share of no motion
+  (the figure of issue 5, :mod:`dynhair.evaluate.prediction`, for a whole sequence).
+
+The distance between a strand and a GT strand is the mean, over the strand's points, of the
+distance to the GT polyline resampled every ``gt_spacing`` (1 mm) — one-sided, so a trimmed
+strand is not penalised for the GT's missing tip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..strands import resample_polylines
+
+__all__ = ["jitter", "jitter_ratio", "identity_share", "motion_error", "IdentityResult",
+           "strand_distances"]
+
+
+def _dense(a, what: str) -> np.ndarray:
+    x = np.asarray(a, np.float64)
+    if x.ndim != 4 or x.shape[3] != 3:
+        raise ValueError(f"{what} must be (T, N, K, 3) world metres, got shape {x.shape}")
+    return x
+
+
+def jitter(strands) -> float:
+    """Mean second temporal difference ‖x(t+1) − 2x(t) + x(t−1)‖ per strand point, metres.
+
+    Parameters
+    ----------
+    strands : (T, N, K, 3) float, metres; NaN points are skipped. T ≥ 3.
+
+    Returns
+    -------
+    float, metres (NaN if no point exists in three consecutive frames).
+
+    Examples
+    --------
+    >>> x = np.zeros((4, 1, 2, 3)); x[:, :, :, 0] = np.arange(4)[:, None, None] * 0.01
+    >>> jitter(x)                      # uniform motion: no jitter
+    0.0
+    >>> x[2] += 0.001; round(jitter(x), 6)
+    0.002
+    """
+    x = _dense(strands, "strands")
+    if len(x) < 3:
+        raise ValueError(f"jitter needs T >= 3 frames, got {len(x)}")
+    acc = np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=-1)
+    ok = np.isfinite(acc)
+    return float(acc[ok].mean()) if ok.any() else float("nan")
+
+
+def jitter_ratio(strands, gt) -> float:
+    """:func:`jitter` of ``strands`` over that of ``gt`` (1: as smooth as the real hair)."""
+    return jitter(strands) / jitter(gt)
+
+
+def _gt_dense_points(gt_frame, spacing: float):
+    """GT strands of one frame resampled every ~``spacing`` → (points (G, 3), strand (G,))."""
+    g = np.asarray(gt_frame, np.float64)
+    n, k = g.shape[:2]
+    length = np.nanmax(np.linalg.norm(np.diff(g, axis=1), axis=2).sum(1)) if n else 0.0
+    kk = int(max(k, min(400, np.ceil(length / spacing) + 1)))
+    dense = resample_polylines(g.reshape(-1, 3), np.arange(n + 1) * k, kk)
+    return dense.reshape(-1, 3).astype(np.float64), np.repeat(np.arange(n), kk), kk
+
+
+def strand_distances(strands, gt_frame, gt_ids=None, gt_spacing: float = 0.001,
+                     candidates: int = 8):
+    """Distances of each strand to GT strands in one frame.
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float, metres (strands with NaN are skipped: distance NaN).
+    gt_frame : (M, K', 3) float, metres, the GT strands of the same frame.
+    gt_ids : (N,) int or None; given, also the distance of strand i to GT strand
+        ``gt_ids[i]``.
+    gt_spacing : metres, GT resampling step.
+    candidates : nearest GT points per strand point whose strands are tried as "nearest".
+
+    Returns
+    -------
+    nearest : (N,) float64, distance to the nearest GT strand (among the candidates), m.
+    nearest_id : (N,) int64, that GT strand (−1 for skipped strands).
+    tracked : (N,) float64, distance to ``gt_ids`` (only with ``gt_ids``; else None).
+    """
+    s = np.asarray(strands, np.float64)
+    n, k = s.shape[:2]
+    ok = np.isfinite(s).all(axis=(1, 2))
+    pts, owner, kk = _gt_dense_points(gt_frame, gt_spacing)
+    tree = cKDTree(pts)
+    nearest = np.full(n, np.nan)
+    nearest_id = np.full(n, -1, np.int64)
+    tracked = None if gt_ids is None else np.full(n, np.nan)
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return nearest, nearest_id, tracked
+    q = s[idx].reshape(-1, 3)
+    _, nn = tree.query(q, k=min(candidates, len(pts)))
+    nn = nn.reshape(len(idx), -1)
+    cand = np.unique(np.stack([np.repeat(np.arange(len(idx)), nn.shape[1]),
+                               owner[nn.ravel()]], 1), axis=0)        # (pairs, 2)
+    if gt_ids is not None:
+        own = np.stack([np.arange(len(idx)), np.asarray(gt_ids)[idx]], 1)
+        cand = np.unique(np.concatenate([cand, own]), axis=0)
+    gt3 = pts.reshape(-1, kk, 3)
+    dist = np.empty(len(cand))
+    for a in range(0, len(cand), 128):                 # chunks of 128 pairs: (128, K, K')
+        c = cand[a:a + 128]
+        d = np.linalg.norm(s[idx[c[:, 0]]][:, :, None] - gt3[c[:, 1]][:, None], axis=3)
+        dist[a:a + 128] = d.min(2).mean(1)
+    order = np.lexsort((dist, cand[:, 0]))
+    first = np.r_[True, np.diff(cand[order, 0]) != 0]
+    best = order[first]
+    nearest[idx[cand[best, 0]]] = dist[best]
+    nearest_id[idx[cand[best, 0]]] = cand[best, 1]
+    if gt_ids is not None:
+        mine = cand[:, 1] == np.asarray(gt_ids)[idx[cand[:, 0]]]
+        tracked[idx[cand[mine, 0]]] = dist[mine]
+    return nearest, nearest_id, tracked
+
+
+@dataclass(frozen=True)
+class IdentityResult:
+    """Identity persistence.
+
+    Attributes
+    ----------
+    share : float, strands whose mean tracked error ≤ factor × mean nearest error.
+    tracked_mm, nearest_mm : float, mean distances over strands and frames, millimetres.
+    matched : (N,) int64, the GT strand each strand was matched to at the first frame.
+    kept : (N,) bool, per strand.
+    """
+
+    share: float
+    tracked_mm: float
+    nearest_mm: float
+    matched: np.ndarray
+    kept: np.ndarray
+
+
+def identity_share(strands, gt, factor: float = 1.5, gt_spacing: float = 0.001,
+                   frames=None) -> IdentityResult:
+    """Share of strands that stay the same hair (tracked error within ``factor`` × nearest).
+
+    Parameters
+    ----------
+    strands : (T, N, K, 3) float, metres, strand i the same id in every frame.
+    gt : (T, M, K', 3) float, metres, GT strands (same frames).
+    factor : float, tolerance on the ratio (1.5).
+    gt_spacing : metres, GT resampling step for the distances.
+    frames : sequence of int or None, frames scored (default all); the match is made at
+        the first of them.
+
+    Returns
+    -------
+    IdentityResult (strands that exist in no scored frame count as not kept).
+    """
+    x = _dense(strands, "strands")
+    g = _dense(gt, "GT strands")
+    if len(x) != len(g):
+        raise ValueError(f"strands have {len(x)} frames, GT {len(g)}: give the same frames")
+    frames = list(range(len(x))) if frames is None else [int(f) for f in frames]
+    N = x.shape[1]
+    _, matched, _ = strand_distances(x[frames[0]], g[frames[0]], gt_spacing=gt_spacing)
+    tr_sum, nn_sum, cnt = np.zeros(N), np.zeros(N), np.zeros(N)
+    for t in frames:
+        ids = np.where(matched >= 0, matched, 0)
+        near, _, tracked = strand_distances(x[t], g[t], ids, gt_spacing)
+        ok = np.isfinite(near) & np.isfinite(tracked) & (matched >= 0)
+        tr_sum[ok] += tracked[ok]
+        nn_sum[ok] += near[ok]
+        cnt[ok] += 1
+    has = cnt > 0
+    kept = has & (tr_sum <= factor * nn_sum + 1e-12)
+    return IdentityResult(float(kept.mean()) if N else float("nan"),
+                          1000 * float(tr_sum[has].sum() / cnt[has].sum()) if has.any() else np.nan,
+                          1000 * float(nn_sum[has].sum() / cnt[has].sum()) if has.any() else np.nan,
+                          matched, kept)
+
+
+def motion_error(strands, gt, frames=None, max_distance: float = 0.005) -> dict:
+    """Frame-to-frame motion of the strands against GT motion, and against no motion.
+
+    For each strand point x(t) (existing at t and t + 1) the GT point nearest to it at t
+    (within ``max_distance``) gives the true motion g(t + 1) − g(t); the error is
+    ‖(x(t + 1) − x(t)) − (g(t + 1) − g(t))‖, and no motion's ‖g(t + 1) − g(t)‖.
+
+    Parameters
+    ----------
+    strands : (T, N, K, 3) float, metres.
+    gt : (T, M, K', 3) float, metres.
+    frames : sequence of int or None, the frames t (t + 1 must exist; default all).
+    max_distance : metres, points farther than this from every GT point are not scored.
+
+    Returns
+    -------
+    dict: ``error_mm`` and ``no_motion_mm`` (means), ``share`` (error / no motion: the
+    figure to compare with issue 5's ≤ 40 %), ``scored`` (share of points scored).
+
+    Examples
+    --------
+    >>> g = np.zeros((2, 1, 3, 3)); g[1] += 0.01
+    >>> motion_error(g, g)["share"]
+    0.0
+    """
+    x = _dense(strands, "strands")
+    g = _dense(gt, "GT strands")
+    frames = range(len(x) - 1) if frames is None else [int(f) for f in frames]
+    err, zero, scored, total = [], [], 0, 0
+    for t in frames:
+        a, b = x[t].reshape(-1, 3), x[t + 1].reshape(-1, 3)
+        ok = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+        total += int(np.isfinite(a).all(1).sum())
+        ga, gb = g[t].reshape(-1, 3), g[t + 1].reshape(-1, 3)
+        gok = np.isfinite(ga).all(1) & np.isfinite(gb).all(1)
+        tree = cKDTree(ga[gok])
+        d, j = tree.query(a[ok], distance_upper_bound=max_distance)
+        hit = np.isfinite(d)
+        gi = np.flatnonzero(gok)[j[hit]]
+        true = gb[gi] - ga[gi]
+        mine = (b[ok] - a[ok])[hit]
+        err.append(np.linalg.norm(mine - true, axis=1))
+        zero.append(np.linalg.norm(true, axis=1))
+        scored += int(hit.sum())
+    e = np.concatenate(err) if err else np.zeros(0)
+    z = np.concatenate(zero) if zero else np.zeros(0)
+    if len(e) == 0:
+        return {"error_mm": np.nan, "no_motion_mm": np.nan, "share": np.nan, "scored": 0.0}
+    return {"error_mm": 1000 * float(e.mean()), "no_motion_mm": 1000 * float(z.mean()),
+            "share": float(e.mean() / z.mean()) if z.mean() > 0 else np.nan,
+            "scored": scored / max(total, 1)}
