@@ -53,10 +53,10 @@ def jitter(strands) -> float:
     Examples
     --------
     >>> x = np.zeros((4, 1, 2, 3)); x[:, :, :, 0] = np.arange(4)[:, None, None] * 0.01
-    >>> jitter(x)                      # uniform motion: no jitter
+    >>> round(jitter(x), 12)           # uniform motion: no jitter
     0.0
-    >>> x[2] += 0.001; round(jitter(x), 6)
-    0.002
+    >>> x[2, ..., 1] += 0.001; round(jitter(x), 6)       # second differences 1 and 2 mm
+    0.0015
     """
     x = _dense(strands, "strands")
     if len(x) < 3:

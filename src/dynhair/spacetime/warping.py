@@ -222,7 +222,7 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
     -------
     RibbonSet
         Frame ``t``'s own isocurves (``source`` 0) then the kept warped ones (``source`` Δ,
-        ``points_per_curve`` points each, confidence scaled by nothing: the source's).
+        ``points_per_curve`` points each, with their source isocurve's mean confidence).
     WarpStats, only with ``return_stats``.
 
     References
@@ -257,8 +257,7 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
         ok = src.counts >= 2
         src = src.subset(ok)
         curves = resample_polylines(src.points, src.offsets, points_per_curve)
-        conf = resample_polylines(np.repeat(src.confidence[:, None], 3, 1), src.offsets,
-                                  points_per_curve)[..., 0]
+        conf = np.repeat(src.curve_confidence()[:, None], points_per_curve, 1)
         vis = None if visibility is None else visibility(curves, t + int(d))
         head = None if head_motion is None else head_motion(t + int(d), t)
         warped, support = predict_strands(curves, t + int(d), t, cameras, path_indices, vis,
