@@ -72,13 +72,20 @@ def run(
         None, help="Comma-separated stages to run (plus the stages they need)."),
     force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    ribbons: str = typer.Option(
+        "real", help="§5's ribbons: 'real' (the §3 ribbons stage) or 'gt' (cut from the GT "
+                     "strands; synthetic captures only)."),
+    strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
 ):
     """Run the reconstruction stages on a capture; re-run the same command to resume."""
     from dynhair.capture import CaptureError, load_capture
     from dynhair.pipeline import make_executor
+    from dynhair.spacetime.stage import SpacetimeConfig
     from dynhair.stages import default_stages
 
-    registered = default_stages()
+    if ribbons not in ("real", "gt"):
+        raise _fail(f"--ribbons {ribbons!r}: use 'real' or 'gt'")
+    registered = default_stages(ribbons, SpacetimeConfig(strands=strands))
     if not registered:
         raise _fail("no reconstruction stages are registered in dynhair.stages.default_stages()", 1)
     only = [s.strip() for s in stages.split(",") if s.strip()] if stages else None

@@ -316,9 +316,17 @@ def make_warp(cameras, path_indices, params=None, head_motion: Callable | None =
     from ..motion.predict import PredictionParams, predict_strands
 
     params = params or PredictionParams()
+    seen: dict = {}           # the same strands of t_from are warped to up to 6 frames
 
     def warp(strands, t_from: int, t_to: int, roots_to):
-        vis = None if visibility is None else visibility(strands, t_from)
+        vis = None
+        if visibility is not None:
+            key = (int(t_from), strands.shape, float(np.asarray(strands, np.float64).sum()))
+            if key not in seen:
+                if len(seen) >= 8:
+                    seen.pop(next(iter(seen)))
+                seen[key] = visibility(strands, t_from)
+            vis = seen[key]
         head = None if head_motion is None else head_motion(t_from, t_to)
         out, _ = predict_strands(strands, t_from, t_to, cameras, path_indices, vis, params,
                                  fix_root=np.asarray(roots_to, np.float64), head_motion=head)

@@ -1,0 +1,192 @@
+"""Pipeline adapters of §5: the ``gt_ribbons`` stand-in and the ``spacetime`` stage.
+
+Outputs under ``RUN/``::
+
+    gt_ribbons/f<frame:06d>/ribbons.npz   points (P,3), offsets (C+1,), ribbon (C,), confidence (P,)
+    spacetime/capture/summary.json        seconds per step, EM energies, warping counts
+    strands.zarr                          dynhair-dynamic-strands/1: the final N × T strands
+    strands_per_frame.zarr                the per-frame baseline (own ribbons, no warping, no EM)
+    spacetime_work/                       checkpoints of a running (or killed) spacetime stage
+
+``gt_ribbons`` (one task per frame, synthetic / GT captures only) cuts the GT strands that two
+views see into directed pieces a few cm long with ~1 mm noise
+(:func:`dynhair.synth.gt_ribbons.gt_ribbons`), the ceiling for the real §3 ribbons.
+``spacetime`` reads the ribbons of the stage named by its config (``"ribbons"`` or
+``"gt_ribbons"``), the motion paths, the head tracking and the scalp roots, and runs
+:func:`dynhair.spacetime.sequence.reconstruct_sequence`. It is one ``capture`` item that
+streams over frame windows internally; a killed run resumes from ``RUN/spacetime_work``
+(per frame, per length pass, per EM iteration) and the stores are written by the resumable
+:class:`~dynhair.export.store.DynamicStrandsWriter`, so neither is ever left half-written
+and marked complete. The item's marker (``summary.json``) is written only at the end.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..pipeline.stage import Item, Stage
+from .em import EMParams
+from .frame import GrowParams
+from .sequence import SequenceInputs, SpacetimeParams, reconstruct_sequence
+from .warping import load_ribbons
+
+__all__ = ["GTRibbonsConfig", "SpacetimeConfig", "gt_ribbons_stage", "spacetime_stage",
+           "spacetime_stages"]
+
+RIBBON_SOURCES = {"real": "ribbons", "gt": "gt_ribbons", "ribbons": "ribbons",
+                  "gt_ribbons": "gt_ribbons"}
+
+
+@dataclass(frozen=True)
+class GTRibbonsConfig:
+    """The GT-ribbons stand-in (issue 17): pieces ``piece_m`` long, ``noise_m`` RMS noise,
+    of the GT hair ``min_views`` views see; seeded per frame (``seed + frame``)."""
+
+    piece_m: float = 0.03
+    noise_m: float = 0.001
+    min_views: int = 2
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SpacetimeConfig:
+    """Config of the ``spacetime`` stage.
+
+    Attributes
+    ----------
+    ribbons : ``"ribbons"`` (the §3 stage) or ``"gt_ribbons"`` (the stand-in).
+    strands : roots used (a seeded subset of the scalp roots; 0 = all of them).
+    points : K of the output strands.
+    seed : subset seed.
+    grow : GrowParams (§5.1–§5.2).
+    em : EMParams (§5.3).
+    warp_deltas, warp_min_paths : §5.1 ribbon warping (paper: ±1, ±2; 5 paths).
+    visibility : occlusion-aware path collection for the warps.
+    baseline : also write ``RUN/strands_per_frame.zarr``.
+    """
+
+    ribbons: str = "ribbons"
+    strands: int = 0
+    points: int = 32
+    seed: int = 0
+    grow: GrowParams = GrowParams()
+    em: EMParams = EMParams()
+    warp_deltas: tuple = (-2, -1, 1, 2)
+    warp_min_paths: int = 5
+    visibility: bool = True
+    baseline: bool = True
+
+    def __post_init__(self):
+        if self.ribbons not in ("ribbons", "gt_ribbons"):
+            raise ValueError(f"spacetime ribbons={self.ribbons!r}: use 'ribbons' (the §3 stage) "
+                             f"or 'gt_ribbons' (the GT stand-in, synthetic captures)")
+        if self.strands < 0 or self.points < 2:
+            raise ValueError(f"spacetime needs strands >= 0 and points >= 2, got "
+                             f"{self.strands}, {self.points}")
+
+    def params(self) -> SpacetimeParams:
+        return SpacetimeParams(grow=self.grow, em=self.em, warp_deltas=tuple(self.warp_deltas),
+                               warp_min_paths=self.warp_min_paths, points=self.points,
+                               visibility=self.visibility, baseline=self.baseline)
+
+
+def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> None:
+    """Pipeline function of ``gt_ribbons`` (granularity ``frame``)."""
+    from ..synth.gt_ribbons import gt_ribbons, views_seeing, write_ribbons_npz
+
+    cap = ctx.capture()
+    if cap.ground_truth is None:
+        raise ValueError(f"{cap.root / 'capture.json'}: no ground_truth; --ribbons gt needs a "
+                         f"synthetic (or GT-annotated) capture, use --ribbons real")
+    strands = cap.load_ground_truth(item.frame, item.frame + 1)[0]
+    seen = views_seeing(cap, item.frame, strands)
+    rng = np.random.default_rng(config.seed + 7919 * item.frame)
+    pts, off, rib, conf = gt_ribbons(strands, seen, rng, piece_m=config.piece_m,
+                                     noise_m=config.noise_m, min_views=config.min_views)
+    write_ribbons_npz(out / "ribbons.npz", pts, off, rib, conf)
+
+
+def _path_indices(ctx, views):
+    from ..motion import PathIndex, load_view_paths
+
+    out = []
+    for v in views:
+        folder = ctx.input("paths", Item(view=v))
+        idx = [PathIndex.build(load_view_paths(folder))]
+        if (folder / "paths_vertical.npz").exists():
+            idx.append(PathIndex.build(load_view_paths(folder, "vertical")))
+        out.append(idx)
+    return out
+
+
+def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
+    """The :class:`SequenceInputs` of a run folder (ribbons, paths, head track, roots)."""
+    from .roots import root_directions
+
+    cap = ctx.capture()
+    with np.load(ctx.input("scalp_roots") / "roots.npz") as z:
+        roots, normals = z["roots"].astype(np.float64), z["normals"].astype(np.float64)
+        face = z["face_index"] if "face_index" in z else None
+    if config.strands and config.strands < len(roots):
+        pick = np.sort(np.random.default_rng(config.seed).choice(len(roots), config.strands,
+                                                                 replace=False))
+        roots, normals = roots[pick], normals[pick]
+        face = None if face is None else face[pick]
+    head = cap.head
+    dirs = root_directions(head.vertices, head.faces, roots, normals, head.parting_line,
+                           face_index=face)
+    with np.load(ctx.input("head_tracking") / "head_track.npz") as z:
+        R, t = z["R"].astype(np.float64), z["t"].astype(np.float64)
+    stage = config.ribbons
+    T = cap.num_frames
+
+    def ribbons(f):
+        return load_ribbons(ctx.input(stage, Item(frame=f)) / "ribbons.npz")
+
+    views = cap.view_names
+    return SequenceInputs(T, ribbons, roots, dirs.astype(np.float64),
+                          lambda f: (R[f], t[f]), [cap.view(v).camera for v in views],
+                          _path_indices(ctx, views), head.vertices.astype(np.float64),
+                          head.faces, cap.fps)
+
+
+def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None:
+    """Pipeline function of ``spacetime`` (granularity ``capture``, streams frames inside)."""
+    inputs = spacetime_inputs(ctx, config)
+    run = Path(ctx.run_dir)
+    tag = ",".join(f"{k}={u.key}" for k, u in sorted(ctx.upstream.items()))
+    lines = []
+    summary = reconstruct_sequence(inputs, run / "spacetime_work", run / "strands.zarr",
+                                   run / "strands_per_frame.zarr" if config.baseline else None,
+                                   config.params(), log=lines.append, tag=tag)
+    summary["log"] = lines
+    summary["config"] = json.loads(json.dumps(asdict(config), default=str))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+
+
+def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = None,
+                     gt_config: GTRibbonsConfig = GTRibbonsConfig()) -> list[Stage]:
+    """The §5 stages: ``spacetime`` reading ``ribbons`` ("real": the §3 stage ``ribbons``;
+    "gt": the ``gt_ribbons`` stand-in, which is then included)."""
+    try:
+        source = RIBBON_SOURCES[ribbons]
+    except KeyError:
+        raise ValueError(f"ribbons={ribbons!r}: use 'real' or 'gt'") from None
+    from dataclasses import replace
+
+    config = replace(config or SpacetimeConfig(), ribbons=source)
+    stages = []
+    if source == "gt_ribbons":
+        stages.append(Stage("gt_ribbons", gt_ribbons_stage, gt_config, outputs=("ribbons.npz",),
+                            granularity="frame"))
+    stages.append(Stage("spacetime", spacetime_stage, config,
+                        inputs=("capture", source, "paths", "head_tracking", "scalp_roots"),
+                        outputs=("summary.json",), granularity="capture"))
+    return stages
+
+
+__all__ += ["spacetime_inputs", "EMParams", "GrowParams"]
