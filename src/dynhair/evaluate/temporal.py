@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from ..strands import resample_polylines
 
 __all__ = ["jitter", "jitter_ratio", "identity_share", "motion_error", "IdentityResult",
+           "evaluate_sequence",
            "strand_distances"]
 
 
@@ -246,3 +247,58 @@ def motion_error(strands, gt, frames=None, max_distance: float = 0.005) -> dict:
     return {"error_mm": 1000 * float(e.mean()), "no_motion_mm": 1000 * float(z.mean()),
             "share": float(e.mean() / z.mean()) if z.mean() > 0 else np.nan,
             "scored": scored / max(total, 1)}
+
+
+def evaluate_sequence(capture, run_dir, stores=("strands.zarr", "strands_per_frame.zarr"),
+                      frames=None, dist_m: float = 0.003) -> dict:
+    """Score the §5 outputs of a run against the capture's GT, final and baseline side by side.
+
+    Parameters
+    ----------
+    capture : Capture with ground truth, or its folder.
+    run_dir : the run folder holding the stores (``RUN/strands.zarr``, ...).
+    stores : store names under ``run_dir`` (missing ones are skipped).
+    frames : frames scored for F1 (default all).
+    dist_m : the F1 threshold reported as ``f1`` (with its angle from
+        :data:`dynhair.evaluate.geometry.THRESHOLDS`; 3 mm ↔ 30°).
+
+    Returns
+    -------
+    dict per store: ``f1``, ``precision``, ``recall`` (means over frames, signed, recall of the
+    GT hair two views see), ``jitter_ratio``, ``identity`` (share), ``tracked_mm``,
+    ``nearest_mm``, ``motion`` (:func:`motion_error`), ``valid`` (share of strands that exist);
+    and ``gt_jitter_mm``.
+    """
+    from pathlib import Path
+
+    from ..capture import load_capture
+    from ..export.store import open_dynamic_strands
+    from ..synth.gt_ribbons import views_seeing
+    from .strands import score_strands
+
+    if not hasattr(capture, "views"):
+        capture = load_capture(capture)
+    gt = capture.load_ground_truth().astype(np.float64)
+    T = len(gt)
+    frames = list(range(T)) if frames is None else [int(f) for f in frames]
+    seen = {t: views_seeing(capture, t, gt[t]) for t in frames}
+    out = {"gt_jitter_mm": 1000 * jitter(gt) if T >= 3 else None}
+    for name in stores:
+        path = Path(run_dir) / name
+        if not path.exists():
+            continue
+        ds = open_dynamic_strands(path)
+        x = np.asarray(ds.positions, np.float64)
+        valid = np.asarray(ds.valid)
+        scores = [score_strands(x[t], valid[t], gt[t], seen[t]).at(dist_m, signed=True,
+                                                                    seen=True)
+                  for t in frames]
+        ident = identity_share(x, gt)
+        out[name] = {"f1": float(np.mean([s.f1 for s in scores])),
+                     "precision": float(np.mean([s.precision for s in scores])),
+                     "recall": float(np.mean([s.recall for s in scores])),
+                     "jitter_ratio": jitter_ratio(x, gt) if T >= 3 else None,
+                     "identity": ident.share, "tracked_mm": ident.tracked_mm,
+                     "nearest_mm": ident.nearest_mm, "motion": motion_error(x, gt),
+                     "valid": float((valid > 0).mean())}
+    return out
