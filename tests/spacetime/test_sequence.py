@@ -77,7 +77,7 @@ def test_a_killed_run_resumes_without_corrupting_the_store(tmp_path, monkeypatch
     monkeypatch.setattr(DynamicStrandsWriter, "write_frame", dying_write)
     with pytest.raises(KeyboardInterrupt):
         reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
-    with pytest.raises(IncompleteStoreError, match="3 frame"):
+    with pytest.raises(IncompleteStoreError, match=r"frame\(s\) missing: 3-4"):
         open_dynamic_strands(tmp_path / "s.zarr")
     monkeypatch.setattr(DynamicStrandsWriter, "write_frame", real)
     summary = reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)

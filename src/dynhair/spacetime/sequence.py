@@ -329,8 +329,12 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
                      visibility=vis)
     em = state["em"]
     bufs = [work / "em_a.npy", work / "em_b.npy"]
-    valid = (np.asarray(em["valid"], bool) if "valid" in em
-             else np.isfinite(np.asarray(s0)).all(axis=(2, 3)))
+    valid_file = work / "em_valid.npy"
+
+    def finite(seq):                       # (T, N) one frame at a time (streams)
+        return np.stack([np.isfinite(np.asarray(seq[t])).all(axis=(1, 2)) for t in range(T)])
+
+    valid = np.load(valid_file) if valid_file.exists() and em["energies"] else finite(s0)
     one = replace(params.em, max_iterations=1, min_iterations=1)
     while not em.get("done"):
         it = len(em["energies"])
@@ -345,7 +349,9 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
             add(k, res.seconds[k])
         em["energies"].append(res.energies[0])
         em["changes"].append(res.changes[0])
-        em["valid"] = valid.astype(int).tolist()
+        with open(valid_file.with_name(".em_valid.tmp"), "wb") as fh:
+            np.save(fh, valid)
+        os.replace(valid_file.with_name(".em_valid.tmp"), valid_file)
         es = em["energies"]
         stalled = len(es) >= 2 and es[-2] - es[-1] <= params.em.tolerance * abs(es[-2])
         if (len(es) >= params.em.max_iterations
@@ -353,7 +359,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
             em["done"] = True
         _write_state(state_file, state)
     final = np.load(bufs[(len(em["energies"]) - 1) % 2], mmap_mode="r")
-    valid = np.asarray(em["valid"], bool)
+    valid = np.load(valid_file)
 
     # ---------------------------------------------------------------- pass 4: stores
     clock = time.perf_counter()
@@ -372,7 +378,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     write(strands_path, final, valid, "final")
     if params.baseline and baseline_path is not None:
         b = np.load(work / "base_s0.npy", mmap_mode="r")
-        write(baseline_path, b, np.isfinite(np.asarray(b)).all(axis=(2, 3)), "per_frame")
+        write(baseline_path, b, finite(b), "per_frame")
     add("write", time.perf_counter() - clock)
     _write_state(state_file, state)
     return {"seconds": dict(secs), "seconds_per_frame": {k: v / T for k, v in secs.items()},

@@ -164,6 +164,10 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
                                    run / "strands_per_frame.zarr" if config.baseline else None,
                                    config.params(), log=lines.append, tag=tag)
     summary["log"] = lines
+    import resource
+
+    # peak resident memory of the process running the stage (Linux: kB), MB
+    summary["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     summary["config"] = json.loads(json.dumps(asdict(config), default=str))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
