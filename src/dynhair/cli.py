@@ -85,7 +85,9 @@ def run(
 
     if ribbons not in ("real", "gt"):
         raise _fail(f"--ribbons {ribbons!r}: use 'real' or 'gt'")
-    registered = default_stages(ribbons, SpacetimeConfig(strands=strands))
+    # the defaults call default_stages() plainly (tests and plug-ins replace it by a 0-arg one)
+    registered = (default_stages() if ribbons == "real" and not strands
+                  else default_stages(ribbons, SpacetimeConfig(strands=strands)))
     if not registered:
         raise _fail("no reconstruction stages are registered in dynhair.stages.default_stages()", 1)
     only = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
