@@ -42,14 +42,15 @@ ALLOWED: dict[str, set[str]] = {
     "motion": _BASE | {"orient"},
     "predict": _BASE | {"orient", "motion"},
     "static": _BASE | {"orient", "preprocess", "motion"},
-    "spacetime": _BASE | {"orient", "preprocess", "motion", "predict", "static"},
+    # §5 writes its output through the strand store
+    "spacetime": _BASE | {"orient", "preprocess", "motion", "predict", "static", "export"},
     "synth": _BASE | _ALGORITHMS,
     # evaluate sits just above synth: ceilings are scored on synthetic stand-ins
     # (e.g. §5 grown from GT ribbons); synth never imports evaluate
     "evaluate": _BASE | _ALGORITHMS | {"synth"},
     "figures": _BASE | _ALGORITHMS,
     "pipeline": {"capture"},
-    "stages": _BASE | _ALGORITHMS | {"evaluate", "figures", "pipeline"},
+    "stages": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline"},
     "bench": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "report": {"capture", "strands", "stages"},
     "cli": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline", "stages",

@@ -26,13 +26,15 @@ from dynhair.pipeline.stage import Stage
 
 from .motion import motion_stages
 from .preprocess import HairClassifierConfig, preprocess_stages
+from .spacetime import spacetime_stages
 from .static import mvs_stages
 
 __all__ = ["default_stages", "has_stage_output", "read_item_seconds", "run_stages", "stage_names"]
 
 
 def default_stages(paths: MotionPathsConfig | None = None,
-                   hair_classifier: HairClassifierConfig | None = None) -> list[Stage]:
+                   hair_classifier: HairClassifierConfig | None = None, *,
+                   ribbons: str = "real", spacetime=None) -> list[Stage]:
     """Stages run by ``dynhair run``, with default configs unless given.
 
     Parameters
@@ -40,6 +42,11 @@ def default_stages(paths: MotionPathsConfig | None = None,
     paths : config of the §4.1 ``paths`` stage (default :class:`MotionPathsConfig()`).
     hair_classifier : config of the ``hair_classifier`` stage (default
         :class:`~dynhair.stages.preprocess.HairClassifierConfig()`).
+    ribbons : where §5 takes its directed ribbons: ``"real"`` (the §3 ``ribbons`` stage;
+        §5 is included once that stage is registered) or ``"gt"`` (the ``gt_ribbons``
+        stand-in cut from the GT strands, synthetic captures only; ``dynhair run --ribbons gt``).
+    spacetime : config of the ``spacetime`` stage (default
+        :class:`~dynhair.stages.spacetime.SpacetimeConfig()`).
 
     Returns
     -------
@@ -50,7 +57,12 @@ def default_stages(paths: MotionPathsConfig | None = None,
     """
     pre = preprocess_stages() if hair_classifier is None else preprocess_stages(hair_classifier)
     mot = motion_stages() if paths is None else motion_stages(paths)
-    return [*pre, *mot, *mvs_stages()]
+    stages = [*pre, *mot, *mvs_stages()]
+    if ribbons not in ("real", "gt"):
+        raise ValueError(f"ribbons={ribbons!r}: use 'real' (the §3 ribbons stage) or 'gt'")
+    if ribbons == "gt" or any(s.name == "ribbons" for s in stages):
+        stages += spacetime_stages(ribbons, spacetime)
+    return stages
 
 
 def stage_names(stages=None) -> list[str]:
