@@ -27,4 +27,9 @@ def default_stages() -> list[Stage]:
     from dynhair.preprocess.stages import preprocess_stages
 
     stages: list[Stage] = [*preprocess_stages(), *motion_stages()]
+    # §3 ribbons read the line-aware MVS's oriented points: registered once that stage is
+    from dynhair.static.stage import ribbons_stages
+
+    if any(s.name == "hair_points" for s in stages):
+        stages += ribbons_stages()
     return stages

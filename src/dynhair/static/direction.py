@@ -39,7 +39,8 @@ from .points import OrientedPoints
 from .ribbons import Contacts, RibbonParams, Ribbons, curve_contacts, group_ribbons
 
 __all__ = ["DirectionParams", "DirectionResult", "RibbonsConfig", "build_ribbons",
-           "curve_growth_rates", "directed", "orient_ribbons", "reverse_curves"]
+           "curve_growth_rates", "directed", "orient_ribbons", "reverse_curves",
+           "solve_directions"]
 
 
 @dataclass(frozen=True)
@@ -281,11 +282,69 @@ def orient_ribbons(curves: Isocurves, ribbon, sign, contacts: Contacts, roots=No
     a, b, s = _ribbon_pairs(ribbon, sign, contacts, step_m * params.pair_weight)
     frame = _spanning_frames(n, a, b, s)
     evidence = np.bincount(ribbon, weights=sign * rate * length, minlength=n) * frame
-    rel = np.sign(s) * frame[a] * frame[b]          # +1: wants equal labels
-    w = np.abs(s)
-    same = rel > 0
+    flip, energy, unary_energy, flipped, frustrated = solve_directions(
+        evidence, a, b, np.sign(s) * frame[a] * frame[b] * np.abs(s), params.capacity_unit_m)
+    curve_sign = (sign * frame[ribbon] * np.where(flip[ribbon], -1, 1)).astype(np.int8)
+    return DirectionResult(curve_sign, flip, evidence, energy, unary_energy, flipped,
+                           int(len(a)), frustrated)
+
+
+def solve_directions(evidence, a, b, weight, capacity_unit: float = 1e-5):
+    """The two-label energy of the direction of growth, minimised by a minimum cut.
+
+    Parameters
+    ----------
+    evidence : (R,) float
+        Unary evidence per node: keeping its frame costs ``max(0, -evidence)``, flipping it
+        ``max(0, evidence)``.
+    a, b : (E,) int
+        Node pairs that touch.
+    weight : (E,) float
+        Signed pairwise weights: ``w > 0`` costs ``w`` when the two labels differ, ``w < 0``
+        costs ``|w|`` when they are equal (left out of the cut: not submodular; choose the
+        frames so that these are rare, as :func:`orient_ribbons` does).
+    capacity_unit : float
+        Energy per integer unit of the max-flow capacities.
+
+    Returns
+    -------
+    flip : (R,) bool
+        Minimum-cut labels (True: flip).
+    energy : float
+        Energy of ``flip`` (every term).
+    unary_energy : float
+        Energy of the unary-only labels ``evidence < 0``.
+    flipped : int
+        Nodes whose label differs from the unary-only one.
+    frustrated : int
+        Pairs with ``w < 0``.
+
+    Examples
+    --------
+    A weakly wrong node between two confident ones follows them; a strong one does not:
+
+    >>> a, b, w = np.array([0, 1]), np.array([1, 2]), np.array([0.5, 0.5])
+    >>> flip, energy, unary, flipped, _ = solve_directions([1, -0.1, 1], a, b, w)
+    >>> flip.tolist(), round(energy, 3), round(unary, 3), flipped
+    ([False, False, False], 0.1, 1.0, 1)
+    >>> solve_directions([1, -5, 1], a, b, w)[0].tolist()
+    [False, True, False]
+    """
+    evidence = np.asarray(evidence, np.float64).reshape(-1)
+    a = np.asarray(a, np.int64).reshape(-1)
+    b = np.asarray(b, np.int64).reshape(-1)
+    weight = np.asarray(weight, np.float64).reshape(-1)
+    if not (len(a) == len(b) == len(weight)):
+        raise ValueError(f"a, b and weight need one value per pair, got {len(a)}, {len(b)}, "
+                         f"{len(weight)}")
+    n = len(evidence)
+    if len(a) and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n):
+        raise ValueError(f"pair indices must lie in 0..{n - 1}")
     keep_cost, flip_cost = np.maximum(0, -evidence), np.maximum(0, evidence)
-    flip = _min_cut(keep_cost, flip_cost, a[same], b[same], w[same], params.capacity_unit_m)
+    same = weight > 0
+    w = np.abs(weight)
+    flip = (_min_cut(keep_cost, flip_cost, a[same], b[same], w[same], capacity_unit)
+            if n else np.zeros(0, bool))
 
     def energy(lab):
         e = np.where(lab, flip_cost, keep_cost).sum()
@@ -293,9 +352,7 @@ def orient_ribbons(curves: Isocurves, ribbon, sign, contacts: Contacts, roots=No
         return float(e + np.sum(w[same & differ]) + np.sum(w[~same & ~differ]))
 
     unary = evidence < 0
-    curve_sign = (sign * frame[ribbon] * np.where(flip[ribbon], -1, 1)).astype(np.int8)
-    return DirectionResult(curve_sign, flip, evidence, energy(flip), energy(unary),
-                           int(np.sum(flip != unary)), int(len(a)), int(np.sum(~same)))
+    return flip, energy(flip), energy(unary), int(np.sum(flip != unary)), int(np.sum(~same))
 
 
 def reverse_curves(points, offsets, reverse) -> np.ndarray:

@@ -1,0 +1,74 @@
+"""The ``ribbons`` pipeline stage: directed hair ribbons of every frame (§3).
+
+One task per frame. It reads the frame's oriented points (``RUN/hair_points/<frame>/points.npz``,
+:func:`dynhair.static.points.read_oriented_points`), the head pose of the frame
+(``RUN/head_tracking/capture/head_track.npz``), the scalp roots (``RUN/scalp_roots/capture/
+roots.npz``, head coordinates) and the head mesh, runs
+:func:`dynhair.static.direction.build_ribbons` and writes::
+
+    RUN/ribbons/<frame>/ribbons.npz   points, offsets, ribbon, confidence (dynhair.static.ribbons)
+    RUN/ribbons/<frame>/stats.json    points in, curves, ribbons, length, cut energy, flips, seconds
+
+(``<frame>`` is the pipeline's frame item name, ``f000012``.) Read them back with
+:func:`load_frame_ribbons`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ..pipeline.stage import Item, Stage
+from .direction import RibbonsConfig, build_ribbons
+from .points import read_oriented_points
+from .ribbons import Ribbons, read_ribbons, write_ribbons
+
+__all__ = ["load_frame_ribbons", "ribbons_stage", "ribbons_stages"]
+
+
+def _head_inputs(ctx, frame: int):
+    """(roots (M, 3) world, head vertices (V, 3) world) at ``frame``."""
+    track = ctx.input("head_tracking") / "head_track.npz"
+    with np.load(track) as z:
+        if frame >= len(z["R"]):
+            raise ValueError(f"{track}: head tracking has {len(z['R'])} frames, frame {frame} "
+                             "asked for (re-run the head_tracking stage)")
+        R, t, ok = z["R"][frame], z["t"][frame], bool(z["ok"][frame])
+    with np.load(ctx.input("scalp_roots") / "roots.npz") as z:
+        roots = z["roots"].astype(np.float64)
+    if not ok or not np.all(np.isfinite(R)):
+        return None, None                      # no pose: only gravity and contacts decide
+    head = ctx.capture().head
+    return roots @ R.T + t, head.vertices.astype(np.float64) @ R.T + t
+
+
+def ribbons_stage(item: Item, config: RibbonsConfig, ctx, out: Path) -> None:
+    """Pipeline function of the ``ribbons`` stage (granularity ``frame``)."""
+    start = time.perf_counter()
+    points_file = ctx.input("hair_points") / "points.npz"
+    if not points_file.is_file():
+        raise FileNotFoundError(f"{points_file}: the hair_points stage wrote no points.npz "
+                                "(re-run it with --force)")
+    points = read_oriented_points(points_file)
+    roots, head = _head_inputs(ctx, int(item.frame))
+    ribbons, info = build_ribbons(points, roots, head, config)
+    write_ribbons(out / "ribbons.npz", ribbons)
+    info.update({"frame": int(item.frame), "head_pose": roots is not None,
+                 "seconds": round(time.perf_counter() - start, 3), "config": asdict(config)})
+    (out / "stats.json").write_text(json.dumps(info, indent=2))
+
+
+def load_frame_ribbons(run_dir, frame: int) -> Ribbons:
+    """The ribbons the stage wrote for ``frame`` (``RUN/ribbons/<frame>/ribbons.npz``)."""
+    return read_ribbons(Path(run_dir) / "ribbons" / Item(frame=int(frame)).name / "ribbons.npz")
+
+
+def ribbons_stages(config: RibbonsConfig = RibbonsConfig()) -> list[Stage]:
+    """The §3 ``ribbons`` stage with the given config (needs a ``hair_points`` stage)."""
+    return [Stage("ribbons", ribbons_stage, config,
+                  inputs=("capture", "hair_points", "head_tracking", "scalp_roots"),
+                  outputs=("ribbons.npz", "stats.json"), granularity="frame")]
