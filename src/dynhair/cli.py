@@ -10,7 +10,7 @@
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
-    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--report R]
+    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--report R]
                                               score against ground truth
     dynhair export SRC OUT [--format usd|hair|data|ply|npz]
                                               convert dynamic strands (.zarr or .npz)
@@ -235,6 +235,8 @@ def evaluate(
                                "OpenCV Farneback / DIS flow (§4.1) instead of the preprocessing."),
     prediction: bool = typer.Option(False, "--prediction", help="Score strand prediction along the "
                                     "motion paths against no motion and DIS (§4.2)."),
+    ribbons: bool = typer.Option(False, "--ribbons", help="Score the §3 directed ribbons (and the "
+                                 "points before linking) per frame: P/R/F1, direction of growth."),
     report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
 ):
@@ -250,6 +252,12 @@ def evaluate(
     if (paths or prediction) and not (run_dir / "paths").is_dir():
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:
+        if ribbons:
+            from dynhair.evaluate.ribbons import evaluate_ribbons, format_ribbons_table
+
+            rows = evaluate_ribbons(cap, run_dir)
+            typer.echo(json.dumps(rows, indent=1, default=float))
+            typer.echo(format_ribbons_table(rows, cap.root.name))
         if paths:
             from dynhair.evaluate.motion_bench import format_motion_table
             from dynhair.evaluate.motion_eval import evaluate_motion
@@ -279,7 +287,7 @@ def evaluate(
                     typer.echo(f"no prediction figure: {exc}")
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise _fail(f"{capture}, {run_dir}: {exc}") from None
-    if paths or prediction:
+    if paths or prediction or ribbons:
         return
     from dynhair.evaluate.preprocess import evaluate_preprocessing
 

@@ -138,7 +138,17 @@ def direction_right_share(points, tangents, lengths, gt_points, gt_tangents,
     return float(lengths[matched & right].sum() / total), total
 
 
-def score_ribbons(ribbons, gt_strands, gt_visibility=None, points=None) -> dict:
+def _one_way(src_p, src_t, dst_p, dst_t, dist_m, angle_deg, signed=False) -> float:
+    """Share of src points matched by a dst point: the precision half of
+    :func:`dynhair.evaluate.geometry.precision_recall` alone (its recall half skipped)."""
+    if len(src_p) == 0:
+        return 0.0
+    return precision_recall(src_p, src_t, dst_p, dst_t, dist_m=dist_m, angle_deg=angle_deg,
+                            signed=signed, gt_weight=np.zeros(len(dst_p), bool)).precision
+
+
+def score_ribbons(ribbons, gt_strands, gt_visibility=None, points=None, *,
+                  max_samples: int = 20000, seed: int = 0) -> dict:
     """Scores of one frame's directed ribbons (and, optionally, its points) against the GT.
 
     Parameters
@@ -151,13 +161,20 @@ def score_ribbons(ribbons, gt_strands, gt_visibility=None, points=None) -> dict:
         GT visibility per view (for the two-view recall).
     points : dynhair.static.points.OrientedPoints, optional
         The oriented points the ribbons were built from.
+    max_samples : int
+        Precision is estimated on at most this many reconstructed points and recall on at
+        most this many GT points, drawn at random (seeded): dense GT against a dense cloud
+        makes hundreds of candidate pairs per point; 20 000 samples give about ±0.4 %.
+    seed : int
+        Seed of that draw.
 
     Returns
     -------
     dict
         ``ribbons``: {``"p@2mm"``, ``"r@2mm"``, ``"f1@2mm"``, … for 2, 3, 4 mm; ``signed_p@3mm``,
         ``located_r@3mm``, ``direction_right``, ``matched_m``, ``curves``, ``ribbons``,
-        ``length_m``}; ``points`` (if given): the unsigned scores and ``located_r@3mm``.
+        ``length_m``, ``num``}; ``points`` (if given): the unsigned scores,
+        ``located_r@3mm`` and ``num``.
 
     Examples
     --------
@@ -169,30 +186,42 @@ def score_ribbons(ribbons, gt_strands, gt_visibility=None, points=None) -> dict:
     (1.0, 0.0, 0.0)
     """
     gp, gt_t, located = dense_gt(gt_strands, gt_visibility)
-    out = {}
-    tang = polyline_tangents(ribbons.points, ribbons.offsets)
+    rng = np.random.default_rng(seed)
+
+    def pick(n):
+        return np.sort(rng.choice(n, max_samples, replace=False)) if n > max_samples else np.arange(n)
+
+    g_all = pick(len(gp))
+    loc_idx = np.flatnonzero(located)
+    g_loc = loc_idx[pick(len(loc_idx))]
 
     def scores(p, t):
+        p = np.asarray(p, np.float64)
+        t = np.asarray(t, np.float64)
+        sub = pick(len(p))
         row = {}
         for dist, ang in THRESHOLDS:
-            r = precision_recall(p, t, gp, gt_t, dist_m=dist, angle_deg=ang)
+            prec = _one_way(p[sub], t[sub], gp, gt_t, dist, ang)
+            rec = _one_way(gp[g_all], gt_t[g_all], p, t, dist, ang)
             mm = f"{dist * 1000:g}mm"
-            row.update({f"p@{mm}": r.precision, f"r@{mm}": r.recall, f"f1@{mm}": r.f1})
-        row["located_r@3mm"] = precision_recall(p, t, gp, gt_t, gt_weight=located).recall
+            row.update({f"p@{mm}": prec, f"r@{mm}": rec,
+                        f"f1@{mm}": 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0})
+        row["located_r@3mm"] = _one_way(gp[g_loc], gt_t[g_loc], p, t, 0.003, 30.0)
         row["num"] = int(len(p))
-        return row
+        return row, sub
 
-    row = scores(ribbons.points, tang)
-    row["signed_p@3mm"] = precision_recall(ribbons.points, tang, gp, gt_t, signed=True).precision
-    share, matched = direction_right_share(ribbons.points, tang,
-                                           _vertex_lengths(ribbons.points, ribbons.offsets), gp, gt_t)
+    tang = polyline_tangents(ribbons.points, ribbons.offsets)
+    row, sub = scores(ribbons.points, tang)
+    row["signed_p@3mm"] = _one_way(ribbons.points[sub], tang[sub], gp, gt_t, 0.003, 30.0,
+                                   signed=True)
     lengths = _vertex_lengths(ribbons.points, ribbons.offsets)
+    share, matched = direction_right_share(ribbons.points, tang, lengths, gp, gt_t)
     row.update({"direction_right": share, "matched_m": matched, "curves": int(ribbons.num_curves),
                 "ribbons": int(ribbons.num_ribbons) if ribbons.num_curves else 0,
                 "length_m": float(lengths.sum())})
-    out["ribbons"] = row
+    out = {"ribbons": row}
     if points is not None:
-        out["points"] = scores(points.points, points.tangents)
+        out["points"] = scores(points.points, points.tangents)[0]
     return out
 
 

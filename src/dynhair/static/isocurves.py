@@ -51,11 +51,12 @@ class IsocurveParams:
     step_m : spacing of the isocurve vertices, metres (1 mm).
     max_turn_deg : largest change of direction in one step before the curve is cut (25°).
     max_shift_m : largest lateral pull in one step before the curve is cut, metres (0.8 mm).
-    min_weight : smallest summed neighbour weight that continues a trace (1.0).
+    min_weight : smallest summed neighbour weight (confidence × Gaussian) that continues a
+        trace (0.15; 1.0 lost a third of the two-view recall on the wind stand-in).
     cover_m : points this close to a vertex are claimed by its curve, metres (1 mm).
     max_claimed : share of the points within ``cover_m`` claimed by another curve at which a
         trace stops (0.5).
-    min_length_m : shortest curve kept, metres (5 mm).
+    min_length_m : shortest curve kept, metres (3 mm).
     max_steps : most steps of a trace in either direction (1000, i.e. 1 m).
     smooth_passes : [1, 2, 1]/4 passes along each curve at the end (2).
     """
@@ -67,10 +68,10 @@ class IsocurveParams:
     step_m: float = 0.001
     max_turn_deg: float = 25.0
     max_shift_m: float = 0.0008
-    min_weight: float = 1.0
+    min_weight: float = 0.15
     cover_m: float = 0.001
     max_claimed: float = 0.5
-    min_length_m: float = 0.005
+    min_length_m: float = 0.003
     max_steps: int = 1000
     smooth_passes: int = 2
 
