@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from ribbons_standin_stage import standin_stages
 
 from dynhair.pipeline import run_pipeline
 from dynhair.preprocess.stages import preprocess_stages
 from dynhair.static.stage import load_frame_ribbons, ribbons_stages
+from ribbons_standin_stage import standin_stages
 
 
 @pytest.fixture(scope="module")

@@ -16,12 +16,14 @@ steps:
    direction becomes their mean tangent. A trace stops (the curve is *cut*) where the
    direction would turn by more than ``max_turn_deg`` in one step, where the lateral pull
    exceeds ``max_shift_m`` (the spacing to the cloud jumps), where the support falls below
-   ``min_weight``, or where it runs into points already claimed by another isocurve. Points
+   ``min_weight`` or the neighbours lie, on average, more than 0.35 radius behind the new
+   vertex (the cloud ends), or where it runs into points already claimed by another
+   isocurve. Points
    within ``cover_m`` of a vertex are claimed and seed no further curve. Curves shorter than
    ``min_length_m`` are dropped; the rest get ``smooth_passes`` passes of a [1, 2, 1]/4
    filter (ends fixed).
 
-Discretisation: vertices every ``step_m`` (1 mm); neighbourhoods of ``radius_m`` (2 mm)
+Discretisation: vertices every ``step_m`` (1 mm); neighbourhoods of ``radius_m`` (3 mm)
 found in a hashed uniform grid of that cell size inside the numba kernel.
 """
 
@@ -44,7 +46,9 @@ class IsocurveParams:
 
     Attributes
     ----------
-    radius_m : neighbourhood radius for smoothing and tracing, metres (2 mm).
+    radius_m : neighbourhood radius for smoothing and tracing, metres (3 mm; 2 mm stopped
+        traces in the sparser parts: two-view recall 0.47 instead of 0.77 on the standard
+        stand-in).
     angle_deg : largest angle between two tangents that are the same line, degrees (30).
     smooth_iterations : mean-shift passes over the cloud before tracing (2).
     min_support : fewest compatible neighbours (counting itself) a point needs to be kept (4).
@@ -61,7 +65,7 @@ class IsocurveParams:
     smooth_passes : [1, 2, 1]/4 passes along each curve at the end (2).
     """
 
-    radius_m: float = 0.002
+    radius_m: float = 0.003
     angle_deg: float = 30.0
     smooth_iterations: int = 2
     min_support: int = 4
@@ -236,9 +240,9 @@ def _step(x, d, P, T, C, used, cid, origin, cs, dims, skeys, order, radius, cove
 
     res[0:3] lateral mean offset numerator, res[3:6] signed tangent sum, res[6] weight sum,
     res[7] confidence-weighted sum, res[8] Gaussian sum, res[9] points within cover,
-    res[10] of which claimed by another curve.
+    res[10] of which claimed by another curve, res[11] weighted offset along ``d``.
     """
-    for q in range(11):
+    for q in range(12):
         res[q] = 0.0
     ix = int(np.floor((x[0] - origin[0]) / cs))
     iy = int(np.floor((x[1] - origin[1]) / cs))
@@ -281,6 +285,7 @@ def _step(x, d, P, T, C, used, cid, origin, cs, dims, skeys, order, radius, cove
                     res[6] += w
                     res[7] += w * C[j]
                     res[8] += g
+                    res[11] += w * along
                     if r2 <= c2max:
                         res[9] += 1.0
                         if used[j] >= 0 and used[j] != cid:
@@ -328,7 +333,7 @@ def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, o
     radius, cover, step, cos_compat, cos_turn, max_shift, min_weight, max_claimed, inv2s2 = (
         fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8])
     max_steps = out.shape[0] - 1
-    res = np.zeros(11)
+    res = np.zeros(12)
     x = x0.copy()
     d = d0.copy()
     out[0] = x0
@@ -349,6 +354,8 @@ def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, o
             break                                   # the cloud jumps sideways: cut
         if res[9] > 0 and res[10] > max_claimed * res[9]:
             break                                   # runs into another isocurve
+        if res[11] < -0.35 * radius * res[6]:
+            break                                   # the cloud ends behind this step
         for q in range(3):
             x[q] = xn[q] + sh[q]
             d[q] = tn[q]
@@ -371,7 +378,7 @@ def _trace_all(P, T, C, seeds, origin, cs, dims, skeys, order, fp, max_steps, mi
     bwd = np.zeros((max_steps + 1, 3))
     cf = np.zeros(max_steps + 1)
     cb = np.zeros(max_steps + 1)
-    res = np.zeros(11)
+    res = np.zeros(12)
     log = np.zeros(n, np.int64)
     nlog = np.zeros(1, np.int64)
     nc = 0

@@ -289,7 +289,6 @@ def curve_contacts(points, offsets, params: RibbonParams = RibbonParams(), *,
     pair = a * n_curves + b
     uniq, inv = np.unique(pair, return_inverse=True)
     s = np.bincount(inv, weights=np.concatenate(parts_s), minlength=len(uniq))
-    w = np.bincount(inv, weights=np.concatenate(parts_w), minlength=len(uniq))
     ov = np.bincount(inv, weights=np.concatenate(parts_o), minlength=len(uniq))
     agree = np.where(s >= 0, 1, -1).astype(np.int8)
     return Contacts(uniq // n_curves, uniq % n_curves, agree, np.abs(s), ov)
