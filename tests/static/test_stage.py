@@ -36,6 +36,16 @@ def test_stage_writes_directed_ribbons_for_every_frame(tiny, tmp_path):
         assert np.all(np.diff(rib.offsets) >= 2)
     again = run_pipeline(tiny, tmp_path / "run", stages, progress=False)
     assert {s.name: s.skipped for s in again.stages}["ribbons"] == 2      # cached
+    from dynhair.evaluate.ribbons import ribbons_report_section
+
+    section = ribbons_report_section(tiny, tmp_path / "run", tmp_path / "report")
+    png = next((tmp_path / "report").glob("ribbons_*.png"))
+    assert png.name in section and "| points (" in section
+    from PIL import Image
+
+    img = np.asarray(Image.open(png))
+    red = (img[..., 0] == 255) & (img[..., 2] == 0)
+    assert red.sum() > 20
 
 
 def test_ribbons_stage_is_registered_with_the_points():

@@ -27,8 +27,9 @@ from scipy.spatial import cKDTree
 
 from .geometry import THRESHOLDS, polyline_tangents, precision_recall
 
-__all__ = ["dense_gt", "draw_ribbons", "evaluate_ribbons", "format_ribbons_table",
-           "ribbon_figure", "ribbons_bench", "score_ribbons"]
+__all__ = ["dense_gt", "direction_right_share", "draw_ribbons", "evaluate_ribbons",
+           "format_ribbons_table", "gt_frame", "ribbon_figure", "ribbons_bench",
+           "ribbons_report_section", "score_ribbons"]
 
 
 def dense_gt(strands, visibility=None, spacing_m: float = 0.001, min_views: int = 2):
@@ -442,3 +443,41 @@ def ribbon_figure(capture, run_dir, frame: int, view: str | None = None, out=Non
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(picture).save(out)
     return picture
+
+
+def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = None,
+                           view: str | None = None) -> str:
+    """Markdown section for the demo report: a Fig. 3-style picture and, with GT, the scores.
+
+    Parameters
+    ----------
+    capture : Capture (or its path).
+    run_dir : run folder with ``ribbons/``.
+    report_dir : folder the report is written to; the picture goes to
+        ``report_dir/ribbons_<view>_f<frame>.png``.
+    frame : frame to show (default: the first frame with ribbons).
+    view : view to draw over (default: the middle view).
+
+    Returns
+    -------
+    str
+        The section (empty when the run has no ribbons).
+    """
+    from ..capture import load_capture
+
+    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
+    folder = Path(run_dir) / "ribbons"
+    frames = sorted(int(p.parent.name[1:]) for p in folder.glob("f*/ribbons.npz"))
+    if not frames:
+        return ""
+    frame = frames[0] if frame is None else int(frame)
+    view = cap.view_names[len(cap.view_names) // 2] if view is None else view
+    png = Path(report_dir) / f"ribbons_{view}_f{frame:04d}.png"
+    ribbon_figure(cap, run_dir, frame, view, out=png)
+    lines = ["## Directed hair ribbons (§3)", "",
+             f"![ribbons of frame {frame} over {view}]({png.name})", "",
+             "Isocurves coloured root (red) → tip (yellow), as in the paper's Fig. 3.", ""]
+    if cap.ground_truth is not None:
+        rows = evaluate_ribbons(cap, run_dir, frames=[frame])
+        lines += [format_ribbons_table(rows, cap.root.name), ""]
+    return "\n".join(lines)
