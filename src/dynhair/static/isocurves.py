@@ -16,7 +16,7 @@ steps:
    direction becomes their mean tangent. A trace stops (the curve is *cut*) where the
    direction would turn by more than ``max_turn_deg`` in one step, where the lateral pull
    exceeds ``max_shift_m`` (the spacing to the cloud jumps), where the support falls below
-   ``min_weight`` or the neighbours lie, on average, more than 0.35 radius behind the new
+   ``min_weight`` or the neighbours lie, on average, more than ``max_behind`` radii behind the new
    vertex (the cloud ends), or where it runs into points already claimed by another
    isocurve. Points
    within ``cover_m`` of a vertex are claimed and seed no further curve. Curves shorter than
@@ -63,6 +63,10 @@ class IsocurveParams:
     min_length_m : shortest curve kept, metres (3 mm).
     max_steps : most steps of a trace in either direction (1000, i.e. 1 m).
     smooth_passes : [1, 2, 1]/4 passes along each curve at the end (2).
+    max_behind : a trace stops where its neighbours lie on average more than this many
+        ``radius_m`` behind the new vertex: the cloud ends (0.5; 1 never stops; on the
+        standard stand-in 0.35 / 0.5 / 1 give two-view recall 0.67 / 0.73 / 0.77, the
+        smaller values keep the ends from overshooting the hair by up to a radius).
     """
 
     radius_m: float = 0.003
@@ -78,6 +82,7 @@ class IsocurveParams:
     min_length_m: float = 0.003
     max_steps: int = 1000
     smooth_passes: int = 2
+    max_behind: float = 0.5
 
     def __post_init__(self):
         bad = [name for name in ("radius_m", "step_m", "cover_m", "min_length_m", "max_shift_m")
@@ -354,7 +359,7 @@ def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, o
             break                                   # the cloud jumps sideways: cut
         if res[9] > 0 and res[10] > max_claimed * res[9]:
             break                                   # runs into another isocurve
-        if res[11] < -0.35 * radius * res[6]:
+        if res[11] < -fp[9] * radius * res[6]:
             break                                   # the cloud ends behind this step
         for q in range(3):
             x[q] = xn[q] + sh[q]
@@ -503,7 +508,7 @@ def trace_isocurves(points: OrientedPoints, params: IsocurveParams = IsocurvePar
     fp = np.array([params.radius_m, params.cover_m, params.step_m,
                    np.cos(np.deg2rad(params.angle_deg)), np.cos(np.deg2rad(params.max_turn_deg)),
                    params.max_shift_m, params.min_weight, params.max_claimed,
-                   1.0 / (2 * (0.5 * params.radius_m) ** 2)])
+                   1.0 / (2 * (0.5 * params.radius_m) ** 2), params.max_behind])
     min_vertices = max(2, int(np.ceil(params.min_length_m / params.step_m)) + 1)
     pts, cfs, offs = _trace_all(P, T, C, seeds, origin, cs, dims.astype(np.int64), skeys,
                                 order.astype(np.int64), fp, int(params.max_steps), min_vertices)
