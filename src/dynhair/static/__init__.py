@@ -1,7 +1,7 @@
 """§3 per-frame directed hair ribbons."""
 
 # --- isocurves, ribbons, direction of growth (branch ribbons) ---
-from .direction import (  # noqa: F401  # noqa: F401
+from .direction import (  # noqa: F401
     DirectionParams,
     DirectionResult,
     RibbonsConfig,
@@ -10,7 +10,7 @@ from .direction import (  # noqa: F401  # noqa: F401
     solve_directions,
 )
 from .isocurves import IsocurveParams, Isocurves, smooth_oriented_points, trace_isocurves  # noqa: F401
-from .ribbons import (  # noqa: F401  # noqa: F401
+from .ribbons import (  # noqa: F401
     RibbonParams,
     Ribbons,
     curve_contacts,
