@@ -175,27 +175,28 @@ def _spanning_frames(n, a, b, s):
     f = np.ones(n, np.int64)
     if len(a) == 0:
         return f
-    # maximum spanning forest = minimum spanning forest of -|s| (shifted positive)
+    # maximum spanning forest = minimum spanning forest of (max + 1 - |s|)
     w = np.abs(s)
     g = sparse.coo_matrix((w.max() + 1.0 - w, (a, b)), shape=(n, n)).tocsr()
-    tree = csgraph.minimum_spanning_tree(g)
-    tree = tree + tree.T
-    coo = tree.tocoo()
-    rel = {}
-    sign_of = dict(zip(zip(a.tolist(), b.tolist()), np.sign(s).tolist(), strict=True))
-    for u, v in zip(coo.row.tolist(), coo.col.tolist(), strict=True):
-        rel[(u, v)] = sign_of.get((min(u, v), max(u, v)), 1.0)
-    seen = np.zeros(n, bool)
-    for start in range(n):
-        if seen[start]:
-            continue
-        order, pred = csgraph.breadth_first_order(tree, start, directed=False,
-                                                  return_predecessors=True)
-        seen[order] = True
-        for v in order[1:]:
-            u = pred[v]
-            f[v] = f[u] * (1 if rel[(u, v)] >= 0 else -1)
-    return f
+    tree = csgraph.minimum_spanning_tree(g).tocoo()
+    sign_of = sparse.coo_matrix((np.where(s >= 0, 1.0, -1.0), (a, b)), shape=(n, n)).tocsr()
+    rel = np.asarray(sign_of[tree.row, tree.col]).reshape(-1)
+    # one traversal for the whole forest: a virtual root joined to one node per component
+    _, comp = csgraph.connected_components(tree, directed=False)
+    _, rep = np.unique(comp, return_index=True)
+    rows = np.concatenate([tree.row, np.full(len(rep), n)])
+    cols = np.concatenate([tree.col, rep])
+    rels = np.concatenate([rel, np.ones(len(rep))])
+    forest = sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    rel_of = sparse.coo_matrix((rels, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    rel_of = rel_of + rel_of.T
+    order, pred = csgraph.breadth_first_order(forest, n, directed=False, return_predecessors=True)
+    order = order[1:]
+    edge_rel = np.asarray(rel_of[pred[order], order]).reshape(-1)
+    full = np.ones(n + 1, np.int64)
+    for v, u, r in zip(order.tolist(), pred[order].tolist(), edge_rel.tolist(), strict=True):
+        full[v] = full[u] * (1 if r >= 0 else -1)          # parents come first in BFS order
+    return full[:n]
 
 
 def _min_cut(keep_cost, flip_cost, a, b, w, unit):
