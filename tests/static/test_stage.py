@@ -46,6 +46,13 @@ def test_stage_writes_directed_ribbons_for_every_frame(tiny, tmp_path):
     img = np.asarray(Image.open(png))
     red = (img[..., 0] == 255) & (img[..., 2] == 0)
     assert red.sum() > 20
+    from typer.testing import CliRunner
+
+    from dynhair.cli import app
+
+    res = CliRunner().invoke(app, ["evaluate", str(tiny), str(tmp_path / "run"), "--ribbons"])
+    assert res.exit_code == 0, res.output
+    assert "| ribbons (" in res.output and "direction right" in res.output
 
 
 def test_ribbons_stage_is_registered_with_the_points():
