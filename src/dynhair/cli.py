@@ -10,7 +10,7 @@
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
-    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--report R]
+    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--report R]
                                               score against ground truth
     dynhair export SRC OUT [--format usd|hair|data|ply|npz]
                                               convert dynamic strands (.zarr or .npz)
@@ -73,7 +73,8 @@ def run(
     force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ribbons: str = typer.Option(
-        "real", help="§5's ribbons: 'real' (the §3 ribbons stage) or 'gt' (cut from the GT "
+        "none", help="§5 spacetime strands from: 'none' (no §5), 'real' (the §3 ribbons stage) "
+                     "or 'gt' (cut from the GT "
                      "strands; synthetic captures only)."),
     strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
 ):
@@ -83,10 +84,10 @@ def run(
     from dynhair.stages import default_stages
     from dynhair.stages.spacetime import SpacetimeConfig
 
-    if ribbons not in ("real", "gt"):
-        raise _fail(f"--ribbons {ribbons!r}: use 'real' or 'gt'")
+    if ribbons not in ("none", "real", "gt"):
+        raise _fail(f"--ribbons {ribbons!r}: use 'none', 'real' or 'gt'")
     # the defaults call default_stages() plainly (tests and plug-ins replace it by a 0-arg one)
-    registered = (default_stages() if ribbons == "real" and not strands
+    registered = (default_stages() if ribbons == "none"
                   else default_stages(ribbons=ribbons, spacetime=SpacetimeConfig(strands=strands)))
     if not registered:
         raise _fail("no reconstruction stages are registered in dynhair.stages.default_stages()", 1)
@@ -245,6 +246,8 @@ def evaluate(
                                "OpenCV Farneback / DIS flow (§4.1) instead of the preprocessing."),
     prediction: bool = typer.Option(False, "--prediction", help="Score strand prediction along the "
                                     "motion paths against no motion and DIS (§4.2)."),
+    ribbons: bool = typer.Option(False, "--ribbons", help="Score the §3 directed ribbons (and the "
+                                 "points before linking) per frame: P/R/F1, direction of growth."),
     report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
 ):
@@ -262,6 +265,12 @@ def evaluate(
     if (paths or prediction) and not has_paths(run_dir):
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:
+        if ribbons:
+            from dynhair.evaluate.ribbons import evaluate_ribbons, format_ribbons_table
+
+            rows = evaluate_ribbons(cap, run_dir)
+            typer.echo(json.dumps(rows, indent=1, default=float))
+            typer.echo(format_ribbons_table(rows, cap.root.name))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
@@ -298,7 +307,7 @@ def evaluate(
                     typer.echo(f"no prediction figure: {exc}")
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise _fail(f"{capture}, {run_dir}: {exc}") from None
-    if paths or prediction:
+    if paths or prediction or ribbons:
         return
     from dynhair.evaluate.preprocess import evaluate_preprocessing
     from dynhair.stages import has_stage_output

@@ -20,8 +20,10 @@ def test_stage_registry_follows_the_ribbons_choice():
     assert "gt_ribbons" in names and "spacetime" in names
     st = {s.name: s for s in spacetime_stages("gt")}["spacetime"]
     assert "gt_ribbons" in st.inputs and st.granularity.value == "capture"
-    # without a §3 ribbons stage registered, "real" leaves §5 out rather than failing
-    assert "spacetime" not in [s.name for s in default_stages(ribbons="real")]
+    # "real" grows §5 from the §3 ribbons stage; the default runs no §5
+    real = {s.name: s for s in default_stages(ribbons="real")}
+    assert "ribbons" in real and "ribbons" in real["spacetime"].inputs
+    assert "spacetime" not in [s.name for s in default_stages()]
     with pytest.raises(ValueError, match="ribbons"):
         SpacetimeConfig(ribbons="mvs")
 

@@ -26,6 +26,7 @@ from dynhair.pipeline.stage import Stage
 
 from .motion import motion_stages
 from .preprocess import HairClassifierConfig, preprocess_stages
+from .ribbons import ribbons_stages
 from .spacetime import spacetime_stages
 from .static import mvs_stages
 
@@ -34,7 +35,7 @@ __all__ = ["default_stages", "has_stage_output", "read_item_seconds", "run_stage
 
 def default_stages(paths: MotionPathsConfig | None = None,
                    hair_classifier: HairClassifierConfig | None = None, *,
-                   ribbons: str = "real", spacetime=None) -> list[Stage]:
+                   ribbons: str | None = None, spacetime=None) -> list[Stage]:
     """Stages run by ``dynhair run``, with default configs unless given.
 
     Parameters
@@ -42,9 +43,10 @@ def default_stages(paths: MotionPathsConfig | None = None,
     paths : config of the §4.1 ``paths`` stage (default :class:`MotionPathsConfig()`).
     hair_classifier : config of the ``hair_classifier`` stage (default
         :class:`~dynhair.stages.preprocess.HairClassifierConfig()`).
-    ribbons : where §5 takes its directed ribbons: ``"real"`` (the §3 ``ribbons`` stage;
-        §5 is included once that stage is registered) or ``"gt"`` (the ``gt_ribbons``
-        stand-in cut from the GT strands, synthetic captures only; ``dynhair run --ribbons gt``).
+    ribbons : whether and from what §5 grows strands: None (no §5: the default while the
+        §3 ribbons from images are below their bar), ``"real"`` (the §3 ``ribbons`` stage;
+        ``dynhair run --ribbons real``) or ``"gt"`` (the ``gt_ribbons`` stand-in cut from the
+        GT strands, synthetic captures only; ``dynhair run --ribbons gt``).
     spacetime : config of the ``spacetime`` stage (default
         :class:`~dynhair.stages.spacetime.SpacetimeConfig()`).
 
@@ -52,15 +54,15 @@ def default_stages(paths: MotionPathsConfig | None = None,
     -------
     list of Stage
         §3 preprocessing (chessboard corners, head tracking, hair classifier and masks,
-        scalp roots), §4.1 motion paths and §3's oriented hair points (orientation maps,
-        line-stereo depth maps, fused points); later steps of the paper add theirs here.
+        scalp roots), §4.1 motion paths, §3's oriented hair points (orientation maps,
+        line-stereo depth maps, fused points) and directed ribbons, and §5 as ``ribbons`` says.
     """
     pre = preprocess_stages() if hair_classifier is None else preprocess_stages(hair_classifier)
     mot = motion_stages() if paths is None else motion_stages(paths)
-    stages = [*pre, *mot, *mvs_stages()]
-    if ribbons not in ("real", "gt"):
-        raise ValueError(f"ribbons={ribbons!r}: use 'real' (the §3 ribbons stage) or 'gt'")
-    if ribbons == "gt" or any(s.name == "ribbons" for s in stages):
+    stages = [*pre, *mot, *mvs_stages(), *ribbons_stages()]
+    if ribbons not in (None, "real", "gt"):
+        raise ValueError(f"ribbons={ribbons!r}: use None, 'real' (the §3 ribbons stage) or 'gt'")
+    if ribbons is not None:
         stages += spacetime_stages(ribbons, spacetime)
     return stages
 

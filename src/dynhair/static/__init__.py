@@ -1,15 +1,43 @@
-"""§3 per-frame hair geometry: oriented points by line-aware stereo, then ribbons."""
+"""§3 per-frame directed hair ribbons: oriented points by line-aware stereo, isocurves,
+ribbons and their direction of growth."""
 
-# line-aware multi-view stereo and fusion (lpmvs)
+# line-aware multi-view stereo and fusion
+from dynhair.static.direction import (
+    DirectionParams,
+    DirectionResult,
+    RibbonsConfig,
+    build_ribbons,
+    orient_ribbons,
+    solve_directions,
+)
 from dynhair.static.fusion import (
-           consistency_counts,
-           fuse_depth_maps,
-           reconstruct_hair_points,
-           thin_points,
+    consistency_counts,
+    fuse_depth_maps,
+    reconstruct_hair_points,
+    thin_points,
+)
+
+# isocurves, ribbons, direction of growth
+from dynhair.static.isocurves import (
+    IsocurveParams,
+    Isocurves,
+    smooth_oriented_points,
+    trace_isocurves,
 )
 from dynhair.static.mvs import DepthMap, MVSParams, ViewStack, depth_map, head_depth, stack_views
 from dynhair.static.points import OrientedPoints, read_oriented_points, write_oriented_points
+from dynhair.static.ribbons import (
+    RibbonParams,
+    Ribbons,
+    curve_contacts,
+    group_ribbons,
+    read_ribbons,
+    write_ribbons,
+)
 
-__all__ = ["DepthMap", "MVSParams", "OrientedPoints", "ViewStack", "consistency_counts", "depth_map",
-           "fuse_depth_maps", "head_depth", "read_oriented_points", "reconstruct_hair_points",
-           "stack_views", "thin_points", "write_oriented_points"]
+__all__ = ["DepthMap", "DirectionParams", "DirectionResult", "IsocurveParams", "Isocurves",
+           "MVSParams", "OrientedPoints", "RibbonParams", "Ribbons", "RibbonsConfig", "ViewStack",
+           "build_ribbons", "consistency_counts", "curve_contacts", "depth_map", "fuse_depth_maps",
+           "group_ribbons", "head_depth", "orient_ribbons", "read_oriented_points", "read_ribbons",
+           "reconstruct_hair_points", "smooth_oriented_points", "solve_directions", "stack_views",
+           "thin_points", "trace_isocurves", "write_oriented_points", "write_ribbons"]
