@@ -184,3 +184,56 @@ def test_paths_command_then_evaluate_paths_and_prediction(tmp_path):
     assert ("figure:" in result.output) if drawn else ("no prediction figure" in result.output)
     result = runner.invoke(app, ["paths", str(cap), "-o", str(run), "--direction", "diagonal"])
     assert result.exit_code == 2 and "direction" in result.output
+
+
+def read_frame_stage(item, config, ctx, out: Path) -> None:
+    """A stage that reads its view·frame (for the bad-frame tests)."""
+    np.save(out / "img.npy", ctx.capture().view(item.view).source.read(item.frame))
+
+
+@pytest.fixture
+def bad_frames(tmp_path):
+    """Issue 19's cases: frame 7 of cam01 the wrong size, frame 5 of cam00 truncated."""
+    import cv2
+
+    from dynhair.capture.testing import make_tiny_capture
+
+    root = make_tiny_capture(tmp_path / "cap", views=2, frames=10)
+    cv2.imwrite(str(root / "views/cam01/0007.png"), np.zeros((24, 32, 3), np.uint8))
+    data = (root / "views/cam00/0005.png").read_bytes()
+    (root / "views/cam00/0005.png").write_bytes(data[:len(data) // 2])
+    return root
+
+
+@needs_capture
+def test_info_checks_every_frame(bad_frames):
+    result = runner.invoke(app, ["info", str(bad_frames)])
+    assert result.exit_code == 2, result.output
+    out = result.output
+    assert "views/cam00/0005.png: view cam00, frame 5 cannot be read: truncated PNG" in out
+    assert "views/cam01/0007.png: view cam01, frame 7 is 32x24 but the camera says 64x48" in out
+    assert out.count("(fix: ") == 2 and "Traceback" not in out
+    assert runner.invoke(app, ["info", str(bad_frames), "--check-frames", "first"]).exit_code == 0
+    assert runner.invoke(app, ["info", str(bad_frames), "--check-frames", "some"]).exit_code == 2
+
+
+@needs_capture
+def test_run_caches_nothing_from_bad_frames(bad_frames, tmp_path, monkeypatch):
+    from dynhair.pipeline import Stage
+
+    stage = Stage("frames", read_frame_stage, None, outputs=("img.npy",), granularity="view_frame")
+    monkeypatch.setattr("dynhair.stages.default_stages", lambda: [stage])
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q"])
+    assert result.exit_code == 2 and "0007.png" in result.output  # refused before any work
+    assert not (run / "frames").exists()
+    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q",
+                                 "--check-frames", "first", "--workers", "1"])
+    assert result.exit_code == 1
+    out = result.output
+    assert "view cam01, frame 7:" in out and "is 32x24, the camera 64x48 (fix: " in out
+    assert "view cam00, frame 5:" in out and "truncated PNG" in out
+    assert "Traceback" not in out and ".py:" not in out and "libpng" not in out
+    done = sorted(p.name for p in (run / "frames").iterdir() if p.is_dir())
+    assert "cam01_f000007" not in done and "cam00_f000005" not in done
+    assert len(done) == 18 and "cam01_f000006" in done

@@ -48,16 +48,53 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-@app.command()
-def info(capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json.")):
-    """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
-    from dynhair.capture import CaptureError, describe_capture
+CHECK_FRAMES_HELP = ("all: read the header of every frame (size, a real image, not truncated; "
+                     "a few hundred bytes each); first: decode only the first and last frame "
+                     "of each view.")
 
+
+def _check_frames_option(value: str) -> str:
+    if value not in ("all", "first"):
+        raise _fail(f"--check-frames {value!r}: use all or first")
+    return value
+
+
+def _frame_check_progress(enabled: bool):
+    """``(context manager, callback(done, total))`` drawing a progress bar on stderr while
+    every frame's header is read; the bar is removed when done."""
+    import contextlib
+
+    if not enabled:
+        return contextlib.nullcontext(), None
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("[bold]{task.description:<18}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=Console(stderr=True), transient=True)
+    task = bar.add_task("checking frames", total=None)
+    return bar, lambda done, total: bar.update(task, completed=done, total=total)
+
+
+def _load_checked(capture: Path, check_frames: str, quiet: bool, describe: bool = False):
+    """Load (or describe) a capture with every frame's header checked; CaptureError → exit 2."""
+    from dynhair.capture import CaptureError, describe_capture, load_capture
+
+    bar, progress = _frame_check_progress(not quiet and check_frames == "all")
     try:
-        text = describe_capture(capture)
+        with bar:
+            return (describe_capture if describe else load_capture)(capture, check_frames, progress)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
-    typer.echo(text)
+
+
+@app.command()
+def info(
+    capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json."),
+    check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
+    typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
 
 
 @app.command()
@@ -72,9 +109,9 @@ def run(
         None, help="Comma-separated stages to run (plus the stages they need)."),
     force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
 ):
     """Run the reconstruction stages on a capture; re-run the same command to resume."""
-    from dynhair.capture import CaptureError, load_capture
     from dynhair.pipeline import make_executor
     from dynhair.stages import default_stages
 
@@ -85,10 +122,8 @@ def run(
     known = {s.name for s in registered}
     if only is not None and (not only or set(only) - known):
         raise _fail(f"unknown stage(s) {sorted(set(only) - known) or only}; the stages are {sorted(known)}")
-    try:
-        load_capture(capture)  # every problem of the capture at once, before any work
-    except CaptureError as exc:
-        raise _fail(str(exc)) from None
+    # every problem of the capture at once (every frame's header too), before any work
+    _load_checked(capture, _check_frames_option(check_frames), quiet)
     try:
         executor = make_executor(scheduler, workers, processes=processes)
     except (ConnectionError, ValueError) as exc:
@@ -99,17 +134,38 @@ def run(
 
 def _run_stages(capture, output, stages, executor, only, force: bool, quiet: bool):
     """Run the pipeline, close the executor, print the summary; failures exit 1 without a traceback."""
-    from dynhair.pipeline import PipelineError, run_pipeline
+    from dynhair.pipeline import PipelineError, StageFailed, run_pipeline
 
     try:
         summary = run_pipeline(capture, output, stages, executor=executor, only=only, force=force,
                                progress=not quiet)
+    except StageFailed as exc:
+        raise _fail(_stage_failed_message(exc), 1) from None
     except (PipelineError, ValueError) as exc:
         raise _fail(str(exc), 1) from None
     finally:
         executor.close()
     typer.echo(str(summary))
     return summary
+
+
+def _stage_failed_message(exc) -> str:
+    """A failed stage's message, with an unreadable frame's one-line error (view, frame, file,
+    fix) instead of a traceback summary."""
+    bad = [(item, summary.split("\n", 1)[0].removeprefix("FrameReadError: "))
+           for item, summary in exc.failures if summary.startswith("FrameReadError: ")]
+    if not bad:
+        return str(exc)
+    n = len(exc.failures)
+    lines = [f"stage {exc.stage!r}: {len(bad)} of its failed items could not read a frame "
+             "(nothing was cached for them; fix the frames and run again to resume):"]
+    lines += [f"  - {message}" for _, message in bad[:10]]
+    if len(bad) > 10:
+        lines.append(f"  ... and {len(bad) - 10} more")
+    if n > len(bad):
+        lines.append(f"  ({n - len(bad)} other failed items: see <item>.error.txt in the stage "
+                     "folder)")
+    return "\n".join(lines)
 
 
 def _parse_size(size: str) -> tuple[int, int]:

@@ -37,10 +37,12 @@ def _rel(cap: Capture, p) -> str:
         return str(p)
 
 
-def describe_capture(capture_or_path) -> str:
+def describe_capture(capture_or_path, check_frames: str = "first", progress=None) -> str:
     """Summarise views, frames, resolution, fps, duration, distortion, head, and what is
-    missing with its consequence for the pipeline. Loads (and validates) a path first."""
-    cap = capture_or_path if isinstance(capture_or_path, Capture) else load_capture(capture_or_path)
+    missing with its consequence for the pipeline. Loads (and validates) a path first,
+    with ``check_frames`` and ``progress`` as :func:`~dynhair.capture.load_capture`."""
+    cap = capture_or_path if isinstance(capture_or_path, Capture) \
+        else load_capture(capture_or_path, check_frames, progress)
     views = cap.views
     lines = [f"capture {cap.root}  (dynhair-capture/1)"]
 

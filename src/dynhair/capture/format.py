@@ -42,7 +42,7 @@ import numpy as np
 from ._files import write_json
 from .camera import Camera
 from .head import Head, HeadMotion
-from .views import FrameSource, read_image
+from .views import FrameSource, decode_image
 
 FORMAT = "dynhair-capture/1"
 
@@ -142,11 +142,7 @@ class Capture:
 
 def read_mask(path) -> np.ndarray:
     """Mask image → (H, W) bool, see :meth:`Capture.load_mask`."""
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        read_image(path)  # raises FrameReadError with the path
+    img = decode_image(path)  # FrameReadError (one line, no libpng output) if unreadable
     half = np.iinfo(img.dtype).max / 2 if np.issubdtype(img.dtype, np.integer) else 0.5
     if img.ndim == 2:
         return img > half
@@ -195,8 +191,13 @@ def ground_truth_header(path) -> tuple[tuple, np.dtype]:
 
 
 # --------------------------------------------------------------------------- loading
-def load_capture(path) -> Capture:
+def load_capture(path, check_frames: str = "first", progress=None) -> Capture:
     """Validate and load a capture folder (or its ``capture.json``).
+
+    ``check_frames="all"`` also reads the header of every frame (size, readable, not
+    truncated) instead of decoding only the first and last frame of each view;
+    ``progress(done, total)`` is called as it goes (see
+    :func:`~dynhair.capture.validate.inspect_capture`).
 
     Raises
     ------
@@ -205,7 +206,7 @@ def load_capture(path) -> Capture:
     """
     from .validate import CaptureError, inspect_capture
 
-    problems, parts = inspect_capture(path)
+    problems, parts = inspect_capture(path, check_frames, progress)
     if problems:
         raise CaptureError(problems, parts.get("root", Path(path)))
     return Capture(**parts)

@@ -7,7 +7,9 @@ frame count; every view's camera (K shape, positive focal lengths, principal poi
 image, finite orthonormal right-handed R, finite t, at most 5 distortion terms), its frames
 (all files of an image sequence exist; a video opens, decodes its first and last frame),
 the same frame count in every view and in ``frames``, the image size against the camera
-(first and last frame only, so a 1200-frame view costs two reads); the head mesh, scalp
+(first and last frame only, so a 1200-frame view costs two reads; with
+``check_frames="all"`` the header of every frame: size, a real image, not truncated —
+what ``dynhair info`` and ``dynhair run`` do); the head mesh, scalp
 indices in range, parting line; head motion (one finite rigid transform per frame);
 chessboard; masks (view and frame exist, file readable, size); ground truth (shape
 ``(T, N, K, 3)`` read from the file header, T matching).
@@ -27,6 +29,7 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,17 +38,21 @@ from .camera import Camera
 from .checks import CaptureError, Problem, Report, json_file, strip_path
 from .format import FORMAT, View
 from .video import VideoFile
-from .views import FrameReadError, ImageSequence, count_sequence_frames
+from .views import FrameReadError, ImageSequence, count_sequence_frames, read_frame_header
 
 __all__ = ["CaptureError", "Problem", "inspect_capture", "validate_capture"]
 
+_SHOWN = 5  # bad frames listed one by one per view and kind; the rest in one line
 _KNOWN_KEYS = {"format", "fps", "units", "frames", "views", "head", "head_motion",
                "chessboard", "masks", "ground_truth", "colmap"}
 
 
-def validate_capture(path) -> list[Problem]:
-    """All problems of the capture at ``path`` (folder or its ``capture.json``); ``[]`` if none."""
-    return inspect_capture(path)[0]
+def validate_capture(path, check_frames: str = "first", progress=None) -> list[Problem]:
+    """All problems of the capture at ``path`` (folder or its ``capture.json``); ``[]`` if none.
+
+    ``check_frames="all"`` reads every frame's header too (see :func:`inspect_capture`).
+    """
+    return inspect_capture(path, check_frames, progress)[0]
 
 
 
@@ -84,7 +91,7 @@ class _Inspector(Report):
             self.add(video, "video file is missing", "copy the video there or fix the path "
                      f"in {where}.video")
             return None, None, None
-        src = VideoFile(path)
+        src = VideoFile(path, view=v.get("name") if isinstance(v.get("name"), str) else None)
         try:
             n = src.num_frames  # exact (packet index); the index is kept for later reads
         except FrameReadError as e:
@@ -116,11 +123,59 @@ class _Inspector(Report):
                      f"frames: {T}", "trim the videos to the same synchronised range and set "
                      "frames to that length")
 
-    def check_images(self, name: str, src, cam: Camera | None, label: str) -> bool:
-        """Decode the first and last frame; compare their size with the camera."""
+    def check_headers(self, name: str, src: ImageSequence, cam: Camera | None,
+                      progress: Callable[[int], None] | None = None) -> bool:
+        """Read the header of every frame (:func:`read_frame_header`: size, and that the file
+        is a whole image); one problem per bad frame, the first few of each kind."""
+        n = src.num_frames
+        unreadable: list[tuple[int, str]] = []
+        sizes: list[tuple[int, int, int]] = []
+        for t in range(n):
+            path = src.frame_path(t)
+            try:
+                h = read_frame_header(path)
+            except FrameReadError as e:
+                unreadable.append((t, strip_path(e, path)))
+            else:
+                if cam is not None and (h.width, h.height) != (cam.width, cam.height):
+                    sizes.append((t, h.width, h.height))
+            if progress is not None and (t % 32 == 31 or t == n - 1):
+                progress(t % 32 + 1)
+        for t, why in unreadable[:_SHOWN]:
+            self.add(self.rel(src.frame_path(t)), f"view {name}, frame {t} cannot be read: {why}",
+                     "re-export the frame; the file is corrupt, truncated or not an image")
+        self._more(name, [t for t, _ in unreadable], "cannot be read", "re-export them")
+        if cam is not None and sizes:
+            w, h = cam.width, cam.height
+            if len(sizes) == n:
+                fix = ("fix width/height (and scale K with Camera.scaled if the images were "
+                       "resized)")
+            else:
+                fix = f"re-render the frame at {w}x{h}; every frame of a view has the camera's size"
+            for t, fw, fh in sizes[:_SHOWN]:
+                self.add(self.rel(src.frame_path(t)), f"view {name}, frame {t} is {fw}x{fh} but "
+                         f"the camera says {w}x{h}", fix)
+            self._more(name, [t for t, _, _ in sizes], f"are not {w}x{h}", fix)
+        return not unreadable and not sizes
+
+    def _more(self, name: str, frames: list[int], what: str, fix: str) -> None:
+        if len(frames) > _SHOWN:
+            rest = frames[_SHOWN:]
+            shown = ", ".join(map(str, rest[:10])) + (", …" if len(rest) > 10 else "")
+            self.add(f"view {name}", f"{len(rest)} more frames {what} (frames {shown})", fix)
+
+    def check_images(self, name: str, src, cam: Camera | None, label: str,
+                     check_frames: str = "first",
+                     progress: Callable[[int], None] | None = None) -> bool:
+        """Decode the first and last frame and compare their size with the camera; with
+        ``check_frames="all"`` read every frame's header first (image sequences; a video's
+        stream size and exact frame count are checked either way)."""
         n = src.num_frames
         if n == 0:
             return False
+        if check_frames == "all" and isinstance(src, ImageSequence):
+            if not self.check_headers(name, src, cam, progress):
+                return False
         for t in sorted({0, n - 1}):
             try:
                 img = src.read(t)
@@ -141,9 +196,23 @@ class _Inspector(Report):
 
     # ---------------------------------------------------------------------- head
 
-def inspect_capture(path) -> tuple[list[Problem], dict]:
-    """Validate and parse: ``(problems, fields of Capture)``; fields are partial on problems."""
+def inspect_capture(path, check_frames: str = "first",
+                    progress: Callable[[int, int], None] | None = None
+                    ) -> tuple[list[Problem], dict]:
+    """Validate and parse: ``(problems, fields of Capture)``; fields are partial on problems.
+
+    Parameters
+    ----------
+    path : the capture folder or its ``capture.json``.
+    check_frames : ``"first"`` decodes the first and last frame of every view (two reads
+        per view); ``"all"`` also reads the header of every frame of an image sequence
+        (size, readable, not truncated: a few hundred bytes per file, no decoding).
+    progress : callable ``(done, total)``, optional, called as frame headers are checked.
+    """
     from .colmap import ColmapError, read_colmap_cameras
+
+    if check_frames not in ("all", "first"):
+        raise ValueError(f"check_frames = {check_frames!r}: use 'all' or 'first'")
 
     ins = _Inspector(path)
     parts: dict = {"root": ins.root}
@@ -233,6 +302,15 @@ def inspect_capture(path) -> tuple[list[Problem], dict]:
         if T == 0:
             T = None
     good_views = []
+    total = sum(n for _, _, src, n, _ in views_info if isinstance(src, ImageSequence)) \
+        if check_frames == "all" else 0
+    done = [0]
+
+    def advance(k: int) -> None:
+        done[0] += k
+        if progress is not None:
+            progress(done[0], total)
+
     for name, cam, src, n, label in views_info:
         if T is not None:
             before = len(ins.problems)
@@ -242,9 +320,10 @@ def inspect_capture(path) -> tuple[list[Problem], dict]:
         elif n == 0:
             ins.add(label, f"view {name} has no frames", "export frames 0, 1, ... there")
             continue
-        if ins.check_images(name, src, cam, label) and cam is not None:
-            good_views.append(View(name, cam, ImageSequence(src.pattern, T)
-                                   if isinstance(src, ImageSequence) else src))
+        if ins.check_images(name, src, cam, label, check_frames, advance) and cam is not None:
+            good_views.append(View(name, cam, ImageSequence(
+                src.pattern, T, size=(cam.width, cam.height), view=name)
+                if isinstance(src, ImageSequence) else src))
 
     head = ins.head(doc.get("head"))
     motion = ins.head_motion(doc["head_motion"], T) if doc.get("head_motion") is not None else None

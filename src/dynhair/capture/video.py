@@ -44,8 +44,9 @@ class VideoFile:
     GOP of frames; sequential reads decode each frame once.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, view: str | None = None):
         self.path = Path(path)
+        self.view = view  # the view's name, for error messages
         self._container = None
         self._stream = None
         self._pts: np.ndarray | None = None      # (T,) int64 presentation timestamps
@@ -59,10 +60,10 @@ class VideoFile:
 
     def __getstate__(self):
         return {"path": self.path, "_pts": self._pts, "_key_frames": self._key_frames,
-                "_header": self._header}
+                "_header": self._header, "view": self.view}
 
     def __setstate__(self, state):
-        self.__init__(state["path"])
+        self.__init__(state["path"], state.get("view"))
         self._pts, self._key_frames = state["_pts"], state["_key_frames"]
         self._header = state["_header"]
 
@@ -223,7 +224,13 @@ class VideoFile:
         n = self.num_frames
         if not 0 <= t < n:
             raise IndexError(f"frame {t} outside [0, {n})")
-        return self._decode_frame(int(t)).to_ndarray(format="rgb24")
+        try:
+            return self._decode_frame(int(t)).to_ndarray(format="rgb24")
+        except FrameReadError as e:
+            where = f"view {self.view}, frame {t}: " if self.view else ""
+            raise FrameReadError(f"{where}{e} (fix: re-encode the video, e.g. ffmpeg -i IN "
+                                 "-c:v libx264 -crf 12 OUT.mp4, or export an image "
+                                 "sequence)") from None
 
     def iter_frames(self, t0: int = 0, t1: int | None = None) -> Iterator[np.ndarray]:
         """Frames ``t0..t1-1`` decoded sequentially (one seek at most)."""

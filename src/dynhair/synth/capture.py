@@ -115,8 +115,6 @@ def make_capture(out, preset: str = "demo", seed: int = 0, *, progress: bool = T
 
 def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
            workers: int | None) -> None:
-    from rich.progress import Progress
-
     from ..capture.format import write_capture_json, write_ground_truth
     from ..capture.head import write_head_motion_json, write_obj, write_scalp_json
     from .dynamics import HairSimParams, simulate_hair, simulation_report
@@ -137,13 +135,14 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
         timings[name] = round(now - clock, 3)
         clock = now
 
-    with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task("head and hairstyle", total=None)
+    with progress_bar(progress) as bar:
+        task = bar.add_task("head and hairstyle", total=1)
         head = make_head(seed=int(seeds[0]))
         rest = make_hairstyle(head, cfg.hairstyle, num_strands=cfg.strands,
                               points_per_strand=cfg.points, seed=int(seeds[1]))
         colors = strand_colors(len(rest), seed=int(seeds[2]))
         lap("head_and_hairstyle_s")
+        bar.update(task, completed=1)
 
         times = sample_times(cfg)
         s = len(times) // cfg.frames
@@ -163,7 +162,7 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
         samples = np.lib.format.open_memmap(root / SAMPLES_FILE,
                                             mode="w+", dtype=np.float32,
                                             shape=(len(all_times), *rest.shape))
-        bar.update(task, description="simulating hair", total=len(all_times), completed=0)
+        task = bar.add_task("simulating hair", total=len(all_times))
         simulate_hair(rest, all_times, all_R, all_t, head.sdf,
                       HairSimParams(hair_friction=cfg.hair_friction), wind=wind, seed=int(seeds[3]),
                       out=samples, progress=lambda done, total: bar.update(task, completed=done))
@@ -183,12 +182,12 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
                            head_t, colors, cfg.noise, int(seeds[5]) + 1000 * i)
                 for i in range(cfg.views)]
         del samples
-        bar.update(task, description="rendering views", total=cfg.views * cfg.frames, completed=0)
+        task = bar.add_task("rendering view·frames", total=cfg.views * cfg.frames)
         n_workers = max(1, min(workers or os.cpu_count() or 1, cfg.views))
         stats = _render_all(jobs, n_workers, lambda k: bar.advance(task, k))
         lap("render_s")
 
-        bar.update(task, description="writing capture", total=None)
+        task = bar.add_task("writing capture", total=2 + cfg.views)
         write_obj(root / "head.obj", head.vertices, head.faces[:head.num_skin_faces])
         write_obj(root / "chessboard.obj", head.vertices, head.faces[head.num_skin_faces:])
         write_scalp_json(root / "scalp.json", head.scalp_vertices)
@@ -209,7 +208,8 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
             head_motion="head_motion.json", chessboard=chessboard, masks=masks,
             ground_truth="gt/strands.npz")
         os.remove(root / SAMPLES_FILE)
-        _write_pictures(root, names, cfg)
+        bar.advance(task, 2)
+        _write_pictures(root, names, cfg, lambda: bar.advance(task, 1))
         lap("write_s")
 
     info = {"generator": "dynhair.synth", "preset": preset, "seed": seed,
@@ -226,17 +226,63 @@ def _plain(d: dict) -> dict:
     return out
 
 
+def progress_bar(enabled: bool):
+    """Rich progress bars on stderr, laid out like the pipeline's; they stay on screen (a
+    transient bar shows nothing where stderr is not a terminal, e.g. under ``make``
+    in a log). A disabled one accepts the same calls and prints nothing."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn("[bold]{task.description:<22}"), BarColumn(),
+                    MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                    console=Console(stderr=True), disable=not enabled)
+
+
+def _count_rendered(root: Path, names: list[str]) -> int:
+    """Frames rendered so far: GT coverage masks on disk (written after each frame's image)."""
+    n = 0
+    for name in names:
+        try:
+            n += sum(1 for e in os.scandir(root / "gt" / "masks" / name) if e.name.endswith(".png"))
+        except FileNotFoundError:
+            pass
+    return n
+
+
 def _render_all(jobs, n_workers: int, advance) -> dict:
+    """Render every view; ``advance(k)`` is called as frames finish (per view·frame, also
+    when views render in worker processes: the main process counts the frames on disk)."""
     per_view = {}
     if n_workers == 1:
         for job in jobs:
             per_view[job.name] = _render_view(job, advance)
     else:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
         ctx = get_context("spawn")  # numba's threads do not survive fork
+        root, names = Path(jobs[0].root), [job.name for job in jobs]
+        shown = 0
         with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_one_thread) as pool:
-            for job, res in zip(jobs, pool.map(_render_view, jobs)):
-                per_view[job.name] = res
-                advance(job.frames)
+            futures = {pool.submit(_render_view, job): job for job in jobs}
+            pending = set(futures)
+            while pending:
+                _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                now = _count_rendered(root, names)
+                if now > shown:
+                    advance(now - shown)
+                    shown = now
+            for fut, job in futures.items():
+                per_view[job.name] = fut.result()
+        total = sum(job.frames for job in jobs)
+        if total > shown:
+            advance(total - shown)
     secs = [v["seconds_per_frame"] for v in per_view.values()]
     return {"seconds_per_view_frame": float(np.mean(secs)), "views": per_view}
 
@@ -320,7 +366,7 @@ def _write_painted_masks(root: Path, names: list[str], cfg: SynthConfig) -> dict
     return masks
 
 
-def _write_pictures(root: Path, names: list[str], cfg: SynthConfig) -> None:
+def _write_pictures(root: Path, names: list[str], cfg: SynthConfig, advance=None) -> None:
     """Contact sheet (all views of the middle frame) and one preview video per view."""
     import cv2
 
@@ -344,3 +390,5 @@ def _write_pictures(root: Path, names: list[str], cfg: SynthConfig) -> None:
         frames = (cv2.imread(str(root / "views" / n / f"{f:04d}.png"))[:, :, ::-1]
                   for f in range(cfg.frames))
         write_video(root / "previews" / f"{n}.mp4", frames, fps=min(cfg.fps, 30.0))
+        if advance is not None:
+            advance()
