@@ -137,7 +137,8 @@ def test_export_reads_npz_and_infers_format(tmp_path, monkeypatch):
     save_npz(tmp_path / "seq.npz", ds)
     calls = []
     monkeypatch.setattr("dynhair.export.export_strands",
-                        lambda out, strands, fmt: calls.append((out, strands, fmt)) or out, raising=False)
+                        lambda out, strands, fmt, **kw: calls.append((out, strands, fmt)) or [out],
+                        raising=False)
     result = runner.invoke(app, ["export", str(tmp_path / "seq.npz"), str(tmp_path / "hair.usda")])
     assert result.exit_code == 0, result.output
     (out, strands, fmt), = calls

@@ -12,8 +12,10 @@
                                               motion paths of every view (§4.1) + figures
     dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--report R]
                                               score against ground truth
-    dynhair export SRC OUT [--format usd|hair|data|ply|npz]
-                                              convert dynamic strands (.zarr or .npz)
+    dynhair export SRC OUT [--format usd|zarr|npz|hair|data|ply] [--fps F] [--width-um 70]
+                                              convert dynamic strands (a .zarr store, .npz,
+                                              a capture's gt/strands.npz) to USD, zarr, .npz
+                                              or per-frame .hair/.data/.ply (DIR/%04d.hair)
 
 ``dynhair run`` is resumable: run the same command again after an interruption
 and only the missing items are computed; see :mod:`dynhair.pipeline` for what
@@ -35,10 +37,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-EXPORT_SUFFIXES = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".hair": "hair", ".data": "data",
-                   ".ply": "ply", ".npz": "npz"}
-
 
 def _fail(message: str, code: int = 2) -> typer.Exit:
     """Print a user-facing error in red on stderr and return the Exit to raise."""
@@ -217,28 +215,40 @@ def synth(
 
 @app.command()
 def export(
-    src: Path = typer.Argument(..., help="Dynamic strands: a .zarr store or an .npz file."),
-    out: Path = typer.Argument(..., help="Output file (per-frame formats derive frame names from it)."),
+    src: Path = typer.Argument(..., help="Dynamic strands: a run's .zarr store, any zarr store, an .npz "
+                               "(dynhair's, or a capture's gt/strands.npz), a .npy or a capture folder."),
+    out: Path = typer.Argument(..., help="out.usdc|.usda|.usd, out.zarr, out.npz, or per frame: "
+                               "DIR/%04d.hair (.data, .ply) or a folder DIR with --format."),
     format: str | None = typer.Option(
-        None, "--format", "-f", help="usd, hair, data, ply or npz (default: from OUT's suffix)."),
+        None, "--format", "-f", help="usd, zarr, npz, hair, data or ply (default: from OUT's suffix)."),
+    fps: float | None = typer.Option(None, min=0.001, help="Frames per second, for arrays that do "
+                                     "not store it and have no capture.json beside them."),
+    width_um: float = typer.Option(70.0, "--width-um", min=0.0, help="Strand width in micrometres "
+                                   "(USD widths, .hair thickness)."),
+    overwrite: bool = typer.Option(False, help="Replace an existing .zarr store."),
 ):
-    """Convert dynamic strands to USD, cyHair .hair, USC .data, PLY or .npz."""
-    fmt = format or EXPORT_SUFFIXES.get(out.suffix.lower())
-    if fmt not in set(EXPORT_SUFFIXES.values()):
-        raise _fail(f"cannot tell the export format of {out} ({format!r}); pass --format "
-                    f"one of {sorted(set(EXPORT_SUFFIXES.values()))}")
+    """Convert dynamic strands to USD, zarr, .npz, or per-frame cyHair .hair, USC .data, PLY."""
     from dynhair.export import export_strands
-    from dynhair.export.store import load_npz, open_dynamic_strands
+    from dynhair.export.sources import (
+        ExportPathError,
+        describe_export,
+        open_strands,
+        resolve_output,
+    )
 
-    is_npz = src.suffix.lower() == ".npz"
-    if not is_npz and not (src.suffix.lower() == ".zarr" or src.is_dir()):
-        raise _fail(f"{src}: expected a .zarr store or an .npz file of dynamic strands")
+    if out.resolve() == src.resolve():
+        raise _fail(f"{out}: the output is the input; write to another path")
     try:
-        strands = load_npz(src) if is_npz else open_dynamic_strands(src)
-        written = export_strands(out, strands, fmt)
-    except (ValueError, OSError, RuntimeError) as exc:  # missing file, incomplete store, bad data
+        strands, kind = open_strands(src, fps)
+        target, fmt = resolve_output(out, format, strands.num_frames)
+        kwargs = {"usd": {"widths": width_um * 1e-6}, "hair": {"thickness": width_um * 1e-6},
+                  "zarr": {"overwrite": overwrite}}.get(fmt, {})
+        written = export_strands(target, strands, fmt, **kwargs)
+    except FileExistsError:
+        raise _fail(f"{out} already exists; pass --overwrite to replace it") from None
+    except (ExportPathError, ValueError, OSError, RuntimeError) as exc:  # incomplete store, bad data
         raise _fail(str(exc)) from None
-    typer.echo(f"wrote {written if written is not None else out}")
+    typer.echo(describe_export(written, fmt, strands, kind, width_um * 1e-6))
 
 
 if __name__ == "__main__":

@@ -119,7 +119,10 @@ def _per_point(name, value, num_points, width, path):
     return None, a
 
 
-def write_cyhair(path, strands: StrandSet, thickness=None, colors=None, transparency=None,
+STRAND_WIDTH_M = 7e-5  # 70 µm, a typical human hair's diameter
+
+
+def write_cyhair(path, strands: StrandSet, thickness=STRAND_WIDTH_M, colors=None, transparency=None,
                  info: str = "dynhair") -> None:
     """Write a StrandSet as a cyHair ``.hair`` file.
 
@@ -127,8 +130,9 @@ def write_cyhair(path, strands: StrandSet, thickness=None, colors=None, transpar
     ----------
     path : str or Path.
     strands : StrandSet, every strand with 1 to 65536 points (segments are ``u16``).
-    thickness : float or (P,) float, optional; a scalar becomes the file default, an
-        array is stored per point.
+    thickness : float or (P,) float, strand width in metres (default 70 µm, a typical
+        human hair; the format's own default of 1.0 would be 1 m in our units); a scalar
+        becomes the file default, an array is stored per point.
     colors : (3,) or (P, 3) float in [0, 1], optional, likewise.
     transparency : float or (P,) float, optional, likewise.
     info : str, up to 87 UTF-8 bytes of free text.
