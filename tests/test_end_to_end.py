@@ -28,6 +28,15 @@ def test_demo_end_to_end(tmp_path):
     assert report.count("![") >= 4 and "Strand prediction along motion paths" in report
     assert "What this capture allows" in report
     assert (folder / "figures" / "prediction.png").exists()
+    # the report travels: every picture relative to it and present; the html says the same
+    import re
+
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
+    assert pictures and all(not p.startswith("/") and (folder / p).is_file() for p in pictures)
+    html = (folder / "report.html").read_text()
+    assert all(f'src="{p}"' in html for p in pictures) and "Strand prediction" in html
+    assert "{'" not in report and "[('" not in report  # no raw Python dicts or lists
+    assert "report.json" in result.output and "cached" in result.output  # the run's summary table
 
     from pxr import Usd, UsdGeom
 

@@ -357,7 +357,7 @@ def evaluate(
     if report is not None:
         from dynhair.report import write_report
 
-        typer.echo(f"report: {write_report(capture, run_dir, report)}")
+        typer.echo(f"report: {write_report(capture, run_dir, report, progress=True)}")
 
 
 @app.command()
@@ -384,7 +384,7 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        run_pipeline(capture, run_dir, default_stages(), executor=executor)
+        summary = run_pipeline(capture, run_dir, default_stages(), executor=executor)
     finally:
         executor.close()
     from dynhair.export import export_strands
@@ -397,11 +397,13 @@ def demo(
     rest_file = capture / "gt" / "rest_strands.npz"
     roots = np.load(rest_file)["roots"] if rest_file.exists() else gt[0, :, 0]
     export_strands(gt_usd, DynamicStrands(gt, roots, fps=cap.fps))
-    report = write_report(capture, run_dir, folder)
+    report = write_report(capture, run_dir, folder, progress=True)
+    typer.echo(str(summary))
     typer.echo(f"capture:  {capture}  (contact sheet: {capture / 'contact_sheet.png'}, videos: {capture / 'previews'})")
-    typer.echo(f"run:      {run_dir}")
+    typer.echo(f"run:      {run_dir}  (each stage's manifest.json lists its items)")
     typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
-    typer.echo(f"report:   {report}")
+    typer.echo(f"report:   {report}  and {report.with_suffix('.html')} (open in a browser)")
+    typer.echo(f"figures:  {report.parent / 'figures'}/  scores: {report.parent / 'report.json'}")
 
 
 @app.command()

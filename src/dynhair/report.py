@@ -2,12 +2,16 @@
 
 ``write_report(capture_path, run_dir, out_dir)`` scores every stage that has ground truth
 (:mod:`dynhair.evaluate.preprocess`), draws overlays a person can check at a glance, and
-writes ``out_dir/report.md`` next to the images it references (``out_dir/figures/``).
+writes ``out_dir/report.md`` next to the images it references (``out_dir/figures/``, paths
+relative to the report, the capture's contact sheet copied there), and the same content as
+``out_dir/report.html`` (:func:`markdown_to_html`), which opens from disk in a browser.
 """
 
 from __future__ import annotations
 
+import html
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +74,43 @@ def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: P
     cv2.imwrite(str(path), img)
 
 
+def _slice_through_hair(cap, run_dir: Path, fallback_view: str):
+    """The view and image row to draw as the slice figure: the row whose horizontal motion
+    paths cover the most path samples (long paths through the hair, not skin or neck), and
+    the columns its paths span. ``(view, row, (x0, x1) or None, paths on it, mean length)``;
+    the middle row of ``fallback_view`` when no view has paths."""
+    best = None
+    for name in cap.view_names:
+        f = run_dir / "paths" / name / "paths.npz"
+        if not f.exists():
+            continue
+        with np.load(f) as z:
+            rows, path, x = z["slice"], z["path"], z["x"]
+        if rows.size == 0:
+            continue
+        per_row = np.bincount(rows)
+        r = int(np.argmax(per_row))
+        if best is None or per_row[r] > best[0]:
+            on = rows == r
+            n = len(np.unique(path[on]))
+            best = (int(per_row[r]), name, r, (int(np.floor(x[on].min())), int(np.ceil(x[on].max()))),
+                    n, float(per_row[r]) / max(n, 1))
+    if best is None:
+        return fallback_view, cap.view(fallback_view).camera.height // 2, None, 0, 0.0
+    return best[1:]
+
+
+def _frames_list(pairs) -> str:
+    """[("cam00", 0), ("cam04", 0)] → "cam00 frame 0, cam04 frame 0"."""
+    return ", ".join(f"{v} frame {int(f)}" for v, f in pairs) or "none"
+
+
+def _seconds_list(timings: dict) -> str:
+    """{"simulation_s": 31.2, ...} → "simulation 31.2 s, ..."."""
+    return ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {float(v):.1f} s"
+                     for k, v in timings.items())
+
+
 def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
     if not (run_dir / "paths").is_dir():
@@ -82,22 +123,22 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
              f"{sum(s['paths'] for s in stats)} paths over {len(stats)} views, mean length "
              f"{np.mean([s['mean_length'] for s in stats]):.1f} frames, "
              f"{np.mean([s['seconds'] for s in stats]):.2f} s per view.", ""]
+    view, row, cols, n_paths, mean_len = _slice_through_hair(cap, run_dir, view)
     v = cap.view(view)
-    mask_dir = cap.root / "gt" / "masks" / view
-    row, crop = v.camera.height // 2, None
-    if mask_dir.is_dir():  # the row crossing the most hair in the middle frame, cropped to it
-        import cv2
-
-        cov = cv2.imread(str(mask_dir / f"{cap.num_frames // 2:04d}.png"), cv2.IMREAD_GRAYSCALE)
-        row = int(np.argmax((cov > 0).sum(1)))
-        cols = np.flatnonzero(cov[row] > 0)
-        crop = (max(0, int(cols[0]) - 10), min(v.camera.width, int(cols[-1]) + 11))
+    crop = None if cols is None else (max(0, cols[0] - 10), min(v.camera.width, cols[1] + 11))
     slice_figure_for_view(v.source, row, figs / "motion_paths.png", crop=crop,
                           scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
-                          title=f"{view} row {row}: slice, direction, confidence, paths")
+                          title=f"{view} row {row}, frames 0-{cap.num_frames - 1}: slice, "
+                                "direction, confidence, paths")
     lines += ["![motion paths](figures/motion_paths.png)", "",
-              f"Row {row} of {view} over all frames (time runs down): the slice, the hybrid "
-              "detector's direction (pseudo-colour), its confidence, and the traced paths.", ""]
+              f"View {view}, image row {row}, over frames 0–{cap.num_frames - 1} (time runs "
+              f"down): the slice, the hybrid detector's direction (hue, see the wheel; "
+              f"brightness = confidence), its confidence, and the traced paths. The row is the "
+              f"one whose motion paths cover the most frames in total ({n_paths} paths there, "
+              f"mean length {mean_len:.1f} frames)." if n_paths else
+              f"View {view}, image row {row}, over frames 0–{cap.num_frames - 1} (time runs "
+              "down): the slice, the detector's direction (hue, see the wheel), its confidence "
+              "and the traced paths.", ""]
     if cap.ground_truth is not None:
         from .evaluate.motion import evaluate_motion
 
@@ -143,18 +184,116 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
     if t >= 0:
         fig = prediction_figure(cap, run_dir, view, t, figs / "prediction.png", delta=3)
         lines += ["", "![prediction](figures/prediction.png)", "",
-                  f"{view}, {fig['strands']} strands visible there: grey at frame {t}, green "
+                  f"View {view}, {fig['strands']} strands visible there: grey at frame {t}, green "
                   f"where they are at frame {t + 3}, red where the motion paths put them "
                   f"(mean error {_fmt(fig['paths_mm'])} mm; {_fmt(fig['zero_mm'])} mm had they "
                   "not moved).", ""]
     return lines
 
 
-def write_report(capture_path, run_dir, out_dir) -> Path:
-    """Score the run against ground truth and write ``out_dir/report.md`` with figures.
+_INLINE = [
+    (re.compile(r"!\[([^\]]*)\]\(([^)\s]+)\)"), r'<img src="\2" alt="\1">'),
+    (re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)"), r'<a href="\2">\1</a>'),
+    (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
+    (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
+    (re.compile(r"(?<![\w*])\*([^*\s][^*]*)\*(?![\w*])"), r"<em>\1</em>"),
+]
+_CSS = ("body{font-family:system-ui,sans-serif;max-width:60em;margin:2em auto;padding:0 1em;"
+        "line-height:1.45;color:#222}img{max-width:100%;height:auto;image-rendering:pixelated}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.25em .6em;"
+        "text-align:right}td:first-child,th:first-child{text-align:left}code{background:#f3f3f3;"
+        "padding:0 .2em}")
+
+
+def _inline(text: str) -> str:
+    out = html.escape(text, quote=False)
+    for pattern, repl in _INLINE:
+        out = pattern.sub(repl, out)
+    return out
+
+
+def markdown_to_html(markdown: str, title: str = "dynhair report") -> str:
+    """The Markdown this module writes, as one self-contained HTML page.
+
+    Handles what :func:`write_report` emits: ``#``–``###`` headings, paragraphs, ``- ``
+    lists, pipe tables, images and links (their relative paths kept, so the page opens
+    from disk with no server), ``code``, ``**bold**`` and ``*italics*``. Not a general
+    Markdown parser.
+
+    >>> print(markdown_to_html("# T\\n\\nSome `x` and *y*.\\n\\n| a | b |\\n|---|---|\\n| 1 | 2 |",
+    ...                        "t").split("<body>")[1].split("</body>")[0].strip())
+    <h1>T</h1>
+    <p>Some <code>x</code> and <em>y</em>.</p>
+    <table>
+    <tr><th>a</th><th>b</th></tr>
+    <tr><td>1</td><td>2</td></tr>
+    </table>
+    """
+    body: list[str] = []
+    blocks = re.split(r"\n\s*\n", markdown.strip())
+    for block in blocks:
+        lines = block.split("\n")
+        first = lines[0]
+        if m := re.match(r"(#{1,3}) (.*)", first):
+            level = len(m.group(1))
+            body.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
+            rest = "\n".join(lines[1:]).strip()
+            if rest:
+                body.append(f"<p>{_inline(rest)}</p>")
+        elif all(line.startswith("|") for line in lines):
+            rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in lines]
+            body.append("<table>")
+            for i, cells in enumerate(rows):
+                if all(re.fullmatch(r":?-+:?", c) for c in cells):
+                    continue
+                tag = "th" if i == 0 and len(rows) > 1 and set(rows[1][0]) <= set(":-") else "td"
+                body.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>")
+            body.append("</table>")
+        elif all(line.startswith("- ") for line in lines):
+            body.append("<ul>" + "".join(f"<li>{_inline(line[2:])}</li>" for line in lines) + "</ul>")
+        elif len(lines) == 1 and re.fullmatch(r"!\[[^\]]*\]\([^)\s]+\)", first):
+            body.append(f"<figure>{_inline(first)}</figure>")
+        else:
+            body.append(f"<p>{_inline(' '.join(lines))}</p>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+            + "\n".join(body) + "\n</body>\n</html>\n")
+
+
+def _progress(enabled: bool, total: int):
+    """A rich bar on stderr laid out like the pipeline's; ``(bar, advance(label))``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("[bold]{task.description:<22}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled)
+    task = bar.add_task("report: scores", total=total)
+
+    def advance(next_label: str) -> None:
+        bar.update(task, advance=1, description=f"report: {next_label}")
+
+    return bar, advance
+
+
+def write_report(capture_path, run_dir, out_dir, progress: bool = False) -> Path:
+    """Score the run against ground truth and write ``out_dir/report.md`` with figures, and
+    the same as ``out_dir/report.html``.
+
+    Parameters
+    ----------
+    capture_path : the capture folder.
+    run_dir : the run folder.
+    out_dir : where ``report.md``, ``report.html``, ``report.json`` and ``figures/`` go.
+    progress : show a progress bar (on stderr) over the report's steps.
 
     Returns the report's path; the figures dict is also written as ``report.json``.
     """
+    bar, advance = _progress(progress, 5)
+    with bar:
+        return _write_report(capture_path, run_dir, out_dir, advance)
+
+
+def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     from .capture import load_capture
     from .evaluate.preprocess import evaluate_preprocessing
 
@@ -163,6 +302,7 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     scores = evaluate_preprocessing(cap, run_dir)
+    advance("overlays")
     synth_info = cap.root / "synth.json"
     synth = json.loads(synth_info.read_text()) if synth_info.exists() else None
     (out_dir / "report.json").write_text(json.dumps({"scores": scores, "synth": synth}, indent=1))
@@ -172,12 +312,17 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     back = cap.view_names[len(cap.view_names) // 2]
     _overlay_masks(cap, run_dir, back, mid, figs / "hair_mask.png")
     _overlay_board_and_gt(cap, run_dir, facing[0], mid, figs / "board_and_gt.png")
+    advance("motion paths")
     lines = [f"# dynhair report — `{cap.root}`", ""]
     lines += [f"{len(cap.views)} views × {cap.num_frames} frames at {cap.fps:g} fps, "
               f"{cap.views[0].camera.width}×{cap.views[0].camera.height}; run folder `{run_dir}`.",
               ""]
-    if (cap.root / "contact_sheet.png").exists():
-        lines += ["## The capture", "", f"![contact sheet]({(cap.root / 'contact_sheet.png').resolve()})", ""]
+    if (cap.root / "contact_sheet.png").exists():  # copied: the report's pictures travel with it
+        import shutil
+
+        shutil.copyfile(cap.root / "contact_sheet.png", figs / "contact_sheet.png")
+        lines += ["## The capture", "", "![contact sheet](figures/contact_sheet.png)", "",
+                  f"Every view ({', '.join(cap.view_names)}) at frame {mid}.", ""]
     if synth:
         sim, rend, cfg = synth["simulation"], synth["render"], synth["config"]
         ratio = np.asarray(sim["turning_angle_ratio"])
@@ -187,7 +332,7 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
                   f"{_fmt(ratio.min())}–{_fmt(ratio.max())}× rest, segment-length error "
                   f"{sim['max_length_error']:.2e}, max penetration {sim['max_penetration'] * 1e3:.2f} mm. "
                   f"Render {rend['seconds_per_view_frame']:.2f} s per view·frame "
-                  f"(timings: {synth['timings']}).", ""]
+                  f"(synthesis took {_seconds_list(synth['timings'])}).", ""]
     ht = scores["head_tracking"]
     if ht:
         lines += ["## Head tracking (chessboard + multi-view PnP)", "",
@@ -200,28 +345,35 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
                   "(the rest interpolated).", ""]
     cb = scores["chessboard"]
     if cb:
+        per_view = ", ".join(f"{v} {100 * r:.0f} %" for v, r in cb.get("per_view", {}).items())
         lines += [f"OpenCV found the board in {cb['detection_rate'] * 100:.0f} % of the frames of "
-                  f"the views facing it ({', '.join(cb['facing_views']) or 'none'}).", ""]
+                  f"the views facing it ({per_view or 'none'}).", ""]
     lines += ["![board and GT](figures/board_and_gt.png)", "",
-              "Yellow circles: OpenCV corners; magenta crosses: the tracked head's board; "
-              "cyan dots: GT strand points marked visible.", ""]
+              f"View {facing[0]}, frame {mid}. Yellow circles: OpenCV corners; magenta crosses: "
+              "the tracked head's board; cyan dots: GT strand points marked visible.", ""]
     hm = scores["hair_masks"]
     lines += ["## Hair masks (GMM background removal)", "",
               f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
               f"{_fmt(hm['iou']['min'], 3)} over "
-              f"{hm['iou']['n']} masks (trained on {hm['trained_on']}).", "",
+              f"{hm['iou']['n']} masks (trained on {_frames_list(hm['trained_on'])}).", "",
               "![hair mask](figures/hair_mask.png)", "",
-              "Green: predicted hair mask; red: ground truth.", ""]
+              f"View {back}, frame {mid}. Green: predicted hair mask; red: ground truth.", ""]
     gp = scores["gt_projection"]
     if gp:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
                   "flagged visible fall on rendered hair.", ""]
     lines += _motion_section(cap, run_dir, figs, facing[0])
+    advance("strand prediction")
     if cap.ground_truth is not None and (run_dir / "paths").is_dir():
         lines += _prediction_section(cap, run_dir, figs, back)
+    advance("writing")
     lines += ["## What is not built yet", "",
               "Directed ribbons (§3), spacetime optimization (§5): see the project's open "
               "issues.", ""]
     path = out_dir / "report.md"
-    path.write_text("\n".join(lines))
+    text = "\n".join(lines)
+    path.write_text(text, encoding="utf-8")
+    (out_dir / "report.html").write_text(markdown_to_html(text, f"dynhair report — {cap.root.name}"),
+                                         encoding="utf-8")
+    advance("done")
     return path

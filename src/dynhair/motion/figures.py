@@ -6,7 +6,8 @@
 1. the slice image;
 2. the direction field in pseudo-colour (hue = path angle ``atan2(1, dx)`` via
    :func:`dynhair.orient.orientation_to_color`; brightness = confidence, so unreliable
-   directions fade to black, as in Fig. 6b–d);
+   directions fade to black, as in Fig. 6b–d), with a hue wheel (:func:`hue_wheel`) as
+   its legend in the top-right corner;
 3. the confidence map (grey, with the sigma threshold's contour in red);
 4. the traced paths over the dimmed slice (one colour per path).
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from .detector import path_angle, slice_ridges
 
-__all__ = ["plot_slice_figure", "slice_figure_for_view"]
+__all__ = ["hue_wheel", "plot_slice_figure", "slice_figure_for_view"]
 
 
 def _to_rgb8(slice_image) -> np.ndarray:
@@ -38,6 +39,33 @@ def _direction_colors(dx, confidence) -> np.ndarray:
     from dynhair.orient import orientation_to_color
 
     return orientation_to_color(path_angle(dx), np.clip(confidence, 0.0, 1.0))
+
+
+def hue_wheel(size: int) -> np.ndarray:
+    """The legend of the direction panel: a disc whose colour at angle ``a`` (image axes, x
+    right, y down; here x along the slice, t down) is the colour of a path at that angle,
+    brightness rising from the centre as confidence does; white outside the disc.
+
+    Parameters
+    ----------
+    size : int, side of the square picture, pixels.
+
+    Returns
+    -------
+    (size, size, 3) uint8 RGB.
+
+    >>> w = hue_wheel(21)
+    >>> w.shape, w[0, 0].tolist(), bool((w[10, 20] == w[10, 0]).all())  # undirected: a ≡ a + π
+    ((21, 21, 3), [255, 255, 255], True)
+    """
+    from dynhair.orient import orientation_to_color
+
+    c = (size - 1) / 2.0
+    y, x = np.mgrid[0:size, 0:size] - c
+    r = np.hypot(x, y) / max(c, 1e-9)
+    wheel = orientation_to_color(np.arctan2(y, x) % np.pi, np.clip(r, 0.0, 1.0))
+    wheel[r > 1.0] = 255
+    return wheel
 
 
 def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigma: float = 0.3,
@@ -75,6 +103,9 @@ def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigm
 
     panel_img = big(img)
     panel_dir = big(_direction_colors(dx, conf))
+    d = min(64, panel_dir.shape[0] // 3, panel_dir.shape[1] // 3)
+    if d >= 15:  # the hue-wheel legend, top right, on a white square
+        panel_dir[2:d + 2, -d - 2:-2] = hue_wheel(d)
     grey = (conf * 255).astype(np.uint8)
     panel_conf = big(np.repeat(grey[:, :, None], 3, axis=2))
     above = big((conf > sigma).astype(np.uint8))
