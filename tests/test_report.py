@@ -7,7 +7,13 @@ import cv2
 import numpy as np
 
 from dynhair.motion.figures import hue_wheel, plot_slice_figure
-from dynhair.report import _frames_list, _seconds_list, _slice_through_hair, markdown_to_html
+from dynhair.report import (
+    _and_list,
+    _frames_list,
+    _seconds_list,
+    _slice_through_hair,
+    markdown_to_html,
+)
 
 
 def test_markdown_to_html_keeps_content_and_relative_pictures():
@@ -26,6 +32,7 @@ def test_markdown_to_html_keeps_content_and_relative_pictures():
 
 def test_prose_helpers():
     assert _frames_list([("cam00", 0), ("cam04", 0)]) == "cam00 frame 0, cam04 frame 0"
+    assert (_and_list([0, 2, 5]), _and_list([0, 2]), _and_list([3])) == ("0, 2 and 5", "0 and 2", "3")
     assert _seconds_list({"simulation_s": 31.24, "render_s": 2}) == "simulation 31.2 s, render 2.0 s"
 
 

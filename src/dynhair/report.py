@@ -105,6 +105,12 @@ def _frames_list(pairs) -> str:
     return ", ".join(f"{v} frame {int(f)}" for v, f in pairs) or "none"
 
 
+def _and_list(items) -> str:
+    """[0, 2, 5] → "0, 2 and 5"."""
+    items = [str(i) for i in items]
+    return " and ".join([", ".join(items[:-1]), items[-1]]) if len(items) > 1 else "".join(items)
+
+
 def _seconds_list(timings: dict) -> str:
     """{"simulation_s": 31.2, ...} → "simulation 31.2 s, ..."."""
     return ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {float(v):.1f} s"
@@ -168,7 +174,7 @@ def _prediction_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
                               roots="head")
     lines = ["## Strand prediction along motion paths (§4.2)", "",
              f"GT strands at t moved to t + 1 by the motion paths of every view "
-             f"({res['num_strands']} strands, frames {res['frames']}, root held on the head, "
+             f"({res['num_strands']} strands, frames {_and_list(res['frames'])}, root held on the head, "
              "the parts no two views see moving with it); 3D point error in mm, and as a "
              "share of the no-motion error over all particles and over those two or more "
              "views see (*located*):", "",

@@ -130,6 +130,8 @@ def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigm
         return np.concatenate([band, panel], axis=0)
 
     panels = [labelled(p, t_) for p, t_ in zip(panels, labels)]
+    if d < 15 and panels[1].shape[1] >= 200:  # short slices: the legend goes into the label band
+        panels[1][1:17, 180:196] = hue_wheel(16)
     wide = W > 2 * T  # short slices (few frames): stack the panels; tall ones side by side
     gap = np.full((6, W * s, 3) if wide else (panels[0].shape[0], 6, 3), 255, np.uint8)
     parts = [panels[0], gap, panels[1], gap, panels[2], gap, panels[3]]
