@@ -36,17 +36,25 @@ def test_prose_helpers():
     assert _seconds_list({"simulation_s": 31.24, "render_s": 2}) == "simulation 31.2 s, render 2.0 s"
 
 
-def test_slice_row_follows_the_longest_paths(tmp_path):
+def test_slice_row_follows_the_longest_paths_on_hair(tmp_path):
     views = ["cam00", "cam01"]
     cam = SimpleNamespace(height=100, width=80)
-    cap = SimpleNamespace(view_names=views, view=lambda name: SimpleNamespace(camera=cam))
-    # cam00: many short paths on row 90 (neck); cam01: two long paths on row 30 (hair)
+    cap = SimpleNamespace(view_names=views, view=lambda name: SimpleNamespace(camera=cam),
+                          num_frames=4, root=tmp_path / "capture")
+    # cam00: many short paths on row 90 (neck); cam01: two long paths on row 30 (hair) and
+    # many on row 60 (a chessboard: not hair)
     rows = {"cam00": ([90] * 12, np.repeat(np.arange(6), 2), np.arange(12) + 5.0),
-            "cam01": ([30] * 20 + [60] * 3, np.r_[np.repeat([0, 1], 10), [2, 2, 2]],
-                      np.r_[np.linspace(20, 40, 20), [1, 2, 3]])}
+            "cam01": ([30] * 20 + [60] * 30, np.r_[np.repeat([0, 1], 10), np.repeat([2, 3, 4], 10)],
+                      np.r_[np.linspace(20, 40, 20), np.linspace(50, 70, 30)])}
     for v, (sl, path, x) in rows.items():
         (tmp_path / "paths" / v).mkdir(parents=True)
         np.savez(tmp_path / "paths" / v / "paths.npz", slice=np.array(sl), path=path, x=x)
+    assert _slice_through_hair(cap, tmp_path, "cam00")[:2] == ("cam01", 60)  # no masks: all count
+    for v in views:
+        hair = np.zeros((100, 80), np.uint8)
+        hair[20:40, 10:45] = 255
+        (tmp_path / "hair_masks" / f"{v}_f000002").mkdir(parents=True)
+        cv2.imwrite(str(tmp_path / "hair_masks" / f"{v}_f000002" / "mask.png"), hair)
     view, row, cols, n, mean_len = _slice_through_hair(cap, tmp_path, "cam00")
     assert (view, row, cols, n, mean_len) == ("cam01", 30, (20, 40), 2, 10.0)
     assert _slice_through_hair(cap, tmp_path / "none", "cam00")[:3] == ("cam00", 50, None)

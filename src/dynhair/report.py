@@ -74,12 +74,31 @@ def _overlay_board_and_gt(capture, run_dir: Path, view: str, frame: int, path: P
     cv2.imwrite(str(path), img)
 
 
+def _hair_mask(cap, run_dir: Path, view: str, frame: int):
+    """(H, W) bool hair of a view and frame: the run's mask, else the GT coverage, else None."""
+    import cv2
+
+    from .pipeline.stage import Item
+
+    for f in (run_dir / "hair_masks" / Item(view=view, frame=frame).name / "mask.png",
+              cap.root / "gt" / "masks" / view / f"{frame:04d}.png"):
+        if f.exists():
+            m = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+            if m is not None:
+                return m > 127
+    return None
+
+
 def _slice_through_hair(cap, run_dir: Path, fallback_view: str):
-    """The view and image row to draw as the slice figure: the row whose horizontal motion
-    paths cover the most path samples (long paths through the hair, not skin or neck), and
-    the columns its paths span. ``(view, row, (x0, x1) or None, paths on it, mean length)``;
-    the middle row of ``fallback_view`` when no view has paths."""
+    """The view and image row to draw as the slice figure: the row with the most motion-path
+    samples on hair (the run's hair mask of the middle frame, so that long paths through the
+    hair win over the chessboard, skin or neck), and the columns those samples span.
+
+    Returns ``(view, row, (x0, x1) or None, paths on it, mean length in frames)``; the
+    middle row of ``fallback_view`` when no view has paths.
+    """
     best = None
+    mid = cap.num_frames // 2
     for name in cap.view_names:
         f = run_dir / "paths" / name / "paths.npz"
         if not f.exists():
@@ -88,10 +107,18 @@ def _slice_through_hair(cap, run_dir: Path, fallback_view: str):
             rows, path, x = z["slice"], z["path"], z["x"]
         if rows.size == 0:
             continue
-        per_row = np.bincount(rows)
+        hair = _hair_mask(cap, run_dir, name, mid)
+        if hair is not None and hair.shape[0] > rows.max():
+            xi = np.clip(np.round(x).astype(np.int64), 0, hair.shape[1] - 1)
+            on_hair = hair[rows, xi]
+        else:
+            on_hair = np.ones(rows.shape, bool)
+        if not on_hair.any():
+            continue
+        per_row = np.bincount(rows[on_hair])
         r = int(np.argmax(per_row))
         if best is None or per_row[r] > best[0]:
-            on = rows == r
+            on = (rows == r) & on_hair
             n = len(np.unique(path[on]))
             best = (int(per_row[r]), name, r, (int(np.floor(x[on].min())), int(np.ceil(x[on].max()))),
                     n, float(per_row[r]) / max(n, 1))
@@ -140,8 +167,8 @@ def _motion_section(cap, run_dir: Path, figs: Path, view: str) -> list[str]:
               f"View {view}, image row {row}, over frames 0–{cap.num_frames - 1} (time runs "
               f"down): the slice, the hybrid detector's direction (hue, see the wheel; "
               f"brightness = confidence), its confidence, and the traced paths. The row is the "
-              f"one whose motion paths cover the most frames in total ({n_paths} paths there, "
-              f"mean length {mean_len:.1f} frames)." if n_paths else
+              f"one with the most motion-path samples on hair ({n_paths} paths there, mean "
+              f"length {mean_len:.1f} frames on hair)." if n_paths else
               f"View {view}, image row {row}, over frames 0–{cap.num_frames - 1} (time runs "
               "down): the slice, the detector's direction (hue, see the wheel), its confidence "
               "and the traced paths.", ""]
