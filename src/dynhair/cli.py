@@ -2,10 +2,12 @@
 
 ::
 
-    dynhair info CAPTURE                      check a capture folder and describe it
+    dynhair info CAPTURE [--check-frames all|first]
+                                              check a capture folder (every frame's header
+                                              by default) and describe it
     dynhair run CAPTURE -o RUN                run the reconstruction stages into RUN/
         [--scheduler tcp://HOST:8786 | local-cluster] [--workers N] [--processes]
-        [--stages a,b] [--force] [--quiet]
+        [--stages a,b] [--force] [--quiet] [--check-frames all|first]
     dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
