@@ -45,6 +45,16 @@ def test_truncated_file_is_refused_before_decoding(tmp_path, img, name, capfd):
     assert capfd.readouterr().err == ""  # no stray libpng / libjpeg line
 
 
+def test_damaged_png_is_refused_without_libpng_output(tmp_path, img, capfd):
+    cv2.imwrite(str(tmp_path / "a.png"), img)
+    data = bytearray((tmp_path / "a.png").read_bytes())
+    data[len(data) // 2:len(data) // 2 + 40] = bytes(40)
+    (tmp_path / "a.png").write_bytes(bytes(data))
+    with pytest.raises(FrameReadError, match="corrupt PNG .CRC error in the IDAT chunk"):
+        read_image(tmp_path / "a.png")
+    assert capfd.readouterr().err == ""
+
+
 def test_text_file_named_png(tmp_path):
     (tmp_path / "a.png").write_text("hello")
     with pytest.raises(FrameReadError, match="not a PNG file.*hello"):

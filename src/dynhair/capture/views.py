@@ -295,18 +295,53 @@ def to_rgb8(img: np.ndarray | None, path) -> np.ndarray:
     raise FrameReadError(f"{path}: unsupported pixel type {img.dtype}")
 
 
+def _png_chunks_problem(data: bytes) -> str | None:
+    """Why a PNG's chunk structure is broken (a chunk cut off, a CRC mismatch), or None.
+
+    One pass of ``zlib.crc32`` over the file (GB/s), a loop over its chunks (tens to a few
+    hundred per frame), so libpng never sees a damaged file (it would print to stderr).
+    """
+    import zlib
+
+    view = memoryview(data)
+    pos, n = 8, len(data)
+    while pos + 12 <= n:
+        length = int.from_bytes(view[pos:pos + 4], "big")
+        kind = bytes(view[pos + 4:pos + 8])
+        end = pos + 12 + length
+        if end > n:
+            return f"truncated PNG (the {kind.decode('latin-1')} chunk at byte {pos} is cut off)"
+        if zlib.crc32(view[pos + 4:end - 4]) != int.from_bytes(view[end - 4:end], "big"):
+            return f"corrupt PNG (CRC error in the {kind.decode('latin-1')} chunk at byte {pos})"
+        if kind == b"IEND":
+            return None
+        pos = end
+    return "truncated PNG (no IEND chunk)"
+
+
 def decode_image(path) -> np.ndarray:
     """Decode an image file as OpenCV's ``IMREAD_UNCHANGED`` does (BGR(A), any depth).
 
-    The header and end of the file are checked first (:func:`read_frame_header`), so a
-    truncated PNG or JPEG or a text file named ``.png`` raises a one-line
-    :class:`FrameReadError` instead of reaching libpng/libjpeg, which print to stderr
-    (and libjpeg silently returns a half-grey frame for a truncated JPEG).
+    The header and end of the file are checked first (:func:`read_frame_header`), and a
+    PNG's chunk CRCs, so a truncated or damaged PNG, a truncated JPEG or a text file named
+    ``.png`` raises a one-line :class:`FrameReadError` instead of reaching libpng/libjpeg,
+    which print to stderr (and libjpeg silently returns a half-grey frame for a truncated
+    JPEG). A JPEG damaged inside its data can still make libjpeg print a warning.
     """
     if not os.path.isfile(path):
         raise FrameReadError(f"{path}: cannot read image (no such file)")
-    read_frame_header(path)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    header = read_frame_header(path)
+    if header.format == "PNG":  # check every chunk's CRC, then decode the same bytes
+        try:
+            data = Path(path).read_bytes()
+        except OSError as e:
+            raise FrameReadError(f"{path}: cannot read ({e.strerror or e})") from None
+        why = _png_chunks_problem(data)
+        if why:
+            raise FrameReadError(f"{path}: {why}")
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    else:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         to_rgb8(None, path)  # raises with the right message
     return img
