@@ -4,13 +4,17 @@
 the ``evaluation`` stage computed (:mod:`dynhair.stages.evaluation`), the stages' outputs
 through their readers (:mod:`dynhair.stages`), and the capture; it draws overlays a person
 can check at a glance and writes ``out_dir/report.md`` next to the images it references
-(``out_dir/figures/``). It runs no reconstruction or evaluation step, so writing it is fast
-and repeatable.
+(``out_dir/figures/``, paths relative to the report, the capture's contact sheet and the
+evaluation's pictures copied there), and the same content as ``out_dir/report.html``
+(:func:`markdown_to_html`), which opens from disk in a browser. It runs no reconstruction
+or evaluation step, so writing it is fast and repeatable.
 """
 
 from __future__ import annotations
 
+import html
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -79,6 +83,23 @@ def _copy_figure(run_dir: Path, name: str, figs: Path) -> bool:
     return True
 
 
+def _frames_list(pairs) -> str:
+    """[("cam00", 0), ("cam04", 0)] → "cam00 frame 0, cam04 frame 0"."""
+    return ", ".join(f"{v} frame {int(f)}" for v, f in pairs) or "none"
+
+
+def _and_list(items) -> str:
+    """[0, 2, 5] → "0, 2 and 5"."""
+    items = [str(i) for i in items]
+    return " and ".join([", ".join(items[:-1]), items[-1]]) if len(items) > 1 else "".join(items)
+
+
+def _seconds_list(timings: dict) -> str:
+    """{"simulation_s": 31.2, ...} → "simulation 31.2 s, ..."."""
+    return ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {float(v):.1f} s"
+                     for k, v in timings.items())
+
+
 def _motion_section(cap, run_dir: Path, figs: Path, ev: dict) -> list[str]:
     """Motion-path statistics, a slice figure (paper Figs. 5–6) and, with GT, the error."""
     if not has_paths(run_dir):
@@ -91,10 +112,17 @@ def _motion_section(cap, run_dir: Path, figs: Path, ev: dict) -> list[str]:
              ""]
     fig = ev["figures"].get("motion_paths")
     if fig and _copy_figure(run_dir, "motion_paths", figs):
+        view, row, T = fig["view"], fig["row"], fig.get("frames", cap.num_frames)
+        n_paths, mean_len = fig.get("paths_on_hair", 0), fig.get("mean_length_on_hair", 0.0)
         lines += ["![motion paths](figures/motion_paths.png)", "",
-                  f"Row {fig['row']} of {fig['view']} over all frames (time runs down): the "
-                  "slice, the hybrid detector's direction (pseudo-colour), its confidence, and "
-                  "the traced paths.", ""]
+                  f"View {view}, image row {row}, over frames 0–{T - 1} (time runs down): the "
+                  "slice, the hybrid detector's direction (hue, see the wheel; brightness = "
+                  "confidence), its confidence, and the traced paths. The row is the one with "
+                  f"the most motion-path samples on hair ({n_paths} paths there, mean length "
+                  f"{mean_len:.1f} frames on hair)." if n_paths else
+                  f"View {view}, image row {row}, over frames 0–{T - 1} (time runs down): the "
+                  "slice, the detector's direction (hue, see the wheel), its confidence and the "
+                  "traced paths.", ""]
     res = ev.get("motion")
     if res is not None:
         lines += ["Against ground truth (Δ = 1 frame, point-to-curve error in px; *common*: "
@@ -124,7 +152,7 @@ def _prediction_section(run_dir: Path, figs: Path, ev: dict) -> list[str]:
     res = ev["prediction"]
     lines = ["## Strand prediction along motion paths (§4.2)", "",
              f"GT strands at t moved to t + 1 by the motion paths of every view "
-             f"({res['num_strands']} strands, frames {res['frames']}, root held on the head, "
+             f"({res['num_strands']} strands, frames {_and_list(res['frames'])}, root held on the head, "
              "the parts no two views see moving with it); 3D point error in mm, and as a "
              "share of the no-motion error over all particles and over those two or more "
              "views see (*located*):", "",
@@ -140,34 +168,127 @@ def _prediction_section(run_dir: Path, figs: Path, ev: dict) -> list[str]:
     if fig and _copy_figure(run_dir, "prediction", figs):
         t, d = fig["frame"], fig["delta"]
         lines += ["", "![prediction](figures/prediction.png)", "",
-                  f"{fig['view']}, {fig['strands']} strands visible there: grey at frame {t}, "
-                  f"green where they are at frame {t + d}, red where the motion paths put them "
+                  f"View {fig['view']}, {fig['strands']} strands visible there: grey at frame "
+                  f"{t}, green where they are at frame {t + d}, red where the motion paths put them "
                   f"(mean error {_fmt(fig['paths_mm'])} mm; {_fmt(fig['zero_mm'])} mm had they "
                   "not moved).", ""]
     return lines
 
 
-def write_report(capture_path, run_dir, out_dir) -> Path:
-    """Write ``out_dir/report.md`` with figures from an evaluated run.
+_INLINE = [
+    (re.compile(r"!\[([^\]]*)\]\(([^)\s]+)\)"), r'<img src="\2" alt="\1">'),
+    (re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)"), r'<a href="\2">\1</a>'),
+    (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
+    (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
+    (re.compile(r"(?<![\w*])\*([^*\s][^*]*)\*(?![\w*])"), r"<em>\1</em>"),
+]
+_CSS = ("body{font-family:system-ui,sans-serif;max-width:60em;margin:2em auto;padding:0 1em;"
+        "line-height:1.45;color:#222}img{max-width:100%;height:auto;image-rendering:pixelated}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.25em .6em;"
+        "text-align:right}td:first-child,th:first-child{text-align:left}code{background:#f3f3f3;"
+        "padding:0 .2em}")
+
+
+def _inline(text: str) -> str:
+    out = html.escape(text, quote=False)
+    for pattern, repl in _INLINE:
+        out = pattern.sub(repl, out)
+    return out
+
+
+def markdown_to_html(markdown: str, title: str = "dynhair report") -> str:
+    """The Markdown this module writes, as one self-contained HTML page.
+
+    Handles what :func:`write_report` emits: ``#``–``###`` headings, paragraphs, ``- ``
+    lists, pipe tables, images and links (their relative paths kept, so the page opens
+    from disk with no server), ``code``, ``**bold**`` and ``*italics*``. Not a general
+    Markdown parser.
+
+    >>> print(markdown_to_html("# T\\n\\nSome `x` and *y*.\\n\\n| a | b |\\n|---|---|\\n| 1 | 2 |",
+    ...                        "t").split("<body>")[1].split("</body>")[0].strip())
+    <h1>T</h1>
+    <p>Some <code>x</code> and <em>y</em>.</p>
+    <table>
+    <tr><th>a</th><th>b</th></tr>
+    <tr><td>1</td><td>2</td></tr>
+    </table>
+    """
+    body: list[str] = []
+    blocks = re.split(r"\n\s*\n", markdown.strip())
+    for block in blocks:
+        lines = block.split("\n")
+        first = lines[0]
+        if m := re.match(r"(#{1,3}) (.*)", first):
+            level = len(m.group(1))
+            body.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
+            rest = "\n".join(lines[1:]).strip()
+            if rest:
+                body.append(f"<p>{_inline(rest)}</p>")
+        elif all(line.startswith("|") for line in lines):
+            rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in lines]
+            body.append("<table>")
+            for i, cells in enumerate(rows):
+                if all(re.fullmatch(r":?-+:?", c) for c in cells):
+                    continue
+                tag = "th" if i == 0 and len(rows) > 1 and set(rows[1][0]) <= set(":-") else "td"
+                body.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>")
+            body.append("</table>")
+        elif all(line.startswith("- ") for line in lines):
+            body.append("<ul>" + "".join(f"<li>{_inline(line[2:])}</li>" for line in lines) + "</ul>")
+        elif len(lines) == 1 and re.fullmatch(r"!\[[^\]]*\]\([^)\s]+\)", first):
+            body.append(f"<figure>{_inline(first)}</figure>")
+        else:
+            body.append(f"<p>{_inline(' '.join(lines))}</p>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+            + "\n".join(body) + "\n</body>\n</html>\n")
+
+
+def _progress(enabled: bool, total: int):
+    """A rich bar on stderr laid out like the pipeline's; ``(bar, advance(label))``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("[bold]{task.description:<22}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled)
+    task = bar.add_task("report: reading", total=total)
+
+    def advance(next_label: str) -> None:
+        bar.update(task, advance=1, description=f"report: {next_label}")
+
+    return bar, advance
+
+
+def write_report(capture_path, run_dir, out_dir, progress: bool = False) -> Path:
+    """Write ``out_dir/report.md`` with figures from an evaluated run, and the same as
+    ``out_dir/report.html``.
 
     Parameters
     ----------
     capture_path : the capture folder.
     run_dir : the run folder, with the ``evaluation`` stage's output
         (:func:`dynhair.stages.evaluation.evaluation_stages`).
-    out_dir : where ``report.md``, ``report.json`` (the preprocessing scores and the
-        synthetic capture's description) and ``figures/`` go.
+    out_dir : where ``report.md``, ``report.html``, ``report.json`` (the preprocessing scores
+        and the synthetic capture's description) and ``figures/`` go.
+    progress : show a progress bar (on stderr) over the report's steps.
 
     Returns
     -------
     Path of ``report.md``.
     """
+    bar, advance = _progress(progress, 5)
+    with bar:
+        return _write_report(capture_path, run_dir, out_dir, advance)
+
+
+def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     cap = load_capture(capture_path)
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     ev = read_evaluation(run_dir)
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     scores = ev["preprocess"]
+    advance("overlays")
     synth_info = cap.root / "synth.json"
     synth = json.loads(synth_info.read_text()) if synth_info.exists() else None
     (out_dir / "report.json").write_text(json.dumps({"scores": scores, "synth": synth}, indent=1))
@@ -176,12 +297,15 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
     facing, back = [ev["views"]["facing"]], ev["views"]["back"]
     _overlay_masks(cap, run_dir, back, mid, figs / "hair_mask.png")
     _overlay_board_and_gt(cap, run_dir, facing[0], mid, figs / "board_and_gt.png")
+    advance("motion paths")
     lines = [f"# dynhair report — `{cap.root}`", ""]
     lines += [f"{len(cap.views)} views × {cap.num_frames} frames at {cap.fps:g} fps, "
               f"{cap.views[0].camera.width}×{cap.views[0].camera.height}; run folder `{run_dir}`.",
               ""]
-    if (cap.root / "contact_sheet.png").exists():
-        lines += ["## The capture", "", f"![contact sheet]({(cap.root / 'contact_sheet.png').resolve()})", ""]
+    if (cap.root / "contact_sheet.png").exists():  # copied: the report's pictures travel with it
+        shutil.copyfile(cap.root / "contact_sheet.png", figs / "contact_sheet.png")
+        lines += ["## The capture", "", "![contact sheet](figures/contact_sheet.png)", "",
+                  f"Every view ({', '.join(cap.view_names)}) at frame {mid}.", ""]
     if synth:
         sim, rend, cfg = synth["simulation"], synth["render"], synth["config"]
         ratio = np.asarray(sim["turning_angle_ratio"])
@@ -191,7 +315,7 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
                   f"{_fmt(ratio.min())}–{_fmt(ratio.max())}× rest, segment-length error "
                   f"{sim['max_length_error']:.2e}, max penetration {sim['max_penetration'] * 1e3:.2f} mm. "
                   f"Render {rend['seconds_per_view_frame']:.2f} s per view·frame "
-                  f"(timings: {synth['timings']}).", ""]
+                  f"(synthesis took {_seconds_list(synth['timings'])}).", ""]
     ht = scores["head_tracking"]
     if ht:
         lines += ["## Head tracking (chessboard + multi-view PnP)", "",
@@ -204,28 +328,35 @@ def write_report(capture_path, run_dir, out_dir) -> Path:
                   "(the rest interpolated).", ""]
     cb = scores["chessboard"]
     if cb:
+        per_view = ", ".join(f"{v} {100 * r:.0f} %" for v, r in cb.get("per_view", {}).items())
         lines += [f"OpenCV found the board in {cb['detection_rate'] * 100:.0f} % of the frames of "
-                  f"the views facing it ({', '.join(cb['facing_views']) or 'none'}).", ""]
+                  f"the views facing it ({per_view or 'none'}).", ""]
     lines += ["![board and GT](figures/board_and_gt.png)", "",
-              "Yellow circles: OpenCV corners; magenta crosses: the tracked head's board; "
-              "cyan dots: GT strand points marked visible.", ""]
+              f"View {facing[0]}, frame {mid}. Yellow circles: OpenCV corners; magenta crosses: "
+              "the tracked head's board; cyan dots: GT strand points marked visible.", ""]
     hm = scores["hair_masks"]
     lines += ["## Hair masks (GMM background removal)", "",
               f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
               f"{_fmt(hm['iou']['min'], 3)} over "
-              f"{hm['iou']['n']} masks (trained on {hm['trained_on']}).", "",
+              f"{hm['iou']['n']} masks (trained on {_frames_list(hm['trained_on'])}).", "",
               "![hair mask](figures/hair_mask.png)", "",
-              "Green: predicted hair mask; red: ground truth.", ""]
+              f"View {back}, frame {mid}. Green: predicted hair mask; red: ground truth.", ""]
     gp = scores["gt_projection"]
     if gp:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
                   "flagged visible fall on rendered hair.", ""]
     lines += _motion_section(cap, run_dir, figs, ev)
+    advance("strand prediction")
     if ev.get("prediction") is not None:
         lines += _prediction_section(run_dir, figs, ev)
+    advance("writing")
     lines += ["## What is not built yet", "",
               "Directed ribbons (§3), spacetime optimization (§5): see the project's open "
               "issues.", ""]
     path = out_dir / "report.md"
-    path.write_text("\n".join(lines))
+    text = "\n".join(lines)
+    path.write_text(text, encoding="utf-8")
+    (out_dir / "report.html").write_text(markdown_to_html(text, f"dynhair report — {cap.root.name}"),
+                                         encoding="utf-8")
+    advance("done")
     return path

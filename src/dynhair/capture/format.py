@@ -45,7 +45,7 @@ import numpy as np
 from ._files import write_json
 from .camera import Camera
 from .head import Head, HeadMotion
-from .views import FrameSource, read_image
+from .views import FrameSource, decode_image
 
 FORMAT = "dynhair-capture/1"
 
@@ -145,11 +145,7 @@ class Capture:
 
 def read_mask(path) -> np.ndarray:
     """Mask image → (H, W) bool, see :meth:`Capture.load_mask`."""
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        read_image(path)  # raises FrameReadError with the path
+    img = decode_image(path)  # FrameReadError (one line, no libpng output) if unreadable
     half = np.iinfo(img.dtype).max / 2 if np.issubdtype(img.dtype, np.integer) else 0.5
     if img.ndim == 2:
         return img > half

@@ -14,12 +14,16 @@ from .validate import CaptureError, inspect_capture
 __all__ = ["load_capture"]
 
 
-def load_capture(path) -> Capture:
+def load_capture(path, check_frames: str = "first", progress=None) -> Capture:
     """Validate and load a capture folder (or its ``capture.json``).
 
     Parameters
     ----------
     path : capture folder or its ``capture.json``.
+    check_frames : ``"first"`` decodes the first and last frame of each view; ``"all"`` also
+        reads the header of every frame (size, readable, not truncated).
+    progress : optional ``progress(done, total)`` callback, called as frames are checked (see
+        :func:`~dynhair.capture.validate.inspect_capture`).
 
     Returns
     -------
@@ -30,7 +34,7 @@ def load_capture(path) -> Capture:
     CaptureError
         (a ``ValueError``) listing every problem found, each with file and fix.
     """
-    problems, parts = inspect_capture(path)
+    problems, parts = inspect_capture(path, check_frames, progress)
     if problems:
         raise CaptureError(problems, parts.get("root", Path(path)))
     return Capture(**parts)
