@@ -2,18 +2,22 @@
 
 ::
 
-    dynhair info CAPTURE                      check a capture folder and describe it
+    dynhair info CAPTURE [--check-frames all|first]
+                                              check a capture folder (every frame's header
+                                              by default) and describe it
     dynhair run CAPTURE -o RUN                run the reconstruction stages into RUN/
         [--scheduler tcp://HOST:8786 | local-cluster] [--workers N] [--processes]
-        [--stages a,b] [--force] [--quiet]
+        [--stages a,b] [--force] [--quiet] [--check-frames all|first]
     dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
     dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--report R]
                                               score against ground truth
-    dynhair export SRC OUT [--format usd|hair|data|ply|npz]
-                                              convert dynamic strands (.zarr or .npz)
+    dynhair export SRC OUT [--format usd|zarr|npz|hair|data|ply] [--fps F] [--width-um 70]
+                                              convert dynamic strands (a .zarr store, .npz,
+                                              a capture's gt/strands.npz) to USD, zarr, .npz
+                                              or per-frame .hair/.data/.ply (DIR/%04d.hair)
 
 ``dynhair run`` is resumable: run the same command again after an interruption
 and only the missing items are computed; see :mod:`dynhair.pipeline` for what
@@ -36,10 +40,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-EXPORT_SUFFIXES = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".hair": "hair", ".data": "data",
-                   ".ply": "ply", ".npz": "npz"}
-
-
 def _fail(message: str, code: int = 2) -> typer.Exit:
     """Print a user-facing error in red on stderr and return the Exit to raise."""
     from rich.console import Console
@@ -48,16 +48,53 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-@app.command()
-def info(capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json.")):
-    """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
-    from dynhair.capture import CaptureError, describe_capture
+CHECK_FRAMES_HELP = ("all: read the header of every frame (size, a real image, not truncated; "
+                     "a few hundred bytes each); first: decode only the first and last frame "
+                     "of each view.")
 
+
+def _check_frames_option(value: str) -> str:
+    if value not in ("all", "first"):
+        raise _fail(f"--check-frames {value!r}: use all or first")
+    return value
+
+
+def _frame_check_progress(enabled: bool):
+    """``(context manager, callback(done, total))`` drawing a progress bar on stderr while
+    every frame's header is read; the bar is removed when done."""
+    import contextlib
+
+    if not enabled:
+        return contextlib.nullcontext(), None
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("[bold]{task.description:<18}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=Console(stderr=True), transient=True)
+    task = bar.add_task("checking frames", total=None)
+    return bar, lambda done, total: bar.update(task, completed=done, total=total)
+
+
+def _load_checked(capture: Path, check_frames: str, quiet: bool, describe: bool = False):
+    """Load (or describe) a capture with every frame's header checked; CaptureError → exit 2."""
+    from dynhair.capture import CaptureError, describe_capture, load_capture
+
+    bar, progress = _frame_check_progress(not quiet and check_frames == "all")
     try:
-        text = describe_capture(capture)
+        with bar:
+            return (describe_capture if describe else load_capture)(capture, check_frames, progress)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
-    typer.echo(text)
+
+
+@app.command()
+def info(
+    capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json."),
+    check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
+    typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
 
 
 @app.command()
@@ -77,9 +114,9 @@ def run(
                      "or 'gt' (cut from the GT "
                      "strands; synthetic captures only)."),
     strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
+    check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
 ):
     """Run the reconstruction stages on a capture; re-run the same command to resume."""
-    from dynhair.capture import CaptureError, load_capture
     from dynhair.pipeline import make_executor
     from dynhair.stages import default_stages
     from dynhair.stages.spacetime import SpacetimeConfig
@@ -95,10 +132,8 @@ def run(
     known = {s.name for s in registered}
     if only is not None and (not only or set(only) - known):
         raise _fail(f"unknown stage(s) {sorted(set(only) - known) or only}; the stages are {sorted(known)}")
-    try:
-        load_capture(capture)  # every problem of the capture at once, before any work
-    except CaptureError as exc:
-        raise _fail(str(exc)) from None
+    # every problem of the capture at once (every frame's header too), before any work
+    _load_checked(capture, _check_frames_option(check_frames), quiet)
     try:
         executor = make_executor(scheduler, workers, processes=processes)
     except (ConnectionError, ValueError) as exc:
@@ -109,17 +144,38 @@ def run(
 
 def _run_stages(capture, output, stages, executor, only, force: bool, quiet: bool):
     """Run the pipeline, close the executor, print the summary; failures exit 1 without a traceback."""
-    from dynhair.pipeline import PipelineError, run_pipeline
+    from dynhair.pipeline import PipelineError, StageFailed, run_pipeline
 
     try:
         summary = run_pipeline(capture, output, stages, executor=executor, only=only, force=force,
                                progress=not quiet)
+    except StageFailed as exc:
+        raise _fail(_stage_failed_message(exc), 1) from None
     except (PipelineError, ValueError) as exc:
         raise _fail(str(exc), 1) from None
     finally:
         executor.close()
     typer.echo(str(summary))
     return summary
+
+
+def _stage_failed_message(exc) -> str:
+    """A failed stage's message, with an unreadable frame's one-line error (view, frame, file,
+    fix) instead of a traceback summary."""
+    bad = [(item, summary.split("\n", 1)[0].removeprefix("FrameReadError: "))
+           for item, summary in exc.failures if summary.startswith("FrameReadError: ")]
+    if not bad:
+        return str(exc)
+    n = len(exc.failures)
+    lines = [f"stage {exc.stage!r}: {len(bad)} of its failed items could not read a frame "
+             "(nothing was cached for them; fix the frames and run again to resume):"]
+    lines += [f"  - {message}" for _, message in bad[:10]]
+    if len(bad) > 10:
+        lines.append(f"  ... and {len(bad) - 10} more")
+    if n > len(bad):
+        lines.append(f"  ({n - len(bad)} other failed items: see <item>.error.txt in the stage "
+                     "folder)")
+    return "\n".join(lines)
 
 
 def _parse_size(size: str) -> tuple[int, int]:
@@ -172,28 +228,40 @@ def synth(
 
 @app.command()
 def export(
-    src: Path = typer.Argument(..., help="Dynamic strands: a .zarr store or an .npz file."),
-    out: Path = typer.Argument(..., help="Output file (per-frame formats derive frame names from it)."),
+    src: Path = typer.Argument(..., help="Dynamic strands: a run's .zarr store, any zarr store, an .npz "
+                               "(dynhair's, or a capture's gt/strands.npz), a .npy or a capture folder."),
+    out: Path = typer.Argument(..., help="out.usdc|.usda|.usd, out.zarr, out.npz, or per frame: "
+                               "DIR/%04d.hair (.data, .ply) or a folder DIR with --format."),
     format: str | None = typer.Option(
-        None, "--format", "-f", help="usd, hair, data, ply or npz (default: from OUT's suffix)."),
+        None, "--format", "-f", help="usd, zarr, npz, hair, data or ply (default: from OUT's suffix)."),
+    fps: float | None = typer.Option(None, min=0.001, help="Frames per second, for arrays that do "
+                                     "not store it and have no capture.json beside them."),
+    width_um: float = typer.Option(70.0, "--width-um", min=0.0, help="Strand width in micrometres "
+                                   "(USD widths, .hair thickness)."),
+    overwrite: bool = typer.Option(False, help="Replace an existing .zarr store."),
 ):
-    """Convert dynamic strands to USD, cyHair .hair, USC .data, PLY or .npz."""
-    fmt = format or EXPORT_SUFFIXES.get(out.suffix.lower())
-    if fmt not in set(EXPORT_SUFFIXES.values()):
-        raise _fail(f"cannot tell the export format of {out} ({format!r}); pass --format "
-                    f"one of {sorted(set(EXPORT_SUFFIXES.values()))}")
+    """Convert dynamic strands to USD, zarr, .npz, or per-frame cyHair .hair, USC .data, PLY."""
     from dynhair.export import export_strands
-    from dynhair.export.store import load_npz, open_dynamic_strands
+    from dynhair.export.sources import (
+        ExportPathError,
+        describe_export,
+        open_strands,
+        resolve_output,
+    )
 
-    is_npz = src.suffix.lower() == ".npz"
-    if not is_npz and not (src.suffix.lower() == ".zarr" or src.is_dir()):
-        raise _fail(f"{src}: expected a .zarr store or an .npz file of dynamic strands")
+    if out.resolve() == src.resolve():
+        raise _fail(f"{out}: the output is the input; write to another path")
     try:
-        strands = load_npz(src) if is_npz else open_dynamic_strands(src)
-        written = export_strands(out, strands, fmt)
-    except (ValueError, OSError, RuntimeError) as exc:  # missing file, incomplete store, bad data
+        strands, kind = open_strands(src, fps)
+        target, fmt = resolve_output(out, format, strands.num_frames)
+        kwargs = {"usd": {"widths": width_um * 1e-6}, "hair": {"thickness": width_um * 1e-6},
+                  "zarr": {"overwrite": overwrite}}.get(fmt, {})
+        written = export_strands(target, strands, fmt, **kwargs)
+    except FileExistsError:
+        raise _fail(f"{out} already exists; pass --overwrite to replace it") from None
+    except (ExportPathError, ValueError, OSError, RuntimeError) as exc:  # incomplete store, bad data
         raise _fail(str(exc)) from None
-    typer.echo(f"wrote {written if written is not None else out}")
+    typer.echo(describe_export(written, fmt, strands, kind, width_um * 1e-6))
 
 
 if __name__ == "__main__":
@@ -329,7 +397,7 @@ def evaluate(
 
         _run_stages(capture, run_dir, [*default_stages(), *evaluation_stages()],
                     make_executor(None, None), [EVALUATION], False, True)
-        typer.echo(f"report: {write_report(capture, run_dir, report)}")
+        typer.echo(f"report: {write_report(capture, run_dir, report, progress=True)}")
 
 
 @app.command()
@@ -357,8 +425,8 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        run_pipeline(capture, run_dir, [*default_stages(), *evaluation_stages()],
-                     executor=executor)
+        summary = run_pipeline(capture, run_dir, [*default_stages(), *evaluation_stages()],
+                               executor=executor)
     finally:
         executor.close()
     from dynhair.export import export_strands
@@ -371,11 +439,13 @@ def demo(
     rest_file = capture / "gt" / "rest_strands.npz"
     roots = np.load(rest_file)["roots"] if rest_file.exists() else gt[0, :, 0]
     export_strands(gt_usd, DynamicStrands(gt, roots, fps=cap.fps))
-    report = write_report(capture, run_dir, folder)
+    report = write_report(capture, run_dir, folder, progress=True)
+    typer.echo(str(summary))
     typer.echo(f"capture:  {capture}  (contact sheet: {capture / 'contact_sheet.png'}, videos: {capture / 'previews'})")
-    typer.echo(f"run:      {run_dir}")
+    typer.echo(f"run:      {run_dir}  (each stage's manifest.json lists its items)")
     typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
-    typer.echo(f"report:   {report}")
+    typer.echo(f"report:   {report}  and {report.with_suffix('.html')} (open in a browser)")
+    typer.echo(f"figures:  {report.parent / 'figures'}/  scores: {report.parent / 'report.json'}")
 
 
 @app.command()

@@ -6,23 +6,28 @@
 1. the slice image;
 2. the direction field in pseudo-colour (hue = path angle ``atan2(1, dx)`` via
    :func:`dynhair.orient.orientation_to_color`; brightness = confidence, so unreliable
-   directions fade to black, as in Fig. 6b–d);
+   directions fade to black, as in Fig. 6b–d), with a hue wheel (:func:`hue_wheel`) as
+   its legend in the top-right corner;
 3. the confidence map (grey, with the sigma threshold's contour in red);
 4. the traced paths over the dimmed slice (one colour per path).
 
 :func:`slice_figure_for_view` cuts the slice from a capture view, runs the detector and the
-tracer with a :class:`~dynhair.motion.extract.MotionPathsConfig` and draws the figure.
+tracer with a :class:`~dynhair.motion.extract.MotionPathsConfig` and draws the figure;
+:func:`slice_through_hair` picks which view and row to draw.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dynhair.motion.detector import path_angle, slice_ridges
 
-__all__ = ["plot_slice_figure", "slice_figure_for_view"]
+__all__ = ["SliceChoice", "hue_wheel", "plot_slice_figure", "slice_figure_for_view",
+           "slice_through_hair"]
 
 
 def _to_rgb8(slice_image) -> np.ndarray:
@@ -38,6 +43,104 @@ def _direction_colors(dx, confidence) -> np.ndarray:
     from dynhair.orient import orientation_to_color
 
     return orientation_to_color(path_angle(dx), np.clip(confidence, 0.0, 1.0))
+
+
+def hue_wheel(size: int) -> np.ndarray:
+    """The legend of the direction panel: a disc whose colour at angle ``a`` (image axes, x
+    right, y down; here x along the slice, t down) is the colour of a path at that angle,
+    brightness rising from the centre as confidence does; white outside the disc.
+
+    Parameters
+    ----------
+    size : int, side of the square picture, pixels.
+
+    Returns
+    -------
+    (size, size, 3) uint8 RGB.
+
+    >>> w = hue_wheel(21)
+    >>> w.shape, w[0, 0].tolist(), bool((w[10, 20] == w[10, 0]).all())  # undirected: a ≡ a + π
+    ((21, 21, 3), [255, 255, 255], True)
+    """
+    from dynhair.orient import orientation_to_color
+
+    c = (size - 1) / 2.0
+    y, x = np.mgrid[0:size, 0:size] - c
+    r = np.hypot(x, y) / max(c, 1e-9)
+    wheel = orientation_to_color(np.arctan2(y, x) % np.pi, np.clip(r, 0.0, 1.0))
+    wheel[r > 1.0] = 255
+    return wheel
+
+
+@dataclass(frozen=True)
+class SliceChoice:
+    """The view and image row the slice figure shows (see :func:`slice_through_hair`).
+
+    Attributes
+    ----------
+    view : view name.
+    row : image row y, pixels.
+    columns : ``(x0, x1)`` pixel columns the path samples on hair span on that row.
+    paths : number of motion paths with a sample on hair on that row.
+    mean_length : samples on hair on that row per such path (frames).
+    """
+
+    view: str
+    row: int
+    columns: tuple[int, int]
+    paths: int
+    mean_length: float
+
+
+def slice_through_hair(samples: Mapping[str, tuple], hair: Mapping[str, np.ndarray | None]
+                       ) -> SliceChoice | None:
+    """The row with the most horizontal motion-path samples on hair, over every view.
+
+    Counting only samples on hair (a mask of one frame, e.g. the run's hair mask of the
+    middle frame) keeps the chessboard's, the skin's and the neck's paths from picking the
+    row, so long paths through the hair win (paper Figs. 5–6 show a slice through hair).
+
+    Parameters
+    ----------
+    samples : view name → ``(rows, path, x)``: (M,) int image row of each horizontal path
+        sample, (M,) int path id, (M,) float position along the row, pixels
+        (:class:`~dynhair.motion.paths.MotionPaths` ``slice``, ``path``, ``x``).
+    hair : view name → (H, W) bool hair mask, or None (every sample of the view counts).
+
+    Returns
+    -------
+    SliceChoice, or None when no view has a sample on hair.
+
+    Examples
+    --------
+    >>> rows, path, x = np.array([3, 3, 3, 7]), np.array([0, 0, 1, 2]), np.array([1., 2., 5., 4.])
+    >>> slice_through_hair({"cam00": (rows, path, x)}, {"cam00": None})
+    SliceChoice(view='cam00', row=3, columns=(1, 5), paths=2, mean_length=1.5)
+    >>> slice_through_hair({"cam00": (rows[:0], path[:0], x[:0])}, {}) is None
+    True
+    """
+    best: tuple | None = None
+    for name, (rows, path, x) in samples.items():
+        rows, path, x = np.asarray(rows, np.int64), np.asarray(path), np.asarray(x, np.float64)
+        if rows.size == 0:
+            continue
+        mask = hair.get(name)
+        if mask is not None and mask.shape[0] > rows.max():
+            xi = np.clip(np.round(x).astype(np.int64), 0, mask.shape[1] - 1)
+            on_hair = mask[np.clip(rows, 0, mask.shape[0] - 1), xi]
+        else:
+            on_hair = np.ones(rows.shape, bool)
+        if not on_hair.any():
+            continue
+        per_row = np.bincount(rows[on_hair])
+        r = int(np.argmax(per_row))
+        if best is None or per_row[r] > best[0]:
+            on = (rows == r) & on_hair
+            n = len(np.unique(path[on]))
+            best = (int(per_row[r]), SliceChoice(
+                name, r, (int(np.floor(x[on].min())), int(np.ceil(x[on].max()))), n,
+                float(per_row[r]) / max(n, 1)))
+    return None if best is None else best[1]
 
 
 def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigma: float = 0.3,
@@ -75,6 +178,9 @@ def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigm
 
     panel_img = big(img)
     panel_dir = big(_direction_colors(dx, conf))
+    d = min(64, panel_dir.shape[0] // 3, panel_dir.shape[1] // 3)
+    if d >= 15:  # the hue-wheel legend, top right, on a white square
+        panel_dir[2:d + 2, -d - 2:-2] = hue_wheel(d)
     grey = (conf * 255).astype(np.uint8)
     panel_conf = big(np.repeat(grey[:, :, None], 3, axis=2))
     above = big((conf > sigma).astype(np.uint8))
@@ -99,6 +205,8 @@ def plot_slice_figure(slice_image, dx, confidence, paths_on_slice, path, *, sigm
         return np.concatenate([band, panel], axis=0)
 
     panels = [labelled(p, t_) for p, t_ in zip(panels, labels)]
+    if d < 15 and panels[1].shape[1] >= 200:  # short slices: the legend goes into the label band
+        panels[1][1:17, 180:196] = hue_wheel(16)
     wide = W > 2 * T  # short slices (few frames): stack the panels; tall ones side by side
     gap = np.full((6, W * s, 3) if wide else (panels[0].shape[0], 6, 3), 255, np.uint8)
     parts = [panels[0], gap, panels[1], gap, panels[2], gap, panels[3]]

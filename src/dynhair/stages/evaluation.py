@@ -7,7 +7,8 @@ to score against): ``dynhair demo`` and ``dynhair evaluate --report`` add it wit
 
     RUN/evaluation/capture/evaluation.json   {"preprocess": scores, "motion": ..., "prediction": ...,
                                               "limits": ..., "limits_text": str, "figures": {...}}
-    RUN/evaluation/capture/motion_paths.png  one slice of one view (paper Figs. 5–6), with GT masks
+    RUN/evaluation/capture/motion_paths.png  one slice of one view (paper Figs. 5–6): the row with
+                                             the most motion-path samples on hair
     RUN/evaluation/capture/prediction.png    GT strands predicted Δ = 3 frames ahead (with GT)
 
 ``motion`` and ``prediction`` are None when the capture has no ground truth; the scores are
@@ -29,7 +30,14 @@ from dynhair.capture.ground_truth import read_gt_mask
 from dynhair.pipeline.stage import Item, Stage
 
 from .motion import PATHS, read_view_paths
-from .preprocess import CHESSBOARD, HAIR_CLASSIFIER, HAIR_MASKS, HEAD_TRACKING, PreprocessRun
+from .preprocess import (
+    CHESSBOARD,
+    HAIR_CLASSIFIER,
+    HAIR_MASKS,
+    HEAD_TRACKING,
+    PreprocessRun,
+    read_mask,
+)
 
 __all__ = ["EVALUATION", "EvaluationConfig", "evaluation_figure", "evaluation_stage",
            "evaluation_stages", "read_evaluation"]
@@ -69,22 +77,55 @@ def _jsonable(x):
     return x
 
 
-def _slice_figure(cap, view: str, out: Path) -> dict:
-    """The row crossing the most GT hair in the middle frame (cropped to it), else the middle
-    row: slice, direction, confidence and traced paths."""
-    from dynhair.figures.paths import slice_figure_for_view
+def _hair_of(cap, run: Path, view: str, frame: int) -> np.ndarray | None:
+    """(H, W) bool hair of ``view`` at ``frame``: the run's mask, else the GT coverage, else
+    None."""
+    try:
+        return read_mask(run, view, frame)
+    except OSError:  # no hair_masks output for that item (FileNotFoundError) or unreadable
+        cov = read_gt_mask(cap, view, frame)
+        return None if cov is None else cov > 127
 
+
+def _slice_figure(cap, run: Path, fallback_view: str, out: Path) -> dict:
+    """The slice figure (paper Figs. 5–6) on the row with the most motion-path samples on hair
+    (:func:`dynhair.figures.paths.slice_through_hair`, the run's hair mask of the middle
+    frame), cropped to the columns they span; without paths on hair, the row of
+    ``fallback_view`` crossing the most GT hair, else its middle row."""
+    from dynhair.figures.paths import slice_figure_for_view, slice_through_hair
+
+    mid = cap.num_frames // 2
+    samples, hair = {}, {}
+    for name in cap.view_names:
+        try:
+            horizontal = [p for p in read_view_paths(run, name) if p.direction == "horizontal"]
+        except FileNotFoundError:
+            continue
+        if horizontal:
+            p = horizontal[0]
+            samples[name] = (p.slice, p.path, p.x)
+            hair[name] = _hair_of(cap, run, name, mid)
+    choice = slice_through_hair(samples, hair)
+    if choice is not None:
+        view, row, cols = choice.view, choice.row, choice.columns
+    else:
+        view, cols = fallback_view, None
+        row = cap.view(view).camera.height // 2
+        cov = read_gt_mask(cap, view, mid)
+        if cov is not None and (cov > 0).any():
+            row = int(np.argmax((cov > 0).sum(1)))
+            on = np.flatnonzero(cov[row] > 0)
+            cols = (int(on[0]), int(on[-1]))
     v = cap.view(view)
-    row, crop = v.camera.height // 2, None
-    cov = read_gt_mask(cap, view, cap.num_frames // 2)
-    if cov is not None:
-        row = int(np.argmax((cov > 0).sum(1)))
-        cols = np.flatnonzero(cov[row] > 0)
-        crop = (max(0, int(cols[0]) - 10), min(v.camera.width, int(cols[-1]) + 11))
+    crop = None if cols is None else (max(0, cols[0] - 10), min(v.camera.width, cols[1] + 11))
     slice_figure_for_view(v.source, row, out / "motion_paths.png", crop=crop,
                           scale=max(3, 600 // (crop[1] - crop[0]) if crop else 3),
-                          title=f"{view} row {row}: slice, direction, confidence, paths")
-    return {"file": "motion_paths.png", "view": view, "row": row}
+                          title=f"{view} row {row}, frames 0-{cap.num_frames - 1}: slice, "
+                                "direction, confidence, paths")
+    return {"file": "motion_paths.png", "view": view, "row": row, "frames": cap.num_frames,
+            "columns": None if cols is None else list(cols),
+            "paths_on_hair": 0 if choice is None else choice.paths,
+            "mean_length_on_hair": 0.0 if choice is None else choice.mean_length}
 
 
 def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> None:
@@ -102,7 +143,7 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
     back = cap.view_names[len(cap.view_names) // 2]
     doc = {"preprocess": scores, "views": {"facing": facing[0], "back": back},
            "motion": None, "prediction": None, "limits": None, "limits_text": None,
-           "figures": {"motion_paths": _slice_figure(cap, facing[0], out)}}
+           "figures": {"motion_paths": _slice_figure(cap, run, facing[0], out)}}
     if cap.ground_truth is not None:
         paths = {v: read_view_paths(run, v) for v in cap.view_names}
         doc["motion"] = evaluate_motion(cap, paths, deltas=(1,), max_points=config.motion_points,
