@@ -3,7 +3,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from dynhair.evaluate.geometry import polyline_tangents
-from dynhair.synth.gt_ribbons import gt_ribbons, read_ribbons_npz, write_ribbons_npz
+from dynhair.static.ribbons import Ribbons, read_ribbons, write_ribbons
+from dynhair.synth.gt_ribbons import gt_ribbons
 
 
 def _strands(rng, n=40, k=20):
@@ -36,8 +37,10 @@ def test_format_and_only_hair_two_views_see(tmp_path):
     _, j = cKDTree(pts).query(p)
     t = polyline_tangents(p, o)
     assert np.median((t * gt_tan[j]).sum(1)) > 0.95               # directed like the GT
-    write_ribbons_npz(tmp_path / "f0000" / "ribbons.npz", p, o, r, c)
-    back = read_ribbons_npz(tmp_path / "f0000" / "ribbons.npz")
+    (tmp_path / "f0000").mkdir()
+    write_ribbons(tmp_path / "f0000" / "ribbons.npz", Ribbons(p, o, r, c))
+    rb = read_ribbons(tmp_path / "f0000" / "ribbons.npz")
+    back = (rb.points, rb.offsets, rb.ribbon, rb.confidence)
     for a, b in zip(back, (p, o, r, c), strict=True):
         np.testing.assert_array_equal(a, b)
 

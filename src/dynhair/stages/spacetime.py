@@ -96,7 +96,8 @@ class SpacetimeConfig:
 
 def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> None:
     """Pipeline function of ``gt_ribbons`` (granularity ``frame``)."""
-    from dynhair.synth.gt_ribbons import gt_ribbons, views_seeing, write_ribbons_npz
+    from dynhair.static.ribbons import Ribbons, write_ribbons
+    from dynhair.synth.gt_ribbons import gt_ribbons, views_seeing
 
     cap = ctx.capture()
     if cap.ground_truth is None:
@@ -107,7 +108,7 @@ def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> Non
     rng = np.random.default_rng(config.seed + 7919 * item.frame)
     pts, off, rib, conf = gt_ribbons(strands, seen, rng, piece_m=config.piece_m,
                                      noise_m=config.noise_m, min_views=config.min_views)
-    write_ribbons_npz(out / "ribbons.npz", pts, off, rib, conf)
+    write_ribbons(out / "ribbons.npz", Ribbons(pts, off, rib, conf))
 
 
 def _path_indices(ctx, views):

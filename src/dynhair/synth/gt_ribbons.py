@@ -20,7 +20,7 @@ their visibility, so §5 can be developed and its ceiling measured (issue 17, ``
 
 The result has the on-disk format of the real ribbons, ``RUN/ribbons/f<frame:04d>/ribbons.npz``
 with ``points (P, 3) float32``, ``offsets (C+1,) int64`` (each piece root → tip),
-``ribbon (C,) int32`` and ``confidence (P,) float32`` (:func:`write_ribbons_npz`).
+``ribbon (C,) int32`` and ``confidence (P,) float32`` (written with :func:`dynhair.static.ribbons.write_ribbons`).
 
 Examples
 --------
@@ -34,11 +34,9 @@ Examples
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-__all__ = ["gt_ribbons", "read_ribbons_npz", "views_seeing", "write_ribbons_npz"]
+__all__ = ["gt_ribbons", "views_seeing"]
 
 
 def _resample_with_vertex(strands, spacing):
@@ -195,28 +193,3 @@ def views_seeing(capture, frame: int, strands=None) -> np.ndarray:
         else:
             count += hair_visibility(v.camera, strands, head, capture.head.faces)
     return count
-
-
-def write_ribbons_npz(path, points, offsets, ribbon, confidence) -> Path:
-    """Write ribbons in the ``RUN/ribbons/f<frame:04d>/ribbons.npz`` format (keys ``points,
-    offsets, ribbon, confidence``); until ``dynhair.static.ribbons.write_ribbons`` lands."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, points=np.asarray(points, np.float32),
-                        offsets=np.asarray(offsets, np.int64),
-                        ribbon=np.asarray(ribbon, np.int32),
-                        confidence=np.asarray(confidence, np.float32))
-    return path
-
-
-def read_ribbons_npz(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Read :func:`write_ribbons_npz`'s file → ``points, offsets, ribbon, confidence``."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no ribbons (run the ribbons stage, or --ribbons gt)")
-    with np.load(path) as z:
-        missing = {"points", "offsets", "ribbon", "confidence"} - set(z.files)
-        if missing:
-            raise ValueError(f"{path}: missing {sorted(missing)}; expected keys points, "
-                             "offsets, ribbon, confidence")
-        return z["points"], z["offsets"], z["ribbon"], z["confidence"]
