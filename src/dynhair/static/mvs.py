@@ -47,6 +47,8 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from dynhair.capture.camera import distort_normalized, normalized_to_pixel
+
 __all__ = ["DepthMap", "MVSParams", "ViewStack", "depth_map", "head_depth", "hull_depth_range",
            "line_cost", "select_neighbors", "stack_views"]
 
@@ -364,6 +366,11 @@ def _raster_depth(uv, depth, faces, width, height):
 
 
 # --------------------------------------------------------------------------- numba core
+# the camera model of dynhair.capture.camera, compiled (as dynhair.geometry.projection does)
+_distort = numba.njit(cache=True, inline="always")(distort_normalized)
+_to_pixel = numba.njit(cache=True, inline="always")(normalized_to_pixel)
+
+
 @numba.njit(cache=True, inline="always")
 def _project(x, y, z, R, t, K, dist):
     """World point → (u, v, zc) of one camera (OpenCV model with distortion)."""
@@ -376,12 +383,9 @@ def _project(x, y, z, R, t, K, dist):
     b = yc / zc
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     if k1 != 0.0 or k2 != 0.0 or p1 != 0.0 or p2 != 0.0 or k3 != 0.0:
-        r2 = a * a + b * b
-        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        ad = a * rad + 2 * p1 * a * b + p2 * (r2 + 2 * a * a)
-        bd = b * rad + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b
-        a, b = ad, bd
-    return K[0, 0] * a + K[0, 1] * b + K[0, 2], K[1, 1] * b + K[1, 2], zc
+        a, b = _distort(a, b, k1, k2, p1, p2, k3)      # the one camera model
+    u, v = _to_pixel(a, b, K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1])
+    return u, v, zc
 
 
 @numba.njit(cache=True, inline="always")
