@@ -21,7 +21,7 @@ from dynhair.pipeline import make_executor, run_pipeline
 from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
 from dynhair.stages import default_stages
-from dynhair.stages.spacetime import SpacetimeConfig
+from dynhair.stages.spacetime import SpacetimeConfig, read_strands
 
 numba.set_num_threads(1)
 capture, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -37,7 +37,7 @@ try:
 finally:
     ex.close()
 print("pipeline wall s", round(time.time() - clock, 1))
-print(json.dumps(evaluate_sequence(capture, run), indent=1, default=float))
+print(json.dumps(evaluate_sequence(capture, read_strands(run)), indent=1, default=float))
 s = json.load(open(f"{run}/spacetime/capture/summary.json"))
 print(json.dumps({k: s.get(k) for k in ("seconds_per_frame", "em", "warp", "grown", "valid",
                                         "frames", "strands", "peak_rss_mb")}, indent=1))

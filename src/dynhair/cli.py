@@ -334,9 +334,10 @@ def evaluate(
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:
         if ribbons:
-            from dynhair.evaluate.ribbons import evaluate_ribbons, format_ribbons_table
+            from dynhair.evaluate.ribbons import format_ribbons_table
+            from dynhair.stages.ribbons import evaluate_run_ribbons
 
-            rows = evaluate_ribbons(cap, run_dir)
+            rows = evaluate_run_ribbons(cap, run_dir)
             typer.echo(json.dumps(rows, indent=1, default=float))
             typer.echo(format_ribbons_table(rows, cap.root.name))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}

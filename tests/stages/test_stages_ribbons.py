@@ -23,9 +23,9 @@ def test_stage_writes_directed_ribbons_for_every_frame(tiny, tmp_path):
     pre = [s for s in preprocess_stages() if s.name in ("chessboard", "head_tracking", "scalp_roots")]
     stages = pre + standin_stages() + ribbons_stages()
     run_pipeline(tiny, tmp_path / "run", stages, progress=False)
-    from dynhair.evaluate.ribbons import evaluate_ribbons
+    from dynhair.stages.ribbons import evaluate_run_ribbons
 
-    rows = evaluate_ribbons(tiny, tmp_path / "run")
+    rows = evaluate_run_ribbons(tiny, tmp_path / "run")
     assert [r["frame"] for r in rows] == [0, 1]
     for r in rows:
         rib = load_frame_ribbons(tmp_path / "run", r["frame"])
@@ -36,7 +36,7 @@ def test_stage_writes_directed_ribbons_for_every_frame(tiny, tmp_path):
         assert np.all(np.diff(rib.offsets) >= 2)
     again = run_pipeline(tiny, tmp_path / "run", stages, progress=False)
     assert {s.name: s.skipped for s in again.stages}["ribbons"] == 2      # cached
-    from dynhair.evaluate.ribbons import ribbons_report_section
+    from dynhair.stages.ribbons import ribbons_report_section
 
     section = ribbons_report_section(tiny, tmp_path / "run", tmp_path / "report")
     png = next((tmp_path / "report").glob("ribbons_*.png"))

@@ -11,7 +11,7 @@ Per frame (:func:`score_ribbons`), with :func:`dynhair.evaluate.geometry.precisi
   with the nearest matching GT point's;
 - the same unsigned scores for the oriented points before linking, side by side.
 
-:func:`evaluate_ribbons` does it for the frames of a run (``dynhair evaluate CAPTURE RUN
+:func:`dynhair.stages.ribbons.evaluate_run_ribbons` does it for the frames of a run (``dynhair evaluate CAPTURE RUN
 --ribbons``); :func:`ribbons_bench` builds the ribbons from GT stand-in points
 (:func:`dynhair.synth.hair_points.standin_hair_points`) on a list of captures: the ceiling the
 linking and direction steps reach with ideal MVS points.
@@ -27,9 +27,8 @@ from scipy.spatial import cKDTree
 
 from .geometry import THRESHOLDS, polyline_tangents, precision_recall
 
-__all__ = ["dense_gt", "direction_right_share", "draw_ribbons", "evaluate_ribbons",
-           "format_ribbons_table", "gt_frame", "ribbon_figure", "ribbons_bench",
-           "ribbons_report_section", "score_ribbons"]
+__all__ = ["dense_gt", "direction_right_share", "draw_ribbons", "format_ribbons_table",
+           "gt_frame", "ribbon_figure", "ribbons_bench", "score_ribbons"]
 
 
 def dense_gt(strands, visibility=None, spacing_m: float = 0.001, min_views: int = 2):
@@ -236,46 +235,8 @@ def gt_frame(capture, frame: int):
     return strands, vis
 
 
-def evaluate_ribbons(capture, run_dir, frames=None) -> list[dict]:
-    """Score the ``ribbons`` stage's output (and its ``hair_points``) frame by frame.
-
-    Parameters
-    ----------
-    capture : Capture with ground truth (or its path).
-    run_dir : the run folder with ``ribbons/`` (and ``hair_points/`` if the points are to be
-        scored too).
-    frames : frames to score (default: every frame with ribbons).
-
-    Returns
-    -------
-    list of dict, one per frame: ``{"frame", "ribbons": {...}, "points": {...}}`` as
-    :func:`score_ribbons`.
-    """
-    from ..capture import load_capture
-    from ..static.points import read_oriented_points
-    from ..static.ribbons import read_ribbons
-
-    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
-    run_dir = Path(run_dir)
-    folder = run_dir / "ribbons"
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no ribbons in this run (run `dynhair run` with the "
-                                "ribbons stage first)")
-    if frames is None:
-        frames = sorted(int(p.parent.name[1:]) for p in folder.glob("f*/ribbons.npz"))
-    rows = []
-    for f in frames:
-        name = f"f{int(f):06d}"
-        rib = read_ribbons(folder / name / "ribbons.npz")
-        pts_file = run_dir / "hair_points" / name / "points.npz"
-        pts = read_oriented_points(pts_file) if pts_file.is_file() else None
-        strands, vis = gt_frame(cap, int(f))
-        rows.append({"frame": int(f), **score_ribbons(rib, strands, vis, pts)})
-    return rows
-
-
 def format_ribbons_table(rows: list[dict], name: str = "") -> str:
-    """Markdown table of :func:`evaluate_ribbons` / :func:`ribbons_bench` rows (P / R at each
+    """Markdown table of :func:`score_ribbons` / :func:`ribbons_bench` rows (P / R at each
     threshold, unsigned; the points before linking on the row above their ribbons)."""
     lines = ["| capture | frame | what | P / R 2mm | P / R 3mm | P / R 4mm | F1 3mm | "
              "signed P 3mm | 2-view R 3mm | direction right | curves / ribbons | s |",
@@ -411,30 +372,26 @@ def draw_ribbons(image, camera, ribbons, thickness: int = 1) -> np.ndarray:
     return out
 
 
-def ribbon_figure(capture, run_dir, frame: int, view: str | None = None, out=None,
-                  ribbons=None) -> np.ndarray:
+def ribbon_figure(capture, ribbons, frame: int, view: str | None = None,
+                  out=None) -> np.ndarray:
     """Fig. 3-style picture of one frame's ribbons over an input view, optionally as PNG.
 
     Parameters
     ----------
     capture : Capture (or its path).
-    run_dir : run folder with ``ribbons/`` (unused when ``ribbons`` is given).
+    ribbons : :class:`dynhair.static.ribbons.Ribbons` of that frame.
     frame : int, the frame.
     view : view name (default: the first view).
     out : path of a PNG to write, optional.
-    ribbons : Ribbons to draw instead of the run's.
 
     Returns
     -------
     (H, W, 3) uint8 RGB.
     """
     from ..capture import load_capture
-    from ..static.ribbons import read_ribbons
 
     cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
     view = cap.view_names[0] if view is None else view
-    if ribbons is None:
-        ribbons = read_ribbons(Path(run_dir) / "ribbons" / f"f{int(frame):06d}" / "ribbons.npz")
     v = cap.view(view)
     picture = draw_ribbons(v.source.read(int(frame)), v.camera, ribbons, thickness=1)
     if out is not None:
@@ -443,41 +400,3 @@ def ribbon_figure(capture, run_dir, frame: int, view: str | None = None, out=Non
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(picture).save(out)
     return picture
-
-
-def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = None,
-                           view: str | None = None) -> str:
-    """Markdown section for the demo report: a Fig. 3-style picture and, with GT, the scores.
-
-    Parameters
-    ----------
-    capture : Capture (or its path).
-    run_dir : run folder with ``ribbons/``.
-    report_dir : folder the report is written to; the picture goes to
-        ``report_dir/ribbons_<view>_f<frame>.png``.
-    frame : frame to show (default: the first frame with ribbons).
-    view : view to draw over (default: the middle view).
-
-    Returns
-    -------
-    str
-        The section (empty when the run has no ribbons).
-    """
-    from ..capture import load_capture
-
-    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
-    folder = Path(run_dir) / "ribbons"
-    frames = sorted(int(p.parent.name[1:]) for p in folder.glob("f*/ribbons.npz"))
-    if not frames:
-        return ""
-    frame = frames[0] if frame is None else int(frame)
-    view = cap.view_names[len(cap.view_names) // 2] if view is None else view
-    png = Path(report_dir) / f"ribbons_{view}_f{frame:04d}.png"
-    ribbon_figure(cap, run_dir, frame, view, out=png)
-    lines = ["## Directed hair ribbons (§3)", "",
-             f"![ribbons of frame {frame} over {view}]({png.name})", "",
-             "Isocurves coloured root (red) → tip (yellow), as in the paper's Fig. 3.", ""]
-    if cap.ground_truth is not None:
-        rows = evaluate_ribbons(cap, run_dir, frames=[frame])
-        lines += [format_ribbons_table(rows, cap.root.name), ""]
-    return "\n".join(lines)

@@ -249,30 +249,28 @@ def motion_error(strands, gt, frames=None, max_distance: float = 0.005) -> dict:
             "scored": scored / max(total, 1)}
 
 
-def evaluate_sequence(capture, run_dir, stores=("strands.zarr", "strands_per_frame.zarr"),
-                      frames=None, dist_m: float = 0.003) -> dict:
-    """Score the §5 outputs of a run against the capture's GT, final and baseline side by side.
+def evaluate_sequence(capture, strand_sets, frames=None, dist_m: float = 0.003) -> dict:
+    """Score §5 outputs against the capture's GT, e.g. the final result and the per-frame
+    baseline side by side.
 
     Parameters
     ----------
     capture : Capture with ground truth, or its folder.
-    run_dir : the run folder holding the stores (``RUN/strands.zarr``, ...).
-    stores : store names under ``run_dir`` (missing ones are skipped).
+    strand_sets : dict of name → :class:`dynhair.strands.DynamicStrands` (or anything with
+        ``positions (T, N, K, 3)`` and ``valid (T, N)``), e.g. what
+        :func:`dynhair.stages.spacetime.read_strands` returns for a run.
     frames : frames scored for F1 (default all).
     dist_m : the F1 threshold reported as ``f1`` (with its angle from
         :data:`dynhair.evaluate.geometry.THRESHOLDS`; 3 mm ↔ 30°).
 
     Returns
     -------
-    dict per store: ``f1``, ``precision``, ``recall`` (means over frames, signed, recall of the
+    dict per name: ``f1``, ``precision``, ``recall`` (means over frames, signed, recall of the
     GT hair two views see), ``jitter_ratio``, ``identity`` (share), ``tracked_mm``,
     ``nearest_mm``, ``motion`` (:func:`motion_error`), ``valid`` (share of strands that exist);
     and ``gt_jitter_mm``.
     """
-    from pathlib import Path
-
     from ..capture import load_capture
-    from ..export.store import open_dynamic_strands
     from ..synth.gt_ribbons import views_seeing
     from .strands import score_strands
 
@@ -283,11 +281,7 @@ def evaluate_sequence(capture, run_dir, stores=("strands.zarr", "strands_per_fra
     frames = list(range(T)) if frames is None else [int(f) for f in frames]
     seen = {t: views_seeing(capture, t, gt[t]) for t in frames}
     out = {"gt_jitter_mm": 1000 * jitter(gt) if T >= 3 else None}
-    for name in stores:
-        path = Path(run_dir) / name
-        if not path.exists():
-            continue
-        ds = open_dynamic_strands(path)
+    for name, ds in strand_sets.items():
         x = np.asarray(ds.positions, np.float64)
         valid = np.asarray(ds.valid)
         scores = [score_strands(x[t], valid[t], gt[t], seen[t]).at(dist_m, signed=True,

@@ -27,7 +27,8 @@ from dynhair.static.direction import RibbonsConfig, build_ribbons
 from dynhair.static.points import read_oriented_points
 from dynhair.static.ribbons import Ribbons, read_ribbons, write_ribbons
 
-__all__ = ["load_frame_ribbons", "ribbons_stage", "ribbons_stages"]
+__all__ = ["RIBBONS", "evaluate_run_ribbons", "load_frame_ribbons", "ribbon_frames",
+           "ribbons_report_section", "ribbons_stage", "ribbons_stages"]
 
 
 def _head_inputs(ctx, frame: int):
@@ -72,3 +73,87 @@ def ribbons_stages(config: RibbonsConfig = RibbonsConfig()) -> list[Stage]:
     return [Stage("ribbons", ribbons_stage, config,
                   inputs=("capture", "hair_points", "head_tracking", "scalp_roots"),
                   outputs=("ribbons.npz", "stats.json"), granularity="frame")]
+
+
+RIBBONS = "ribbons"     # the stage's name (its folder under RUN/)
+
+
+def ribbon_frames(run) -> list[int]:
+    """Frames of a run that have ribbons (sorted)."""
+    folder = Path(run) / RIBBONS
+    return sorted(int(p.parent.name[1:]) for p in folder.glob("f*/ribbons.npz"))
+
+
+def evaluate_run_ribbons(capture, run_dir, frames=None) -> list[dict]:
+    """Score the ``ribbons`` stage's output (and its ``hair_points``) frame by frame.
+
+    Parameters
+    ----------
+    capture : Capture with ground truth (or its path).
+    run_dir : the run folder with ``ribbons/`` (and ``hair_points/`` if the points are to be
+        scored too).
+    frames : frames to score (default: every frame with ribbons).
+
+    Returns
+    -------
+    list of dict, one per frame: ``{"frame", "ribbons": {...}, "points": {...}}`` as
+    :func:`dynhair.evaluate.ribbons.score_ribbons`.
+    """
+    from dynhair.capture import load_capture
+    from dynhair.evaluate.ribbons import gt_frame, score_ribbons
+
+    from .static import read_hair_points
+
+    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
+    frames = ribbon_frames(run_dir) if frames is None else frames
+    if not frames:
+        raise FileNotFoundError(f"{Path(run_dir) / RIBBONS}: no ribbons in this run (run "
+                                "`dynhair run` with the ribbons stage first)")
+    rows = []
+    for f in frames:
+        rib = load_frame_ribbons(run_dir, int(f))
+        try:
+            pts = read_hair_points(run_dir, int(f))
+        except FileNotFoundError:
+            pts = None
+        strands, vis = gt_frame(cap, int(f))
+        rows.append({"frame": int(f), **score_ribbons(rib, strands, vis, pts)})
+    return rows
+
+
+def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = None,
+                           view: str | None = None) -> str:
+    """Markdown section for the demo report: a Fig. 3-style picture and, with GT, the scores.
+
+    Parameters
+    ----------
+    capture : Capture (or its path).
+    run_dir : run folder with ``ribbons/``.
+    report_dir : folder the report is written to; the picture goes to
+        ``report_dir/ribbons_<view>_f<frame>.png``.
+    frame : frame to show (default: the first frame with ribbons).
+    view : view to draw over (default: the middle view).
+
+    Returns
+    -------
+    str
+        The section (empty when the run has no ribbons).
+    """
+    from dynhair.capture import load_capture
+    from dynhair.evaluate.ribbons import format_ribbons_table, ribbon_figure
+
+    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
+    frames = ribbon_frames(run_dir)
+    if not frames:
+        return ""
+    frame = frames[0] if frame is None else int(frame)
+    view = cap.view_names[len(cap.view_names) // 2] if view is None else view
+    png = Path(report_dir) / f"ribbons_{view}_f{frame:04d}.png"
+    ribbon_figure(cap, load_frame_ribbons(run_dir, frame), frame, view, out=png)
+    lines = ["## Directed hair ribbons (§3)", "",
+             f"![ribbons of frame {frame} over {view}]({png.name})", "",
+             "Isocurves coloured root (red) → tip (yellow), as in the paper's Fig. 3.", ""]
+    if cap.ground_truth is not None:
+        rows = evaluate_run_ribbons(cap, run_dir, frames=[frame])
+        lines += [format_ribbons_table(rows, cap.root.name), ""]
+    return "\n".join(lines)

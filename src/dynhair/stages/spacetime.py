@@ -189,4 +189,23 @@ def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = Non
     return stages
 
 
-__all__ += ["spacetime_inputs", "EMParams", "GrowParams"]
+__all__ += ["spacetime_inputs", "EMParams", "GrowParams", "STRAND_STORES", "read_strands"]
+
+
+STRAND_STORES = ("strands.zarr", "strands_per_frame.zarr")   # final, per-frame baseline
+
+
+def read_strands(run) -> dict:
+    """The §5 strand stores of a run, by name: ``{"strands.zarr": DynamicStrands,
+    "strands_per_frame.zarr": ...}`` (final result and per-frame baseline; missing ones
+    are left out).
+
+    Parameters
+    ----------
+    run : path
+        The run folder ``RUN/``.
+    """
+    from dynhair.export.store import open_dynamic_strands
+
+    return {name: open_dynamic_strands(Path(run) / name) for name in STRAND_STORES
+            if (Path(run) / name).exists()}
