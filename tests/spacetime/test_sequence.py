@@ -49,6 +49,7 @@ def test_sequence_writes_final_and_baseline_stores(tmp_path):
     assert set(summary["seconds"]) >= {"warp", "fields", "grow", "lengths", "e_step", "m_step"}
 
 
+@pytest.mark.slow  # 35 s: kills §5 mid-run and resumes; the store writer's own resume test is fast
 def test_a_killed_run_resumes_without_corrupting_the_store(tmp_path, monkeypatch):
     gt, inp = _inputs()
     clean = tmp_path / "clean.zarr"
