@@ -47,9 +47,8 @@ def test_resampling_spacing():
     assert seg[inner].max() <= 0.001 + 1e-9 and len(o) == 4
 
 
-def test_match_oriented_agrees_with_precision_recall():
-    from dynhair.evaluate.geometry import THRESHOLDS, precision_recall
-    from dynhair.evaluate.strands import match_oriented
+def test_match_oriented_agrees_with_brute_force_and_precision_recall():
+    from dynhair.evaluate.geometry import THRESHOLDS, match_oriented, precision_recall
 
     rng = np.random.default_rng(7)
     a, b = rng.uniform(0, 0.02, (3000, 3)), rng.uniform(0, 0.02, (2000, 3))
@@ -57,7 +56,12 @@ def test_match_oriented_agrees_with_precision_recall():
     ta /= np.linalg.norm(ta, axis=1, keepdims=True)
     tb /= np.linalg.norm(tb, axis=1, keepdims=True)
     hit = match_oriented(a, ta, b, tb)
+    dist = np.linalg.norm(a[:, None] - b[None], axis=2)      # every pair, the reference
+    dots = ta @ tb.T
     for k, (d, ang) in enumerate(THRESHOLDS):
+        cos = np.cos(np.deg2rad(ang))
         for col, signed in ((0, True), (1, False)):
-            ref = precision_recall(a, ta, b, tb, dist_m=d, angle_deg=ang, signed=signed)
-            assert abs(hit[:, k, col].mean() - ref.precision) < 1e-12
+            ref = ((dist <= d) & ((dots if signed else np.abs(dots)) >= cos)).any(1)
+            np.testing.assert_array_equal(hit[:, k, col], ref)
+            pr = precision_recall(a, ta, b, tb, dist_m=d, angle_deg=ang, signed=signed)
+            assert abs(ref.mean() - pr.precision) < 1e-12

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = [
     "THRESHOLDS",
     "PrecisionRecall",
+    "match_oriented",
     "polyline_tangents",
     "precision_recall",
     "precision_recall_table",
@@ -86,21 +87,101 @@ def polyline_tangents(points, offsets) -> np.ndarray:
     return np.divide(d, norm, out=np.zeros_like(d), where=norm > 0).astype(np.float32)
 
 
-def _match(src_p, src_t, dst_p, dst_t, dist_m, cos_min, signed, tree) -> np.ndarray:
+@numba.njit(cache=True, parallel=True)
+def _match_kernel(q, qt, pts, tan, start, origin, cell, dims, d2s, coss, out
+                  ):  # pragma: no cover - compiled
+    nt = d2s.shape[0]
+    maxd2 = d2s.max()
+    for m in numba.prange(q.shape[0]):
+        cx = int(np.floor((q[m, 0] - origin[0]) / cell))
+        cy = int(np.floor((q[m, 1] - origin[1]) / cell))
+        cz = int(np.floor((q[m, 2] - origin[2]) / cell))
+        left = 2 * nt
+        for ix in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for iy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for iz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (ix * dims[1] + iy) * dims[2] + iz
+                    for j in range(start[c], start[c + 1]):
+                        dx = pts[j, 0] - q[m, 0]
+                        dy = pts[j, 1] - q[m, 1]
+                        dz = pts[j, 2] - q[m, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > maxd2:
+                            continue
+                        dot = tan[j, 0] * qt[m, 0] + tan[j, 1] * qt[m, 1] + tan[j, 2] * qt[m, 2]
+                        for k in range(nt):
+                            if d2 <= d2s[k]:
+                                if dot >= coss[k] and not out[m, k, 0]:
+                                    out[m, k, 0] = True
+                                    left -= 1
+                                if abs(dot) >= coss[k] and not out[m, k, 1]:
+                                    out[m, k, 1] = True
+                                    left -= 1
+                        if left == 0:
+                            break
+                    if left == 0:
+                        break
+                if left == 0:
+                    break
+            if left == 0:
+                break
+
+
+def match_oriented(query, query_tangents, points, tangents, thresholds=THRESHOLDS
+                   ) -> np.ndarray:
+    """For every query point: does a point lie within each threshold, tangent within its angle?
+
+    The test of :func:`precision_recall` (which calls it), for all thresholds and both
+    tangent conventions in one pass: a uniform grid of cells as large as
+    the largest distance, searched in numba with an early exit once every test has matched.
+
+    Parameters
+    ----------
+    query : (Q, 3) float array
+        Points to test, metres.
+    query_tangents : (Q, 3) float array
+        Their unit tangents.
+    points : (P, 3) float array
+        Points matched against, metres.
+    tangents : (P, 3) float array
+        Their unit tangents.
+    thresholds : sequence of (metres, degrees)
+        The thresholds.
+
+    Returns
+    -------
+    (Q, len(thresholds), 2) bool
+        ``[..., 0]``: matched with signed tangents, ``[..., 1]``: up to sign.
+
+    Examples
+    --------
+    >>> p = np.array([[0, 0, 0.0]]); t = np.array([[1.0, 0, 0]])
+    >>> match_oriented(p + [0.0025, 0, 0], -t, p, t).tolist()
+    [[[False, False], [False, True], [False, True]]]
+    """
+    q = np.asarray(query, np.float64).reshape(-1, 3)
+    qt = np.asarray(query_tangents, np.float64).reshape(-1, 3)
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    t = np.asarray(tangents, np.float64).reshape(-1, 3)
+    th = np.asarray(thresholds, np.float64).reshape(-1, 2)
+    out = np.zeros((len(q), len(th), 2), bool)
+    if len(q) == 0 or len(p) == 0:
+        return out
+    cell = float(th[:, 0].max())
+    origin = p.min(0) - cell
+    dims = (np.floor((p.max(0) - origin) / cell).astype(np.int64) + 2)
+    ijk = np.floor((p - origin) / cell).astype(np.int64)
+    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cid, kind="stable")
+    start = np.searchsorted(cid[order], np.arange(int(np.prod(dims)) + 1)).astype(np.int64)
+    _match_kernel(q, qt, np.ascontiguousarray(p[order]), np.ascontiguousarray(t[order]), start,
+                  origin, cell, dims, th[:, 0] ** 2, np.cos(np.deg2rad(th[:, 1])), out)
+    return out
+
+
+def _match(src_p, src_t, dst_p, dst_t, dist_m, angle_deg, signed) -> np.ndarray:
     """For every src point: is there a dst point within dist_m whose tangent agrees?"""
-    hit = np.zeros(len(src_p), bool)
-    if len(src_p) == 0 or len(dst_p) == 0:
-        return hit
-    neighbours = tree.query_ball_point(src_p, dist_m, workers=-1)
-    counts = np.fromiter((len(x) for x in neighbours), np.int64, len(neighbours))
-    if counts.sum() == 0:
-        return hit
-    rows = np.repeat(np.arange(len(src_p)), counts)
-    cols = np.concatenate([np.asarray(x, np.int64) for x in neighbours if x])
-    dots = np.einsum("ij,ij->i", src_t[rows], dst_t[cols])
-    ok = (dots if signed else np.abs(dots)) >= cos_min
-    hit[rows[ok]] = True
-    return hit
+    return match_oriented(src_p, src_t, dst_p, dst_t, ((dist_m, angle_deg),))[:, 0, 0 if signed else 1]
 
 
 def precision_recall(pred_points, pred_tangents, gt_points, gt_tangents, *,
@@ -150,14 +231,11 @@ def precision_recall(pred_points, pred_tangents, gt_points, gt_tangents, *,
     if len(pp) != len(pt) or len(gp) != len(gt):
         raise ValueError("points and tangents must have the same length "
                          f"(pred {len(pp)} vs {len(pt)}, gt {len(gp)} vs {len(gt)})")
-    cos_min = float(np.cos(np.deg2rad(angle_deg)))
-    gt_tree = cKDTree(gp) if len(gp) else None
-    prec_hit = _match(pp, pt, gp, gt, dist_m, cos_min, signed, gt_tree)
+    prec_hit = _match(pp, pt, gp, gt, dist_m, angle_deg, signed)
     if gt_weight is not None:
         keep = np.asarray(gt_weight, bool).reshape(-1)
         gp, gt = gp[keep], gt[keep]
-    pred_tree = cKDTree(pp) if len(pp) else None
-    rec_hit = _match(gp, gt, pp, pt, dist_m, cos_min, signed, pred_tree)
+    rec_hit = _match(gp, gt, pp, pt, dist_m, angle_deg, signed)
     precision = float(prec_hit.mean()) if len(pp) else 0.0
     recall = float(rec_hit.mean()) if len(gp) else 0.0
     f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0

@@ -29,12 +29,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from .geometry import THRESHOLDS, PrecisionRecall, polyline_tangents
+from .geometry import THRESHOLDS, PrecisionRecall, match_oriented, polyline_tangents
 
-__all__ = ["StrandScores", "match_oriented", "per_frame_ceiling", "resample_polylines_every",
+__all__ = ["StrandScores", "per_frame_ceiling", "resample_polylines_every",
            "score_sequence", "score_strands"]
 
 
@@ -90,98 +89,6 @@ def resample_polylines_every(points, offsets, spacing_m: float):
     out = p[j] + w[:, None] * (p[j + 1] - p[j])
     vertex = j + (w >= 0.5)
     return out, np.concatenate([[0], np.cumsum(total)]).astype(np.int64), vertex
-
-
-@numba.njit(cache=True, parallel=True)
-def _match_kernel(q, qt, pts, tan, start, origin, cell, dims, d2s, coss, out
-                  ):  # pragma: no cover - compiled
-    nt = d2s.shape[0]
-    maxd2 = d2s.max()
-    for m in numba.prange(q.shape[0]):
-        cx = int(np.floor((q[m, 0] - origin[0]) / cell))
-        cy = int(np.floor((q[m, 1] - origin[1]) / cell))
-        cz = int(np.floor((q[m, 2] - origin[2]) / cell))
-        left = 2 * nt
-        for ix in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-            for iy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                for iz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                    c = (ix * dims[1] + iy) * dims[2] + iz
-                    for j in range(start[c], start[c + 1]):
-                        dx = pts[j, 0] - q[m, 0]
-                        dy = pts[j, 1] - q[m, 1]
-                        dz = pts[j, 2] - q[m, 2]
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 > maxd2:
-                            continue
-                        dot = tan[j, 0] * qt[m, 0] + tan[j, 1] * qt[m, 1] + tan[j, 2] * qt[m, 2]
-                        for k in range(nt):
-                            if d2 <= d2s[k]:
-                                if dot >= coss[k] and not out[m, k, 0]:
-                                    out[m, k, 0] = True
-                                    left -= 1
-                                if abs(dot) >= coss[k] and not out[m, k, 1]:
-                                    out[m, k, 1] = True
-                                    left -= 1
-                        if left == 0:
-                            break
-                    if left == 0:
-                        break
-                if left == 0:
-                    break
-            if left == 0:
-                break
-
-
-def match_oriented(query, query_tangents, points, tangents, thresholds=THRESHOLDS
-                   ) -> np.ndarray:
-    """For every query point: does a point lie within each threshold, tangent within its angle?
-
-    The test of :func:`dynhair.evaluate.geometry.precision_recall` (same answers), for all
-    thresholds and both tangent conventions in one pass: a uniform grid of cells as large as
-    the largest distance, searched in numba with an early exit once every test has matched.
-
-    Parameters
-    ----------
-    query : (Q, 3) float array
-        Points to test, metres.
-    query_tangents : (Q, 3) float array
-        Their unit tangents.
-    points : (P, 3) float array
-        Points matched against, metres.
-    tangents : (P, 3) float array
-        Their unit tangents.
-    thresholds : sequence of (metres, degrees)
-        The thresholds.
-
-    Returns
-    -------
-    (Q, len(thresholds), 2) bool
-        ``[..., 0]``: matched with signed tangents, ``[..., 1]``: up to sign.
-
-    Examples
-    --------
-    >>> p = np.array([[0, 0, 0.0]]); t = np.array([[1.0, 0, 0]])
-    >>> match_oriented(p + [0.0025, 0, 0], -t, p, t).tolist()
-    [[[False, False], [False, True], [False, True]]]
-    """
-    q = np.asarray(query, np.float64).reshape(-1, 3)
-    qt = np.asarray(query_tangents, np.float64).reshape(-1, 3)
-    p = np.asarray(points, np.float64).reshape(-1, 3)
-    t = np.asarray(tangents, np.float64).reshape(-1, 3)
-    th = np.asarray(thresholds, np.float64).reshape(-1, 2)
-    out = np.zeros((len(q), len(th), 2), bool)
-    if len(q) == 0 or len(p) == 0:
-        return out
-    cell = float(th[:, 0].max())
-    origin = p.min(0) - cell
-    dims = (np.floor((p.max(0) - origin) / cell).astype(np.int64) + 2)
-    ijk = np.floor((p - origin) / cell).astype(np.int64)
-    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(cid, kind="stable")
-    start = np.searchsorted(cid[order], np.arange(int(np.prod(dims)) + 1)).astype(np.int64)
-    _match_kernel(q, qt, np.ascontiguousarray(p[order]), np.ascontiguousarray(t[order]), start,
-                  origin, cell, dims, th[:, 0] ** 2, np.cos(np.deg2rad(th[:, 1])), out)
-    return out
 
 
 @dataclass(frozen=True)
