@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..static.ribbons import read_ribbons
 from ..strands import resample_polylines
 
 __all__ = ["RibbonSet", "load_ribbons", "save_ribbons", "warp_ribbons", "WarpStats"]
@@ -145,19 +146,13 @@ class RibbonSet:
 
 
 def load_ribbons(path) -> RibbonSet:
-    """Read a ``ribbons.npz`` (``points, offsets, ribbon, confidence`` [, ``source``])."""
-    path = Path(path)
-    try:
-        with np.load(path) as d:
-            missing = [k for k in ("points", "offsets", "ribbon", "confidence") if k not in d]
-            if missing:
-                raise ValueError(f"{path}: not a ribbons file, missing {missing} (expected "
-                                 f"points, offsets, ribbon, confidence)")
-            return RibbonSet(d["points"], d["offsets"], d["ribbon"], d["confidence"],
-                             d["source"] if "source" in d else None)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no ribbons file; run the ribbons (or gt_ribbons) "
-                                f"stage first") from None
+    """Read a ``ribbons.npz`` as a RibbonSet; the file is checked by
+    :func:`dynhair.static.ribbons.read_ribbons`, and a ``source`` array (written by
+    :func:`save_ribbons` for warped sets) is kept."""
+    r = read_ribbons(path)
+    with np.load(Path(path), allow_pickle=False) as d:
+        source = d["source"] if "source" in d.files else None
+    return RibbonSet(r.points, r.offsets, r.ribbon, r.confidence, source)
 
 
 def save_ribbons(path, ribbons: RibbonSet) -> None:
