@@ -48,11 +48,11 @@ import numpy as np
 from scipy import ndimage
 
 from dynhair.capture.camera import distort_normalized, normalized_to_pixel
+from dynhair.geometry.raster import NEAR, rasterize_triangles
 
 __all__ = ["DepthMap", "MVSParams", "ViewStack", "depth_map", "head_depth", "hull_depth_range",
            "line_cost", "select_neighbors", "stack_views"]
 
-_NEAR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -331,37 +331,7 @@ def head_depth(camera, head_vertices, head_faces) -> np.ndarray:
     if len(f) == 0:
         return np.full((camera.height, camera.width), np.inf, np.float32)
     uv, z = camera.project(v)
-    return _raster_depth(uv.astype(np.float64), z.astype(np.float64), f, camera.width,
-                         camera.height)
-
-
-@numba.njit(cache=True)
-def _raster_depth(uv, depth, faces, width, height):
-    zbuf = np.full((height, width), np.inf, np.float32)
-    for fi in range(faces.shape[0]):
-        a, b, c = faces[fi, 0], faces[fi, 1], faces[fi, 2]
-        za, zb, zc = depth[a], depth[b], depth[c]
-        if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):
-            continue
-        x0, y0, x1, y1, x2, y2 = uv[a, 0], uv[a, 1], uv[b, 0], uv[b, 1], uv[c, 0], uv[c, 1]
-        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-        if abs(area) < 1e-12:
-            continue
-        xmin = max(0, int(math.ceil(min(x0, x1, x2))))
-        xmax = min(width - 1, int(math.floor(max(x0, x1, x2))))
-        ymin = max(0, int(math.ceil(min(y0, y1, y2))))
-        ymax = min(height - 1, int(math.floor(max(y0, y1, y2))))
-        inv = 1.0 / area
-        for py in range(ymin, ymax + 1):
-            for px in range(xmin, xmax + 1):
-                w0 = ((x1 - px) * (y2 - py) - (x2 - px) * (y1 - py)) * inv
-                w1 = ((x2 - px) * (y0 - py) - (x0 - px) * (y2 - py)) * inv
-                w2 = 1.0 - w0 - w1
-                if w0 < -1e-6 or w1 < -1e-6 or w2 < -1e-6:
-                    continue
-                z = 1.0 / (w0 / za + w1 / zb + w2 / zc)
-                if z < zbuf[py, px]:
-                    zbuf[py, px] = z
+    zbuf, _, _ = rasterize_triangles(uv, z, f, camera.width, camera.height)
     return zbuf
 
 
@@ -377,7 +347,7 @@ def _project(x, y, z, R, t, K, dist):
     xc = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
     yc = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
     zc = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
-    if zc < _NEAR:
+    if zc < NEAR:
         return -1e9, -1e9, zc
     a = xc / zc
     b = yc / zc
@@ -419,7 +389,7 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask):
                 u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
                 iu = int(math.floor(u + 0.5))
                 iv = int(math.floor(vv + 0.5))
-                if zc < _NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
+                if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
                     continue  # not seen by this view: it does not carve
                 if mask[v, iv, iu] == 0:
                     inside = False
@@ -485,7 +455,7 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
                               Rj, tj, Kj, dj)
         iu = int(math.floor(uc + 0.5))
         iv = int(math.floor(vc + 0.5))
-        if zc < _NEAR or iu < 0 or iv < 0 or iu >= wj or iv >= hj or mask[j, iv, iu] == 0:
+        if zc < NEAR or iu < 0 or iv < 0 or iu >= wj or iv >= hj or mask[j, iv, iu] == 0:
             costs[k] = 1.0
             costs[nb.shape[0] + k] = 1.0
             continue
