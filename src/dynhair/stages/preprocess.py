@@ -235,10 +235,16 @@ def read_corners(run, view: str, frame: int) -> np.ndarray:
     return np.load(_item_file(run, CHESSBOARD, Item(view=view, frame=int(frame)), "corners.npy"))
 
 
+def load_head_track(folder) -> HeadTrack:
+    """The ``head_tracking`` result in its item folder (what ``ctx.input("head_tracking")``
+    gives a downstream stage)."""
+    with np.load(Path(folder) / "head_track.npz") as z:
+        return HeadTrack(z["R"], z["t"], z["rms_px"], z["num_views"], z["ok"], str(z["source"]))
+
+
 def read_head_track(run) -> HeadTrack:
     """The tracked head motion of the run (:class:`HeadTrack`)."""
-    with np.load(_item_file(run, HEAD_TRACKING, Item(), "head_track.npz")) as z:
-        return HeadTrack(z["R"], z["t"], z["rms_px"], z["num_views"], z["ok"], str(z["source"]))
+    return load_head_track(_item_file(run, HEAD_TRACKING, Item(), "head_track.npz").parent)
 
 
 def has_head_track(run) -> bool:
@@ -258,22 +264,33 @@ def read_trained_on(run) -> list[tuple[str, int]]:
     return [(str(v), int(f)) for v, f in doc]
 
 
-def read_mask(run, view: str, frame: int) -> np.ndarray:
-    """The predicted hair mask of ``view`` at ``frame``: (H, W) bool."""
+def load_mask(folder) -> np.ndarray:
+    """The hair mask in a ``hair_masks`` item folder: (H, W) bool."""
     import cv2
 
-    path = _item_file(run, HAIR_MASKS, Item(view=view, frame=int(frame)), "mask.png")
+    path = Path(folder) / "mask.png"
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise OSError(f"{path}: not a readable mask image; rerun the hair_masks stage "
-                      f"(`dynhair run CAPTURE -o {run} --stages hair_masks --force`)")
+                      "(`dynhair run CAPTURE -o RUN --stages hair_masks --force`)")
     return img > 127
+
+
+def read_mask(run, view: str, frame: int) -> np.ndarray:
+    """The predicted hair mask of ``view`` at ``frame``: (H, W) bool."""
+    return load_mask(_item_file(run, HAIR_MASKS, Item(view=view, frame=int(frame)),
+                                "mask.png").parent)
+
+
+def load_roots(folder) -> ScalpRoots:
+    """The ``scalp_roots`` result in its item folder (:class:`ScalpRoots`)."""
+    with np.load(Path(folder) / "roots.npz") as z:
+        return ScalpRoots(z["roots"], z["normals"], z["face_index"])
 
 
 def read_roots(run) -> ScalpRoots:
     """The sampled scalp roots of the run (:class:`ScalpRoots`)."""
-    with np.load(_item_file(run, SCALP_ROOTS, Item(), "roots.npz")) as z:
-        return ScalpRoots(z["roots"], z["normals"], z["face_index"])
+    return load_roots(_item_file(run, SCALP_ROOTS, Item(), "roots.npz").parent)
 
 
 class PreprocessRun:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from dynhair.pipeline.stage import Item, Stage
+from dynhair.stages.preprocess import load_head_track, load_roots
 from dynhair.static.direction import RibbonsConfig, build_ribbons
 from dynhair.static.points import read_oriented_points
 from dynhair.static.ribbons import Ribbons, read_ribbons, write_ribbons
@@ -33,14 +34,12 @@ __all__ = ["RIBBONS", "evaluate_run_ribbons", "load_frame_ribbons", "ribbon_fram
 
 def _head_inputs(ctx, frame: int):
     """(roots (M, 3) world, head vertices (V, 3) world) at ``frame``."""
-    track = ctx.input("head_tracking") / "head_track.npz"
-    with np.load(track) as z:
-        if frame >= len(z["R"]):
-            raise ValueError(f"{track}: head tracking has {len(z['R'])} frames, frame {frame} "
-                             "asked for (re-run the head_tracking stage)")
-        R, t, ok = z["R"][frame], z["t"][frame], bool(z["ok"][frame])
-    with np.load(ctx.input("scalp_roots") / "roots.npz") as z:
-        roots = z["roots"].astype(np.float64)
+    track = load_head_track(ctx.input("head_tracking"))
+    if frame >= len(track.R):
+        raise ValueError(f"{ctx.input('head_tracking')}: head tracking has {len(track.R)} "
+                         f"frames, frame {frame} asked for (re-run the head_tracking stage)")
+    R, t, ok = track.R[frame], track.t[frame], bool(track.ok[frame])
+    roots = load_roots(ctx.input("scalp_roots")).roots.astype(np.float64)
     if not ok or not np.all(np.isfinite(R)):
         return None, None                      # no pose: only gravity and contacts decide
     head = ctx.capture().head

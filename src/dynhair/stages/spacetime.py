@@ -33,6 +33,7 @@ from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
 from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams, reconstruct_sequence
 from dynhair.spacetime.warping import load_ribbons
+from dynhair.stages.preprocess import load_head_track, load_roots
 
 __all__ = ["GTRibbonsConfig", "SpacetimeConfig", "gt_ribbons_stage", "spacetime_stage",
            "spacetime_stages"]
@@ -124,9 +125,9 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
     from dynhair.spacetime.roots import root_directions
 
     cap = ctx.capture()
-    with np.load(ctx.input("scalp_roots") / "roots.npz") as z:
-        roots, normals = z["roots"].astype(np.float64), z["normals"].astype(np.float64)
-        face = z["face_index"] if "face_index" in z else None
+    scalp = load_roots(ctx.input("scalp_roots"))
+    roots, normals = scalp.roots.astype(np.float64), scalp.normals.astype(np.float64)
+    face = scalp.face_index
     if config.strands and config.strands < len(roots):
         pick = np.sort(np.random.default_rng(config.seed).choice(len(roots), config.strands,
                                                                  replace=False))
@@ -135,8 +136,8 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
     head = cap.head
     dirs = root_directions(head.vertices, head.faces, roots, normals, head.parting_line,
                            face_index=face)
-    with np.load(ctx.input("head_tracking") / "head_track.npz") as z:
-        R, t = z["R"].astype(np.float64), z["t"].astype(np.float64)
+    track = load_head_track(ctx.input("head_tracking"))
+    R, t = track.R.astype(np.float64), track.t.astype(np.float64)
     stage = config.ribbons
     T = cap.num_frames
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dynhair.pipeline.stage import Item, Stage
+from dynhair.stages.preprocess import load_head_track, load_mask
 from dynhair.static.mvs import DepthMap, MVSParams
 
 __all__ = ["HairOrientationConfig", "load_depth_map", "mvs_stages", "read_hair_points",
@@ -66,19 +67,13 @@ def load_depth_map(path) -> DepthMap:
 
 def _head_world(cap, ctx, frame):
     """Head mesh at ``frame`` in world metres, posed by the head_tracking stage."""
-    with np.load(ctx.input("head_tracking") / "head_track.npz") as z:
-        R, t = z["R"][frame], z["t"][frame]
+    track = load_head_track(ctx.input("head_tracking"))
+    R, t = track.R[frame], track.t[frame]
     return cap.head.vertices.astype(np.float64) @ R.T + t, cap.head.faces
 
 
 def _mask(ctx, view, frame):
-    import cv2
-
-    path = ctx.input("hair_masks", Item(view=view, frame=frame)) / "mask.png"
-    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if m is None:
-        raise FileNotFoundError(f"{path}: hair mask unreadable; re-run the hair_masks stage")
-    return m > 127
+    return load_mask(ctx.input("hair_masks", Item(view=view, frame=frame)))
 
 
 def orientation_stage(item: Item, config: HairOrientationConfig, ctx, out: Path) -> None:
