@@ -278,4 +278,6 @@ def _path_index(paths, view: str) -> list:
     if obj is None:
         raise KeyError(f"no motion paths for view {view!r}; have {sorted(paths)}")
     objs = list(obj) if isinstance(obj, (list, tuple)) else [obj]
-    return [o if hasattr(o, "query") else PathIndex.build(o) for o in objs]
+    # a dense flow (dynhair.motion.flow.DenseFlow, with its ``advect``) passes as it is
+    return [o if hasattr(o, "query") or hasattr(o, "advect") else PathIndex.build(o)
+            for o in objs]

@@ -335,7 +335,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                 supported[d].append(sup > 0)
             if "oracle" in methods:
                 orc = [_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames,
-                                     [i.paths.direction for i in index[views[vi]]])
+                                     [i.paths.direction for i in index[views[vi]]
+                                      if hasattr(i, "paths")] or ["horizontal", "vertical"])
                        for vi, cam in enumerate(cams)]
                 preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params,
                                                      fix_root=fix, head_motion=head)

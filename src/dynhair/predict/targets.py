@@ -18,6 +18,10 @@ is at t′ (the target ``φ_{t,t'}(x_φ, y_φ, t')`` of eq. 3). Steps, all vecto
    position carries the detector's sub-pixel bias; transporting keeps both out of the
    prediction (the strand moves *as* the path moves) instead of pulling the strand onto the
    path.
+
+A dense flow (:class:`dynhair.motion.flow.DenseFlow`) in the list of indexes adds, for each
+polyline sample of step 1, the sample itself as anchor and where the flow takes it at t′ as
+target (no radius test, no transport: the sample lies on the strand).
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ class PathTargets:
     offsets : (N + 1,) int64, targets of strand ``i`` are ``offsets[i]:offsets[i + 1]``.
     target : (M, 2) float64, target image points at t′, pixels.
     anchor : (M, 2) float64, the path's image point at t, pixels.
-    path : (M,) int64, path id (``+ index_number · 2**40`` for the second and later index).
+    path : (M,) int64, path id (``+ index_number · 2**40`` for the second and later index;
+        for a dense flow, the polyline sample's number).
     """
 
     offsets: np.ndarray
@@ -139,7 +144,9 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
         hidden segments belong to the hair in front, so they are not collected); None = all.
     t, t_prime : int frames.
     indices : a :class:`~dynhair.motion.PathIndex` or a list of them (one per slice
-        direction).
+        direction), and/or dense flows (:class:`dynhair.motion.flow.DenseFlow`, anything
+        with its ``advect(points, t, t_prime)``): each polyline sample (every ``≤ spacing``
+        px of the visible segments) is then a target, where the flow takes it at t′.
     radius : float, px, how near a path must pass to the polyline (paper: 2).
     spacing : float, px, sampling step along the polyline.
     transport : bool, carry targets by the path's offset from the strand (module docstring).
@@ -164,10 +171,19 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
     delta = int(t_prime) - int(t)
     qx, qy, qs, steep = sample_polylines(uv, seg_ok, spacing)
-    directions = {index.paths.direction for index in indices}
+    flows = [(k, f) for k, f in enumerate(indices) if hasattr(f, "advect")]
+    indices = [(k, i) for k, i in enumerate(indices) if not hasattr(i, "advect")]
+    directions = {index.paths.direction for _, index in indices}
     by_orientation = select_slices and directions == {"horizontal", "vertical"}
     parts = []
-    for k, index in enumerate(indices):
+    for k, flow in flows:
+        # a dense flow: every sample of the visible polyline is its own target, the sample
+        # advected to t' (it lies on the strand: nothing to transport)
+        moved = flow.advect(np.stack([qx, qy], axis=1), int(t), int(t_prime))
+        ok = np.isfinite(moved).all(axis=1)
+        ids = np.flatnonzero(ok)
+        parts.append((qs[ok], ids + (k << 40), np.stack([qx[ok], qy[ok]], axis=1), moved[ok]))
+    for k, index in indices:
         use = np.ones(len(qx), bool)
         if by_orientation:
             # the slices most across the strand here (paper §6, Fig. 11): rows for steep

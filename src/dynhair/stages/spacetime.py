@@ -38,6 +38,7 @@ from dynhair.stages.preprocess import load_head_track, load_roots
 __all__ = ["GTRibbonsConfig", "SpacetimeConfig", "gt_ribbons_stage", "spacetime_stage",
            "spacetime_stages"]
 
+MOTION_SOURCES = ("paths", "flow", "both")
 RIBBON_SOURCES = {"real": "ribbons", "gt": "gt_ribbons", "ribbons": "ribbons",
                   "gt_ribbons": "gt_ribbons"}
 
@@ -68,6 +69,9 @@ class SpacetimeConfig:
     warp_deltas, warp_min_paths : §5.1 ribbon warping (paper: ±1, ±2; 5 paths).
     visibility : occlusion-aware path collection for the warps.
     baseline : also write ``RUN/strands_per_frame.zarr``.
+    motion : §4.2 target source of the warps and the E-step: ``"paths"`` (the §4.1 motion
+        paths of the ``paths`` stage, the paper's), ``"flow"`` (each view's DIS flow,
+        :class:`dynhair.motion.flow.DenseFlow`) or ``"both"``.
     """
 
     ribbons: str = "ribbons"
@@ -80,8 +84,11 @@ class SpacetimeConfig:
     warp_min_paths: int = 5
     visibility: bool = True
     baseline: bool = True
+    motion: str = "paths"
 
     def __post_init__(self):
+        if self.motion not in MOTION_SOURCES:
+            raise ValueError(f"spacetime motion={self.motion!r}: use one of {MOTION_SOURCES}")
         if self.ribbons not in ("ribbons", "gt_ribbons"):
             raise ValueError(f"spacetime ribbons={self.ribbons!r}: use 'ribbons' (the §3 stage) "
                              f"or 'gt_ribbons' (the GT stand-in, synthetic captures)")
@@ -112,12 +119,22 @@ def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> Non
     write_ribbons(out / "ribbons.npz", Ribbons(pts, off, rib, conf))
 
 
-def _path_indices(ctx, views):
+def _path_indices(ctx, views, motion: str = "paths"):
+    """Per view, the §4.2 target sources: path indexes and/or the view's DIS flow."""
     from dynhair.motion import PathIndex
+    from dynhair.motion.flow import DenseFlow
 
     from .motion import read_view_paths
 
-    return [[PathIndex.build(p) for p in read_view_paths(ctx.run_dir, v)] for v in views]
+    cap = ctx.capture()
+    out = []
+    for v in views:
+        sources = ([PathIndex.build(p) for p in read_view_paths(ctx.run_dir, v)]
+                   if motion in ("paths", "both") else [])
+        if motion in ("flow", "both"):
+            sources.append(DenseFlow(cap.view(v).source))
+        out.append(sources)
+    return out
 
 
 def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
@@ -147,7 +164,7 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
     views = cap.view_names
     return SequenceInputs(T, ribbons, roots, dirs.astype(np.float64),
                           lambda f: (R[f], t[f]), [cap.view(v).camera for v in views],
-                          _path_indices(ctx, views), head.vertices.astype(np.float64),
+                          _path_indices(ctx, views, config.motion), head.vertices.astype(np.float64),
                           head.faces, cap.fps)
 
 

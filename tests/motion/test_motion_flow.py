@@ -1,0 +1,94 @@
+"""DenseFlow: DIS flows of a view as a §4.2 target source (advection, caching, targets)."""
+
+import numpy as np
+import pytest
+
+from dynhair.motion.flow import DenseFlow
+from dynhair.predict.predict import predict_strands_2d
+from dynhair.predict.targets import collect_targets
+
+
+class _Frames:
+    """A textured image translated by (vx, vy) px per frame."""
+
+    def __init__(self, n=4, vx=1.5, vy=-0.5, size=(96, 72), seed=0):
+        import cv2
+
+        w, h = size
+        rng = np.random.default_rng(seed)
+        big = cv2.GaussianBlur(rng.uniform(0, 255, (h + 40, w + 40)).astype(np.float32), (0, 0), 1.5)
+        self.frames = []
+        for t in range(n):
+            m = np.float32([[1, 0, -20 + vx * t], [0, 1, -20 + vy * t]])
+            g = cv2.warpAffine(big, m, (w, h), flags=cv2.INTER_CUBIC)
+            g = np.clip((g - g.min()) / (np.ptp(g) + 1e-9) * 255, 0, 255).astype(np.uint8)
+            self.frames.append(np.repeat(g[..., None], 3, axis=2))
+        self.reads = 0
+
+    def read(self, t):
+        self.reads += 1
+        return self.frames[t]
+
+
+def _constant_flows(n, vx, vy, size=(40, 30)):
+    w, h = size
+    f = np.zeros((h, w, 2), np.float32)
+    f[..., 0], f[..., 1] = vx, vy
+    fwd = {(t, t + 1): f for t in range(n - 1)}
+    back = {(t + 1, t): -f for t in range(n - 1)}
+    return {**fwd, **back}
+
+
+def test_advect_chains_given_flows_both_ways():
+    flow = DenseFlow(flows=_constant_flows(4, 1.0, 0.5))
+    pts = np.array([[10.0, 10.0], [20.0, 5.0]])
+    np.testing.assert_allclose(flow.advect(pts, 0, 3), pts + [3.0, 1.5], atol=1e-5)
+    np.testing.assert_allclose(flow.advect(pts, 3, 1), pts - [2.0, 1.0], atol=1e-5)
+    np.testing.assert_array_equal(flow.advect(pts, 2, 2), pts)
+    # a point pushed out of the image has no target
+    assert np.isnan(flow.advect(np.array([[39.2, 10.0]]), 0, 2)).all()
+
+
+def test_dis_flows_are_computed_once_per_ordered_pair_and_track_a_translation():
+    src = _Frames()
+    flow = DenseFlow(src)
+    pts = np.array([[48.0, 36.0], [30.0, 40.0]])
+    out = flow.advect(pts, 0, 2)
+    np.testing.assert_allclose(out, pts + 2 * np.array([1.5, -0.5]), atol=0.25)
+    flow.advect(pts, 1, 2)                       # (1, 2) already computed
+    assert flow.computed == 2
+    flow.advect(pts, 2, 1)                       # backward: its own flow
+    assert flow.computed == 3 and src.reads == 3  # each frame decoded once
+
+
+def test_cache_is_bounded():
+    flow = DenseFlow(_Frames(n=4), max_cached=1)
+    flow.advect(np.array([[48.0, 36.0]]), 0, 3)
+    assert len(flow._flows) == 1 and len(flow._grey) == 1
+
+
+def test_flow_targets_are_the_advected_polyline_samples():
+    flow = DenseFlow(flows=_constant_flows(2, 2.0, 0.0))
+    strand = np.stack([np.full(5, 20.0), np.linspace(5, 25, 5)], axis=1)[None]
+    tg = collect_targets(strand, None, 0, 1, [flow], spacing=1.0)
+    assert tg.counts[0] == 20                   # one per px of the 20 px polyline
+    np.testing.assert_allclose(tg.target - tg.anchor, np.tile([2.0, 0.0], (20, 1)), atol=1e-5)
+    np.testing.assert_allclose(tg.anchor[:, 0], 20.0)
+    # hidden segments give no target
+    seg_ok = np.array([[True, True, False, False]])
+    assert collect_targets(strand, seg_ok, 0, 1, [flow]).counts[0] == 10
+
+
+def test_prediction_moves_a_strand_with_the_flow():
+    flow = DenseFlow(flows=_constant_flows(2, 2.0, 1.0))
+    a = np.linspace(0, 20, 9)
+    strand = np.stack([15 + 0.02 * a ** 2, 5 + a], axis=1)[None]
+    # the root held where it goes (as §5.3 holds it): the rest follows the flow targets
+    moved, support = predict_strands_2d(strand, 0, 1, [flow], fix_root=strand[:, 0] + [2.0, 1.0])
+    assert support[0] > 0
+    np.testing.assert_allclose(moved[0], strand[0] + [2.0, 1.0], atol=0.2)  # of 2.2 px
+
+
+def test_only_consecutive_pairs():
+    with pytest.raises(ValueError, match="consecutive"):
+        DenseFlow(flows={}).flow(0, 2)
