@@ -93,9 +93,9 @@ def _preprocess_rows(label: str, capture_path: Path, run_dir: Path, holdout=()) 
     return rows
 
 
-def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
-    """§4.1: motion paths vs Farneback/DIS under five conditions (+ blender_dev), and speed
-    on one 720p view over 120 frames."""
+def _motion_section(work: Path, quick: bool, blender_dev, blender_shake=None) -> list[str]:
+    """§4.1: motion paths vs Farneback/DIS under five conditions (+ blender_dev and
+    blender_shake), and speed on one 720p view over 120 frames."""
     from .capture import load_capture
     from .evaluate.motion_bench import motion_benchmark, time_paths_vs_dis
     from .synth import make_capture
@@ -104,6 +104,8 @@ def _motion_section(work: Path, quick: bool, blender_dev) -> list[str]:
     captures = build_condition_captures(work / "motion", quick=quick, seed=0)
     if blender_dev:
         captures["blender_dev"] = blender_dev
+    if blender_shake:
+        captures["blender_shake"] = blender_shake
     res = motion_benchmark(work / "motion", captures, quick=quick)
     lines = ["## Motion paths (§4.1) against OpenCV optical flow", "",
              "Synthetic conditions (same seed; see `dynhair.synth.conditions.CONDITIONS`): "
@@ -143,7 +145,7 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[
     no two views see move with the head (``res``); oracle and DIS; and what the capture
     allows (:func:`dynhair.evaluate.prediction_limits.capture_limits`). Second row: the
     same for the particles that two or more views see at t (``point_located``)."""
-    from .evaluate.prediction import evaluate_prediction, share_of_no_motion
+    from .evaluate.prediction import evaluate_prediction, share_of_no_motion, with_flow
     from .evaluate.prediction_limits import capture_limits
     from .predict.predict import PredictionParams
 
@@ -152,7 +154,13 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[
 
     rows = {v: [i for i in idx if i.paths.direction == "horizontal"] for v, idx in paths.items()}
     sigma = PredictionParams().coherence_sigma
-    alone, coherent, both = (
+    # §4.2 on the DIS flow of every view as well as the paths (the spacetime stage's default
+    # motion = "both"), and on the flow alone
+    both, flow = (evaluate_prediction(cap, with_flow(cap, src), deltas=(1,), frames=res["frames"],
+                                      max_strands=n_strands, roots="head",
+                                      methods=("paths", "zero"))
+                  for src in (paths, None))
+    alone, coherent, columns = (
         evaluate_prediction(cap, slices, deltas=(1,), frames=res["frames"],
                             max_strands=n_strands, roots="head", methods=("paths", "zero"),
                             params=PredictionParams(coherence_sigma=sg, min_views_located=0))
@@ -172,16 +180,19 @@ def _prediction_ceiling(name, cap, paths, res, n_strands, oracle=True) -> tuple[
     z_all, z_loc = (res["methods"]["zero"][k][1] for k in ("point", "point_located"))
     located = (f"| {name} | {100 * z_loc['n'] / z_all['n']:.0f} % | "
                f"{100 * z_loc['mean'] * z_loc['n'] / (z_all['mean'] * z_all['n']):.0f} % | "
-               f"{pct(res, 'paths', 'point_located'):.1f} % | {orc_loc} | {own_loc} | "
+               f"{pct(res, 'paths', 'point_located'):.1f} % | "
+               f"{pct(both, 'paths', 'point_located'):.1f} % | "
+               f"{pct(flow, 'paths', 'point_located'):.1f} % | {orc_loc} | {own_loc} | "
                f"{pct(res, 'dis', 'point_located'):.1f} % |")
     return (f"| {name} | {pct(alone, 'paths'):.1f} % | {pct(coherent, 'paths'):.1f} % | "
-            f"{pct(both, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | {orc} | {own} | "
+            f"{pct(columns, 'paths'):.1f} % | {pct(res, 'paths'):.1f} % | "
+            f"{pct(both, 'paths'):.1f} % | {pct(flow, 'paths'):.1f} % | {orc} | {own} | "
             f"{lim['ideal']:.1f} % | "
             f"{pct(res, 'dis'):.1f} % | {lim['constant_velocity']:.1f} % | "
             f"{lim['incoherence_3d']:.0f} % | {lim['across_2d']:.0f} % |"), located
 
 
-def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
+def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None) -> list[str]:
     """§4.2: multi-view prediction along motion paths vs no motion and triangulated DIS."""
     from .evaluate.motion_bench import compute_paths
     from .evaluate.prediction import evaluate_prediction, format_prediction_table, prediction_speed
@@ -207,6 +218,8 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
         captures[name] = root
     if blender_dev:
         captures["blender_dev"] = blender_dev
+    if blender_shake:
+        captures["blender_shake"] = blender_shake
     from .capture import load_capture
 
     results, ceiling, located = {}, [], []
@@ -271,10 +284,15 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "the wind reaches full strength (0.3 s lead-in): the hair is peeling off the scalp "
             "and sliding along itself. The *steady* one has blown for 1.5 s: the hair "
             "flutters, lifted.", "",
+            "*+ DIS flow targets* adds each view's DIS flow (medium) as a second source of "
+            "targets beside the paths (`dynhair.motion.flow.DenseFlow`: each visible part of "
+            "a projected strand sampled every `flow_spacing` = 10 px, each sample's target "
+            "where the flow takes it; the spacetime stage's default `motion=\"both\"`); "
+            "*flow only* uses the flow without the paths. Both with the defaults otherwise.", "",
             "| capture | per strand, rows | coherent, rows | rows + columns | + unseen follow "
-            "the head | oracle | own crossings | ideal | DIS | constant velocity | "
-            "incoherence, 3D | across, 2D |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "the head | + DIS flow targets | flow only | oracle | own crossings | ideal | DIS | "
+            "constant velocity | incoherence, 3D | across, 2D |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
             "Where the images can locate hair at all: the particles that two or more views "
             "see at t (*located*; the same runs, Δ = 1, root on the head, % of the no-motion "
@@ -283,9 +301,9 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
             "under wind the hair moves without it, so that part stays at about its no-motion "
             "error whatever the paths, and the whole-hair share cannot fall much below "
             "100 % less the share of motion.", "",
-            "| capture | located particles | share of motion | paths (default) | oracle | "
-            "own crossings | DIS |",
-            "|---|---|---|---|---|---|---|",
+            "| capture | located particles | share of motion | paths (default) | "
+            "+ DIS flow targets | flow only | oracle | own crossings | DIS |",
+            "|---|---|---|---|---|---|---|---|---|",
             *located, "",
             f"Speed: {sp.get('strands_per_second', float('nan')):.0f} strands/s per core for "
             f"{sp.get('strands', '?')} strands × 25 points × 12 views (synthetic frame, "
@@ -294,11 +312,12 @@ def _prediction_section(work: Path, quick: bool, blender_dev) -> list[str]:
 
 
 def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=None,
-                   workdir=None) -> Path:
+                   workdir=None, blender_shake=None) -> Path:
     """Run every benchmark and write the Markdown file; returns its path.
 
     ``quick`` uses a small capture (for a smoke test); ``blender_dev`` is the path of the
-    Blender-rendered capture (default: ``../shared/data/blender_dev`` when it exists).
+    Blender-rendered capture (default: ``../shared/data/blender_dev`` when it exists),
+    ``blender_shake`` the Blender head shake (default: ``blender_shake`` beside it).
     """
     from .synth import make_capture
 
@@ -334,6 +353,9 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
     bdev = Path(blender_dev) if blender_dev else \
         Path(__file__).resolve().parents[2].parent / "shared" / "data" / "blender_dev"
     bdev = bdev if (bdev / "capture.json").exists() else None
+    bshake = (bdev or Path("/nonexistent")).parent / "blender_shake" if blender_shake is None \
+        else Path(blender_shake)
+    bshake = bshake if (bshake / "capture.json").exists() else None
     if bdev is not None:
         # two painted masks: train on cam00, score on cam03
         lines += _preprocess_rows("`blender_dev` (Cycles)", bdev, work / "run_blender_dev",
@@ -341,8 +363,8 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
     lines += ["", "Chessboard: OpenCV corners where found in ≥ 2 views, else a model fit of the "
               "board pattern to every facing view (hair hides the corners in `blender_dev`). "
               "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
-    lines += _motion_section(work, quick, bdev)
-    lines += _prediction_section(work, quick, bdev)
+    lines += _motion_section(work, quick, bdev, bshake)
+    lines += _prediction_section(work, quick, bdev, bshake)
     out_path.write_text("\n".join(lines))
     if tmp is not None:
         tmp.cleanup()

@@ -262,7 +262,9 @@ def test_parts_no_two_views_see_move_with_the_head():
     vis[:, 0] = False                                  # strand 0: no view sees it
     vis[1:, 1] = False                                 # strand 1: one view only
     idx = _indices(cams, [s0, s1])
-    p = PredictionParams(coherence_sigma=0.02)
+    # head_driven=0: always with the head (by default not when the head moves the hair as
+    # much as this; next test)
+    p = PredictionParams(coherence_sigma=0.02, head_driven=0.0)
     out, sup = predict_strands(s0, 0, 1, cams, idx, vis, p, fix_root=head[:, 0], head_motion=(R, T))
     assert sup[0] == 0 and sup[1] > 0
     np.testing.assert_allclose(out[:2], head[:2], atol=1e-6)
@@ -273,6 +275,31 @@ def test_parts_no_two_views_see_move_with_the_head():
     assert np.linalg.norm(filled[0] - head[0], axis=1).mean() > 1e-3  # dragged by the gust
     with pytest.raises(ValueError, match="head_motion"):
         predict_strands(s0, 0, 1, cams, idx, vis, p, head_motion=np.eye(3))
+
+
+def test_unseen_parts_follow_the_head_only_where_the_head_does_not_drive_the_hair():
+    cams = _cameras()
+    s0 = _strands3d(n=12, seed=5)
+    vis = np.ones((3, 12, s0.shape[1]), bool)
+    vis[:, 0] = False                                  # strand 0: no view sees it
+    p = PredictionParams(coherence_sigma=0.02)
+    # wind on a still head: the seen hair is blown, the unseen strand stays where it is
+    along = np.linspace(0, 1, s0.shape[1])[None, :, None]
+    blown = s0 + along * [0.004, 0.0, 0.0]
+    blown[0] = s0[0]
+    still = (np.eye(3), np.zeros(3))
+    out, _ = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, blown]), vis, p,
+                             fix_root=s0[:, 0], head_motion=still)
+    np.testing.assert_allclose(out[0], s0[0], atol=1e-6)
+    # a moving head, the hair lagging it (moving half as far): the unseen strand lags with
+    # its seen neighbours instead of jumping with the head
+    R, T = _head_motion()
+    head = s0 @ R.T + T
+    lag = 0.5 * (s0 + head)
+    out, _ = predict_strands(s0, 0, 1, cams, _indices(cams, [s0, lag]), vis, p,
+                             fix_root=lag[:, 0], head_motion=(R, T))
+    err = np.linalg.norm(out[0] - lag[0], axis=1).mean()
+    assert err < 0.5 * np.linalg.norm(head[0] - lag[0], axis=1).mean()
 
 
 def test_held_root_of_a_strand_without_paths_is_held():

@@ -65,8 +65,13 @@ def time_paths_vs_dis(source, paths_fn=None, frames: int | None = None,
 
     Returns
     -------
-    ``{"frames", "size", "paths_fps", "dis_fps", "farneback_fps", "dis_over_paths"}``.
+    ``{"frames", "size", "paths_fps", "dis_fps", "farneback_fps", "dis_over_paths"}`` on
+    frames already decoded, and, reading the frames from ``source`` inside the clock for
+    both (as a run does), ``paths_read_fps``, ``dis_read_fps`` (the §4.2 target source
+    :class:`dynhair.motion.flow.DenseFlow`: each frame read and converted once) and
+    ``dis_over_paths_read``.
     """
+    from ..motion.flow import DenseFlow
     from . import flow
 
     n = source.num_frames if frames is None else min(frames, source.num_frames)
@@ -92,9 +97,43 @@ def time_paths_vs_dis(source, paths_fn=None, frames: int | None = None,
         clock = time.perf_counter()
         flow.flow_fields(grey, "farneback")
         t_fb = time.perf_counter() - clock
+        clock = time.perf_counter()
+        paths_fn(_FirstFrames(source, n))
+        t_paths_read = time.perf_counter() - clock
+        clock = time.perf_counter()
+        dense = DenseFlow(source, max_cached=2)
+        for t in range(n - 1):
+            dense.flow(t, t + 1)
+        t_dis_read = time.perf_counter() - clock
     # DIS makes n - 1 flows for n frames; count frames processed as n for both
     return {"frames": n, "size": list(mem.size), "paths_fps": n / t_paths, "dis_fps": n / t_dis,
-            "farneback_fps": n / t_fb, "dis_over_paths": t_paths / t_dis}
+            "farneback_fps": n / t_fb, "dis_over_paths": t_paths / t_dis,
+            "paths_read_fps": n / t_paths_read, "dis_read_fps": n / t_dis_read,
+            "dis_over_paths_read": t_paths_read / t_dis_read}
+
+
+class _FirstFrames:
+    """The first ``n`` frames of a FrameSource (reads go to the source)."""
+
+    def __init__(self, source, n: int):
+        self.source, self.n = source, int(n)
+
+    @property
+    def num_frames(self) -> int:
+        return self.n
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.source.size
+
+    def read(self, t: int) -> np.ndarray:
+        return self.source.read(t)
+
+    def iter_frames(self, t0: int = 0, t1: int | None = None):
+        yield from self.source.iter_frames(t0, self.n if t1 is None else min(t1, self.n))
+
+    def read_slice(self, index: int, t0: int = 0, t1: int | None = None, axis: str = "row"):
+        return self.source.read_slice(index, t0, self.n if t1 is None else min(t1, self.n), axis)
 
 
 class _InMemorySource:
@@ -236,4 +275,9 @@ def format_motion_table(results) -> str:
                 f"{sp['frames']} frames): motion paths {_fmt(sp['paths_fps'])} frames/s, "
                 f"DIS {_fmt(sp['dis_fps'])} frames/s, Farneback {_fmt(sp['farneback_fps'])} "
                 f"frames/s; paths take {_fmt(sp['dis_over_paths'], 1)}× DIS's time.\n")
+        if "paths_read_fps" in sp:
+            out += (f"Reading the frames inside the clock for both: motion paths "
+                    f"{_fmt(sp['paths_read_fps'])} frames/s, DIS (the §4.2 flow targets) "
+                    f"{_fmt(sp['dis_read_fps'])} frames/s; paths take "
+                    f"{_fmt(sp['dis_over_paths_read'], 1)}× DIS's time.\n")
     return out

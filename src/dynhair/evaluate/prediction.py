@@ -41,7 +41,7 @@ from ..geometry.triangulate import triangulate_points
 
 __all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
            "prediction_sample", "prediction_speed", "share_of_no_motion",
-           "strand_crossing_paths"]
+           "strand_crossing_paths", "with_flow"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -220,6 +220,18 @@ def _flow_warp(strands, t, delta, cams, flows, vis):
     X, good = triangulate_points(cams, np.stack(uv_all), np.stack(ok_all))
     X[~good] = pts[~good]
     return X.reshape(N, K, 3), good.reshape(N, K)
+
+
+def with_flow(capture, paths=None, views=None) -> dict:
+    """§4.2 target sources with each view's DIS flow: ``{view: [*paths[view], DenseFlow]}``
+    (``paths`` None: the flow alone), for :func:`evaluate_prediction` and
+    :func:`dynhair.predict.predict.predict_strands`."""
+    from ..motion.flow import DenseFlow
+    from .motion_eval import _path_index
+
+    views = list(paths) if isinstance(paths, dict) else (views or capture.view_names)
+    return {v: ([] if paths is None else _path_index(paths, v))
+            + [DenseFlow(capture.view(v).source)] for v in views}
 
 
 # ----------------------------------------------------------------------------- evaluation

@@ -126,6 +126,9 @@ class PredictionParams:
     radius : px, a path "crosses" the strand when it passes within this distance (2).
     spacing : px, step of the polyline samples queried in the path index (1; the query
         radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
+    flow_spacing : px, step of the targets a dense flow gives along each visible projected
+        strand (:class:`dynhair.motion.flow.DenseFlow` among the path indexes; None: every
+        ``spacing`` px).
     transport : carry each target by its path's offset from the strand at t
         (:mod:`dynhair.predict.targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
@@ -170,6 +173,11 @@ class PredictionParams:
         the rest). One view leaves a particle's depth
         free and none leaves it unobserved; what neighbours and the strand's shape terms
         then give it is, measured, worse than the head's motion (module docstring). 0 = off.
+    head_driven : ... but not where the head drives the hair: when the head's rigid motion
+        moves the located particles by at least this share of what the prediction moves
+        them (medians over those particles), the unseen parts keep the prediction (they
+        lag the head with their seen neighbours, as on a shaking or nodding head); below it
+        (wind on a still head) they move with the head. 0 = always with the head.
     """
 
     alpha_path: float = 300.0
@@ -178,6 +186,7 @@ class PredictionParams:
     alpha_stay: float = 0.1
     radius: float = 2.0
     spacing: float = 1.0
+    flow_spacing: float | None = 10.0
     transport: bool = True
     rotate: bool = True
     edge_length: bool = False
@@ -192,6 +201,7 @@ class PredictionParams:
     coherence_saturation: float = 20.0
     restore_lengths: bool = True
     min_views_located: int = 2
+    head_driven: float = 0.5
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
@@ -253,7 +263,7 @@ def predict_strands_2d(strands, t: int, t_prime: int, path_index, visible=None,
             raise ValueError(f"visible must be (N, K) = {s.shape[:2]}, got {vis.shape}")
         seg_ok = vis[:, :-1] & vis[:, 1:]
     tg = collect_targets(s, seg_ok, t, t_prime, path_index, params.radius, params.spacing,
-                         params.transport)
+                         params.transport, flow_spacing=params.flow_spacing)
     offsets, target, support = _min_support(tg, params.min_support)
     fixed, roots = _roots(fix_root, s)
     out, _ = solve_strands(s, offsets, np.zeros(len(target), np.int64), target, roots=roots,
@@ -304,7 +314,8 @@ def _collect_view_targets(strands, t, t_prime, cameras, path_indices, visibility
         uv, ok = _seen_in_view(cam, s, None if visibility is None else visibility[v])
         seen += ok
         tg = collect_targets(uv, ok[:, :-1] & ok[:, 1:], t, t_prime, index, params.radius,
-                             params.spacing, params.transport)
+                             params.spacing, params.transport,
+                         flow_spacing=params.flow_spacing)
         strand_ids.append(np.repeat(np.arange(N), tg.counts))
         views.append(np.full(len(tg.target), v, np.int64))
         targets.append(tg.target)
@@ -422,7 +433,8 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
                                    preserve_length=False)
     if params.restore_lengths:
         out = restore_lengths(s, out)
-    if rigid is not None and params.min_views_located > 0:
+    if rigid is not None and params.min_views_located > 0 and not _head_driven(
+            s, out, rigid, seen >= params.min_views_located, params.head_driven):
         unseen = seen < params.min_views_located
         if fixed.all():
             unseen[:, 0] = False                       # a held root stays as given
@@ -432,6 +444,16 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
             # only here instead of twice measured the same to ±0.2 points, scratch)
             out = restore_lengths(s, out)
     return out.astype(np.float32), support
+
+
+def _head_driven(strands, predicted, rigid, located, ratio: float) -> bool:
+    """Whether the head drives the hair's motion: the head's rigid motion moves the located
+    particles by at least ``ratio`` × what the prediction moves them (medians). 0: never."""
+    if ratio <= 0 or not located.any():
+        return False
+    head = np.median(np.linalg.norm(rigid[located] - strands[located], axis=1))
+    hair = np.median(np.linalg.norm(predicted[located] - strands[located], axis=1))
+    return bool(head >= ratio * hair)
 
 
 def _pixels_per_metre(strands, cams, offsets, view) -> np.ndarray:

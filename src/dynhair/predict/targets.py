@@ -134,7 +134,7 @@ def _closest_on_strands(uv, segment_ok, strand, pts, out_c, out_d):
 
 def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float = 2.0,
                     spacing: float = 1.0, transport: bool = True,
-                    select_slices: bool = True) -> PathTargets:
+                    select_slices: bool = True, flow_spacing: float | None = None) -> PathTargets:
     """The motion paths crossing each of N projected strands and their targets at t′.
 
     Parameters
@@ -166,7 +166,7 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     seg_ok = np.ones((N, K - 1), bool) if segment_ok is None else np.asarray(segment_ok, bool)
     if seg_ok.shape != (N, K - 1):
         raise ValueError(f"segment_ok must be (N, K - 1) = {(N, K - 1)}, got {seg_ok.shape}")
-    if spacing <= 0 or radius <= 0:
+    if spacing <= 0 or radius <= 0 or (flow_spacing is not None and flow_spacing <= 0):
         raise ValueError(f"radius and spacing must be > 0 px, got {radius}, {spacing}")
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
     delta = int(t_prime) - int(t)
@@ -176,13 +176,16 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     directions = {index.paths.direction for _, index in indices}
     by_orientation = select_slices and directions == {"horizontal", "vertical"}
     parts = []
+    if flows:
+        fx, fy, fs = (qx, qy, qs) if flow_spacing is None or flow_spacing == spacing else \
+            sample_polylines(uv, seg_ok, flow_spacing)[:3]
     for k, flow in flows:
         # a dense flow: every sample of the visible polyline is its own target, the sample
         # advected to t' (it lies on the strand: nothing to transport)
-        moved = flow.advect(np.stack([qx, qy], axis=1), int(t), int(t_prime))
+        moved = flow.advect(np.stack([fx, fy], axis=1), int(t), int(t_prime))
         ok = np.isfinite(moved).all(axis=1)
         ids = np.flatnonzero(ok)
-        parts.append((qs[ok], ids + (k << 40), np.stack([qx[ok], qy[ok]], axis=1), moved[ok]))
+        parts.append((fs[ok], ids + (k << 40), np.stack([fx[ok], fy[ok]], axis=1), moved[ok]))
     for k, index in indices:
         use = np.ones(len(qx), bool)
         if by_orientation:

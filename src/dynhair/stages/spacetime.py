@@ -84,7 +84,7 @@ class SpacetimeConfig:
     warp_min_paths: int = 5
     visibility: bool = True
     baseline: bool = True
-    motion: str = "paths"
+    motion: str = "both"
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
@@ -119,7 +119,7 @@ def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> Non
     write_ribbons(out / "ribbons.npz", Ribbons(pts, off, rib, conf))
 
 
-def _path_indices(ctx, views, motion: str = "paths"):
+def _path_indices(ctx, views, motion: str = "both"):
     """Per view, the §4.2 target sources: path indexes and/or the view's DIS flow."""
     from dynhair.motion import PathIndex
     from dynhair.motion.flow import DenseFlow
