@@ -234,6 +234,8 @@ def test_speed_timing():
     frames = rng.integers(0, 255, (5, 48, 64, 3), dtype=np.uint8)
     calls = []
     sp = time_paths_vs_dis(_InMemorySource(frames), paths_fn=lambda src: calls.append(src.num_frames))
-    assert calls == [3, 5]           # a warm-up on 3 frames, then the timed run on all
+    # a warm-up on 3 frames, the timed run on all, then again reading from the source
+    assert calls == [3, 5, 5]
     assert sp["frames"] == 5 and sp["size"] == [64, 48]
     assert sp["dis_fps"] > 0 and sp["paths_fps"] > 0 and sp["dis_over_paths"] > 0
+    assert sp["dis_read_fps"] > 0 and sp["paths_read_fps"] > 0
