@@ -82,9 +82,11 @@ def test_fix_root_2d_holds_exactly():
     root = np.array([[51.25, 19.5]])
     pred, _ = predict_strands_2d(strand, 0, 1, _index([strand, moved]), fix_root=root)
     np.testing.assert_array_equal(pred[0, 0], root[0].astype(np.float32))
-    # away from the (deliberately off-line) root the strand is on the moved line x = 53;
+    # away from the (deliberately 1.75 px off-line) root the strand is on the moved line
+    # x = 53, as near as the shape terms (α_len = α_Δ = 100) let the root's offset fade;
     # where along it the particles sit is the unobservable barber-pole direction
-    assert np.abs(pred[0, 3:, 0] - 53.0).max() < 0.05
+    assert np.abs(pred[0, 3:, 0] - 53.0).max() < 0.4
+    assert np.abs(np.median(pred[0, 3:, 0]) - 53.0) < 0.05
     np.testing.assert_allclose(_length(pred[0]), _length(strand[0]), rtol=0.05)
 
 

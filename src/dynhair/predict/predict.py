@@ -57,8 +57,9 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
   linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
 
-Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
-coherence σ = 8 mm) were chosen on the synthetic shake and wind captures (see
+Defaults (α_len = α_Δ = 100, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
+coherence σ = 8 mm) were chosen on the synthetic shake and wind captures and the Cycles
+``blender_dev`` and ``blender_shake`` (see
 :mod:`dynhair.evaluate.prediction`); ``PredictionParams(alpha_length=1, alpha_laplacian=1,
 alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0, restore_lengths=False)`` is
 the paper's energy with the length/Laplacian terms made shape-preserving.
@@ -119,8 +120,13 @@ class PredictionParams:
     Attributes
     ----------
     alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (paper: 300, 1, 1;
-        defaults 300, 30, 30 — with the density cap and robust weights below; measured on
-        synthetic captures, see the module docstring).
+        defaults 300, 100, 100 — with the density cap and robust weights below). 30, 30
+        until the Cycles captures: stiffer shapes help every head-driven capture and cost
+        the wind a little (Δ = 1, root on the head, paths + flow, % of no motion, 30 → 100:
+        ``blender_shake`` 44.4 → 42.3, its particles two views see 32.1 → 30.7,
+        ``blender_dev`` 24.7 → 24.0, synthetic shake 36.5 → 36.0, wind preset 80.5 → 81.1;
+        300 gains more on the first three but no longer converges in 10 iterations on a
+        rigidly moved strand; docs/DESIGN.md).
     alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper);
         ξ_t moved with the head when the head's motion is given.
     radius : px, a path "crosses" the strand when it passes within this distance (2).
@@ -181,8 +187,8 @@ class PredictionParams:
     """
 
     alpha_path: float = 300.0
-    alpha_length: float = 30.0
-    alpha_laplacian: float = 30.0
+    alpha_length: float = 100.0
+    alpha_laplacian: float = 100.0
     alpha_stay: float = 0.1
     radius: float = 2.0
     spacing: float = 1.0
