@@ -318,6 +318,9 @@ def evaluate(
                                  "points before linking) per frame: P/R/F1, direction of growth."),
     report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
+    motion: str = typer.Option("both", help="§4.2 target sources for --prediction: 'both' (motion "
+                               "paths + each view's DIS flow, the spacetime default), 'paths' or "
+                               "'flow'."),
 ):
     """Score a run's stages against the capture's ground truth (prints JSON, and tables for --paths/--prediction)."""
     from dynhair.capture import CaptureError, load_capture
@@ -354,10 +357,14 @@ def evaluate(
                 evaluate_prediction,
                 format_prediction_table,
                 prediction_sample,
+                target_sources,
             )
             from dynhair.evaluate.prediction_limits import capture_limits, describe_limits
             from dynhair.figures.prediction import draw_prediction
 
+            if motion not in ("both", "paths", "flow"):
+                raise _fail(f"--motion {motion!r}: use 'both', 'paths' or 'flow'")
+            view_paths = target_sources(cap, view_paths, motion)
             res = evaluate_prediction(cap, view_paths, roots="head")
             res["limits"] = capture_limits(cap, res["frames"])   # every frame has a t + Δ > 0
             typer.echo(json.dumps(res, indent=1, default=float))

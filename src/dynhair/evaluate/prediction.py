@@ -41,7 +41,7 @@ from ..geometry.triangulate import triangulate_points
 
 __all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
            "prediction_sample", "prediction_speed", "share_of_no_motion",
-           "strand_crossing_paths", "with_flow"]
+           "strand_crossing_paths", "target_sources", "with_flow"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -232,6 +232,19 @@ def with_flow(capture, paths=None, views=None) -> dict:
     views = list(paths) if isinstance(paths, dict) else (views or capture.view_names)
     return {v: ([] if paths is None else _path_index(paths, v))
             + [DenseFlow(capture.view(v).source)] for v in views}
+
+
+def target_sources(capture, paths, motion: str = "both") -> dict:
+    """The §4.2 target sources of each view for ``motion`` = ``"paths"`` (``paths`` as
+    given), ``"flow"`` (each view's DIS flow alone) or ``"both"`` (:func:`with_flow`), as
+    the spacetime stage's ``motion`` chooses them."""
+    if motion == "paths":
+        return paths
+    if motion == "flow":
+        return with_flow(capture, None, views=list(paths) if isinstance(paths, dict) else None)
+    if motion == "both":
+        return with_flow(capture, paths)
+    raise ValueError(f"motion={motion!r}: use 'paths', 'flow' or 'both'")
 
 
 # ----------------------------------------------------------------------------- evaluation

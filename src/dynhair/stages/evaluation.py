@@ -57,12 +57,15 @@ class EvaluationConfig:
     prediction_strands : GT strands predicted per query frame (§4.2 scores).
     prediction_frames : query frames of the §4.2 scores.
     figure_delta : Δ of the prediction picture (3: the motion shows).
+    motion : §4.2 target sources scored, as the spacetime stage's ``motion``: ``"both"``
+        (paths + each view's DIS flow, its default), ``"paths"`` or ``"flow"``.
     """
 
     motion_points: int = 2000
     prediction_strands: int = 500
     prediction_frames: int = 2
     figure_delta: int = 3
+    motion: str = "both"
 
 
 def _jsonable(x):
@@ -131,7 +134,7 @@ def _slice_figure(cap, run: Path, fallback_view: str, out: Path) -> dict:
 def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> None:
     """Pipeline function of the ``evaluation`` stage (granularity ``capture``)."""
     from dynhair.evaluate.motion_eval import evaluate_motion
-    from dynhair.evaluate.prediction import evaluate_prediction, prediction_sample
+    from dynhair.evaluate.prediction import evaluate_prediction, prediction_sample, target_sources
     from dynhair.evaluate.prediction_limits import capture_limits, describe_limits
     from dynhair.evaluate.preprocess import evaluate_preprocessing
     from dynhair.figures.prediction import draw_prediction
@@ -148,14 +151,16 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
         paths = {v: read_view_paths(run, v) for v in cap.view_names}
         doc["motion"] = evaluate_motion(cap, paths, deltas=(1,), max_points=config.motion_points,
                                         methods=("paths", "dis", "zero"))
-        res = evaluate_prediction(cap, paths, deltas=(1,), max_frames=config.prediction_frames,
+        sources = target_sources(cap, paths, config.motion)
+        res = evaluate_prediction(cap, sources, deltas=(1,), max_frames=config.prediction_frames,
                                   max_strands=config.prediction_strands, roots="head")
+        res["motion"] = config.motion
         doc["prediction"] = res
         doc["limits"] = capture_limits(cap, res["frames"])
         doc["limits_text"] = describe_limits(doc["limits"])
         t = min(cap.num_frames // 2, cap.num_frames - 1 - config.figure_delta)
         if t >= 0:
-            s = prediction_sample(cap, paths, back, t, delta=config.figure_delta)
+            s = prediction_sample(cap, sources, back, t, delta=config.figure_delta)
             draw_prediction(cap.view(back).camera, cap.view(back).source.read(t + s.delta), s,
                             out / "prediction.png")
             doc["figures"]["prediction"] = {"file": "prediction.png", "view": back, "frame": t,
