@@ -12,7 +12,11 @@ Sections:
 * §3 preprocessing: chessboard detection rate in the views facing the board, head pose
   error, GMM hair-mask IoU — on the synthetic capture and on ``blender_dev`` when present;
 * §4.1 motion paths against Farneback and DIS optical flow under clean, noise, blur and
-  temporal-aliasing conditions (+ ``blender_dev``), and their speed on a 720p view.
+  temporal-aliasing conditions (+ ``blender_dev`` and ``blender_shake``), and their speed on
+  a 720p view (frames decoded beforehand, and read inside the clock);
+* §4.2 prediction on the synthetic shake and wind captures and both Blender captures, on
+  the paths, on paths + DIS flow targets and on the flow alone, beside the DIS warp and the
+  oracle.
 """
 
 from __future__ import annotations
@@ -244,8 +248,10 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
             "best (rows where its projection is steeper than 45°, columns elsewhere: the "
             "paper's remedy of §6 / Fig. 11 for hair lifted by wind). Root *free*, or *head*: "
             "held at its position moved by the head's rigid motion (as §5.3 does), and the "
-            "parts of strands that fewer than two views see move with the head too "
-            "(`min_views_located`). 3D point error in mm:", "",
+            "parts of strands that fewer than two views see move with the head too where "
+            "the head does not drive the hair (`min_views_located`, `head_driven`). Targets "
+            "from the paths alone here; with each view's DIS flow too in the next table. "
+            "3D point error in mm:", "",
             format_prediction_table(results), "",
             "What each part gives (Δ = 1, root on the head, % of the no-motion error): "
             "*per strand, rows* is the paper's prediction: row slices (its choice), each "
@@ -253,8 +259,11 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
             "every particle moved by what the paths and the strand's shape terms say; "
             "*coherent, rows* adds the spatial coherence "
             "over 3D neighbours; *rows + columns* also uses column slices; *+ unseen follow "
-            "the head* is the default (the table above): particles that fewer than two views "
-            "see at t (one view leaves the depth free) move with the head instead; "
+            "a still head* is the default (the table above): particles that fewer than two "
+            "views see at t (one view leaves the depth free) move with the head instead, "
+            "unless the head drives the hair (`head_driven`: it moves the located particles "
+            "at least half as far as the prediction does — a shaking or nodding head, where "
+            "the hidden hair lags with its seen neighbours; wind on a still head is not); "
             "*oracle* is the same solver on perfect motion paths (the exact row and column "
             "crossings of the GT strands where visible, slices chosen as for the paths; the "
             "middle 2 of the 4 frames, 1000 strands: slow), the ceiling that better paths "
@@ -290,7 +299,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
             "where the flow takes it; the spacetime stage's default `motion=\"both\"`); "
             "*flow only* uses the flow without the paths. Both with the defaults otherwise.", "",
             "| capture | per strand, rows | coherent, rows | rows + columns | + unseen follow "
-            "the head | + DIS flow targets | flow only | oracle | own crossings | ideal | DIS | "
+            "a still head | + DIS flow targets | flow only | oracle | own crossings | ideal | DIS | "
             "constant velocity | incoherence, 3D | across, 2D |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             *ceiling, "",
