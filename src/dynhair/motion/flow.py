@@ -151,7 +151,7 @@ class DenseFlow:
     source : the view's FrameSource (``read(t)`` → (H, W, 3) uint8), or None with ``flows``.
     preset : DIS preset (``"medium"``, as the evaluation's DIS baseline).
     max_cached : flow fields kept in memory (least recently used dropped; each is
-        H × W × 8 bytes: 7.4 MB at 720p), and as many grey frames.
+        H × W × 8 bytes: 7.4 MB at 720p, so 16 take 118 MB a view), and as many grey frames.
     flows : optional ``{(t, t ± 1): (H, W, 2) float32}`` given flows (tests, or flows
         computed elsewhere); pairs not given are computed from ``source``.
 
@@ -161,7 +161,7 @@ class DenseFlow:
 
     direction = "flow"
 
-    def __init__(self, source=None, preset: str = "medium", max_cached: int = 64, flows=None):
+    def __init__(self, source=None, preset: str = "medium", max_cached: int = 16, flows=None):
         self.source, self.preset, self.max_cached = source, preset, int(max_cached)
         self._given = dict(flows or {})
         self._flows: OrderedDict = OrderedDict()
