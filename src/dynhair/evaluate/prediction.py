@@ -41,7 +41,7 @@ from ..geometry.triangulate import triangulate_points
 
 __all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
            "prediction_sample", "prediction_speed", "share_of_no_motion",
-           "strand_crossing_paths"]
+           "strand_crossing_paths", "target_sources", "with_flow"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
 
@@ -222,6 +222,31 @@ def _flow_warp(strands, t, delta, cams, flows, vis):
     return X.reshape(N, K, 3), good.reshape(N, K)
 
 
+def with_flow(capture, paths=None, views=None) -> dict:
+    """§4.2 target sources with each view's DIS flow: ``{view: [*paths[view], DenseFlow]}``
+    (``paths`` None: the flow alone), for :func:`evaluate_prediction` and
+    :func:`dynhair.predict.predict.predict_strands`."""
+    from ..motion.flow import DenseFlow
+    from .motion_eval import _path_index
+
+    views = list(paths) if isinstance(paths, dict) else (views or capture.view_names)
+    return {v: ([] if paths is None else _path_index(paths, v))
+            + [DenseFlow(capture.view(v).source)] for v in views}
+
+
+def target_sources(capture, paths, motion: str = "both") -> dict:
+    """The §4.2 target sources of each view for ``motion`` = ``"paths"`` (``paths`` as
+    given), ``"flow"`` (each view's DIS flow alone) or ``"both"`` (:func:`with_flow`), as
+    the spacetime stage's ``motion`` chooses them."""
+    if motion == "paths":
+        return paths
+    if motion == "flow":
+        return with_flow(capture, None, views=list(paths) if isinstance(paths, dict) else None)
+    if motion == "both":
+        return with_flow(capture, paths)
+    raise ValueError(f"motion={motion!r}: use 'paths', 'flow' or 'both'")
+
+
 # ----------------------------------------------------------------------------- evaluation
 def _curve_distance(points, curves) -> np.ndarray:
     """(N, K) distance of points (N, K, 3) to polylines (N, K', 3), same strand."""
@@ -335,7 +360,8 @@ def evaluate_prediction(capture, paths, deltas=(-3, -2, -1, 1, 2, 3), max_strand
                 supported[d].append(sup > 0)
             if "oracle" in methods:
                 orc = [_oracle_index(cam, gt_all[:, pick], vis[vi], t, d, capture.num_frames,
-                                     [i.paths.direction for i in index[views[vi]]])
+                                     [i.paths.direction for i in index[views[vi]]
+                                      if hasattr(i, "paths")] or ["horizontal", "vertical"])
                        for vi, cam in enumerate(cams)]
                 preds["oracle"], _ = predict_strands(xi, t, t + d, cams, orc, vis, params,
                                                      fix_root=fix, head_motion=head)

@@ -57,8 +57,9 @@ image terms in pixels, 3D terms multiplied by s² to be pixels too)::
   linear system definite; it vanishes at convergence.
 * ``fix_root``: particle 0 is eliminated from the system (a hard constraint, §5.3's E-step).
 
-Defaults (α_len = α_Δ = 30, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
-coherence σ = 8 mm) were chosen on the synthetic shake and wind captures (see
+Defaults (α_len = α_Δ = 100, α_stay = 0.1, robust 0.5 px, cap 0.25, ``rotate=True``,
+coherence σ = 8 mm) were chosen on the synthetic shake and wind captures and the Cycles
+``blender_dev`` and ``blender_shake`` (see
 :mod:`dynhair.evaluate.prediction`); ``PredictionParams(alpha_length=1, alpha_laplacian=1,
 alpha_stay=0, robust_px=0, density_cap=0, coherence_sigma=0, restore_lengths=False)`` is
 the paper's energy with the length/Laplacian terms made shape-preserving.
@@ -119,13 +120,21 @@ class PredictionParams:
     Attributes
     ----------
     alpha_path, alpha_length, alpha_laplacian : α_Φ, α_len, α_Δ of eq. 4 (paper: 300, 1, 1;
-        defaults 300, 30, 30 — with the density cap and robust weights below; measured on
-        synthetic captures, see the module docstring).
+        defaults 300, 100, 100 — with the density cap and robust weights below). 30, 30
+        until the Cycles captures: stiffer shapes help every head-driven capture and cost
+        the wind a little (Δ = 1, root on the head, paths + flow, % of no motion, 30 → 100:
+        ``blender_shake`` 44.4 → 42.3, its particles two views see 32.1 → 30.7,
+        ``blender_dev`` 24.7 → 24.0, synthetic shake 36.5 → 36.0, wind preset 80.5 → 81.1;
+        300 gains more on the first three but no longer converges in 10 iterations on a
+        rigidly moved strand; docs/DESIGN.md).
     alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper);
         ξ_t moved with the head when the head's motion is given.
     radius : px, a path "crosses" the strand when it passes within this distance (2).
     spacing : px, step of the polyline samples queried in the path index (1; the query
         radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
+    flow_spacing : px, step of the targets a dense flow gives along each visible projected
+        strand (:class:`dynhair.motion.flow.DenseFlow` among the path indexes; None: every
+        ``spacing`` px).
     transport : carry each target by its path's offset from the strand at t
         (:mod:`dynhair.predict.targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
@@ -170,14 +179,20 @@ class PredictionParams:
         the rest). One view leaves a particle's depth
         free and none leaves it unobserved; what neighbours and the strand's shape terms
         then give it is, measured, worse than the head's motion (module docstring). 0 = off.
+    head_driven : ... but not where the head drives the hair: when the head's rigid motion
+        moves the located particles by at least this share of what the prediction moves
+        them (medians over those particles), the unseen parts keep the prediction (they
+        lag the head with their seen neighbours, as on a shaking or nodding head); below it
+        (wind on a still head) they move with the head. 0 = always with the head.
     """
 
     alpha_path: float = 300.0
-    alpha_length: float = 30.0
-    alpha_laplacian: float = 30.0
+    alpha_length: float = 100.0
+    alpha_laplacian: float = 100.0
     alpha_stay: float = 0.1
     radius: float = 2.0
     spacing: float = 1.0
+    flow_spacing: float | None = 10.0
     transport: bool = True
     rotate: bool = True
     edge_length: bool = False
@@ -192,6 +207,7 @@ class PredictionParams:
     coherence_saturation: float = 20.0
     restore_lengths: bool = True
     min_views_located: int = 2
+    head_driven: float = 0.5
 
     def solver_kwargs(self) -> dict:
         return {"alpha_path": self.alpha_path, "alpha_len": self.alpha_length,
@@ -253,7 +269,7 @@ def predict_strands_2d(strands, t: int, t_prime: int, path_index, visible=None,
             raise ValueError(f"visible must be (N, K) = {s.shape[:2]}, got {vis.shape}")
         seg_ok = vis[:, :-1] & vis[:, 1:]
     tg = collect_targets(s, seg_ok, t, t_prime, path_index, params.radius, params.spacing,
-                         params.transport)
+                         params.transport, flow_spacing=params.flow_spacing)
     offsets, target, support = _min_support(tg, params.min_support)
     fixed, roots = _roots(fix_root, s)
     out, _ = solve_strands(s, offsets, np.zeros(len(target), np.int64), target, roots=roots,
@@ -304,7 +320,8 @@ def _collect_view_targets(strands, t, t_prime, cameras, path_indices, visibility
         uv, ok = _seen_in_view(cam, s, None if visibility is None else visibility[v])
         seen += ok
         tg = collect_targets(uv, ok[:, :-1] & ok[:, 1:], t, t_prime, index, params.radius,
-                             params.spacing, params.transport)
+                             params.spacing, params.transport,
+                         flow_spacing=params.flow_spacing)
         strand_ids.append(np.repeat(np.arange(N), tg.counts))
         views.append(np.full(len(tg.target), v, np.int64))
         targets.append(tg.target)
@@ -422,7 +439,8 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
                                    preserve_length=False)
     if params.restore_lengths:
         out = restore_lengths(s, out)
-    if rigid is not None and params.min_views_located > 0:
+    if rigid is not None and params.min_views_located > 0 and not _head_driven(
+            s, out, rigid, seen >= params.min_views_located, params.head_driven):
         unseen = seen < params.min_views_located
         if fixed.all():
             unseen[:, 0] = False                       # a held root stays as given
@@ -432,6 +450,16 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
             # only here instead of twice measured the same to ±0.2 points, scratch)
             out = restore_lengths(s, out)
     return out.astype(np.float32), support
+
+
+def _head_driven(strands, predicted, rigid, located, ratio: float) -> bool:
+    """Whether the head drives the hair's motion: the head's rigid motion moves the located
+    particles by at least ``ratio`` × what the prediction moves them (medians). 0: never."""
+    if ratio <= 0 or not located.any():
+        return False
+    head = np.median(np.linalg.norm(rigid[located] - strands[located], axis=1))
+    hair = np.median(np.linalg.norm(predicted[located] - strands[located], axis=1))
+    return bool(head >= ratio * hair)
 
 
 def _pixels_per_metre(strands, cams, offsets, view) -> np.ndarray:
