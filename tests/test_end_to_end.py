@@ -30,6 +30,11 @@ def test_demo_end_to_end(tmp_path):
     assert report.count("![") >= 4 and "Strand prediction along motion paths" in report
     assert "What this capture allows" in report
     assert (folder / "figures" / "prediction.png").exists()
+    # §3 → §5 end to end: strands from the images' ribbons, in the report and exported
+    assert (run / "ribbons" / "manifest.json").exists() and (run / "strands.zarr").exists()
+    assert "## Strands (§5)" in report and "## Directed hair ribbons (§3)" in report
+    assert (folder / "strands.usdc").is_file()
+    assert len(list((folder / "figures").glob("strands_*.mp4"))) == 3   # one video per view
     # the report travels: every picture relative to it and present; the html says the same
     import re
 

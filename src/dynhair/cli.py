@@ -401,6 +401,13 @@ def evaluate(
         typer.echo(f"report: {write_report(capture, run_dir, report, progress=True)}")
 
 
+def _demo_spacetime():
+    from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
+
+    return SpacetimeConfig(strands=600, points=24, grow=GrowParams(distance_method="euclidean"),
+                           em=EMParams(max_iterations=6))
+
+
 @app.command()
 def demo(
     folder: Path = typer.Argument(Path("demo"), help="Where to put the capture, the run and the report."),
@@ -426,7 +433,10 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        summary = run_pipeline(capture, run_dir, [*default_stages(), *evaluation_stages()],
+        # the whole pipeline, §5 on the §3 ribbons from the images (a subset of the roots
+        # keeps the demo to minutes on 2 cores)
+        stages = default_stages(ribbons="real", spacetime=_demo_spacetime())
+        summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages()],
                                executor=executor)
     finally:
         executor.close()
@@ -440,10 +450,19 @@ def demo(
     rest_file = capture / "gt" / "rest_strands.npz"
     roots = np.load(rest_file)["roots"] if rest_file.exists() else gt[0, :, 0]
     export_strands(gt_usd, DynamicStrands(gt, roots, fps=cap.fps))
+    from dynhair.stages.spacetime import read_strands
+
+    final = read_strands(run_dir).get("strands.zarr")
+    usd = folder / "strands.usdc"
+    if final is not None:
+        export_strands(usd, final)
     report = write_report(capture, run_dir, folder, progress=True)
     typer.echo(str(summary))
     typer.echo(f"capture:  {capture}  (contact sheet: {capture / 'contact_sheet.png'}, videos: {capture / 'previews'})")
     typer.echo(f"run:      {run_dir}  (each stage's manifest.json lists its items)")
+    if final is not None:
+        typer.echo(f"strands:  {usd}  ({final.positions.shape[1]} reconstructed strands × "
+                   f"{final.num_frames} frames, time-sampled USD BasisCurves)")
     typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
     typer.echo(f"report:   {report}  and {report.with_suffix('.html')} (open in a browser)")
     typer.echo(f"figures:  {report.parent / 'figures'}/  scores: {report.parent / 'report.json'}")

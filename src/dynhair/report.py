@@ -24,6 +24,8 @@ from .capture import has_gt_visibility, load_capture, read_gt_mask, read_gt_visi
 from .stages.evaluation import evaluation_figure, read_evaluation
 from .stages.motion import has_paths, read_path_stats, read_paths_seconds
 from .stages.preprocess import has_head_track, read_corners, read_head_track, read_mask
+from .stages.ribbons import ribbons_report_section
+from .stages.spacetime import strands_report_section
 
 
 def _fmt(x, nd=2) -> str:
@@ -276,7 +278,7 @@ def write_report(capture_path, run_dir, out_dir, progress: bool = False) -> Path
     -------
     Path of ``report.md``.
     """
-    bar, advance = _progress(progress, 5)
+    bar, advance = _progress(progress, 7)
     with bar:
         return _write_report(capture_path, run_dir, out_dir, advance)
 
@@ -349,10 +351,18 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     advance("strand prediction")
     if ev.get("prediction") is not None:
         lines += _prediction_section(run_dir, figs, ev)
+    advance("ribbons")
+    ribbons = ribbons_report_section(cap, run_dir, figs)
+    lines += [ribbons.replace("](ribbons_", "](figures/ribbons_")] if ribbons else [
+        "## Directed hair ribbons (§3)", "", "This run has no ribbons (the `ribbons` stage did "
+        "not run, or the line stereo found no hair points that two views agree on).", ""]
+    advance("strands")
+    strands = strands_report_section(cap, run_dir, figs)
+    lines += [strands.replace("](strands_", "](figures/strands_")] if strands else [
+        "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN "
+        "--ribbons real` (or `--ribbons gt` on a synthetic capture) adds the spacetime stage.",
+        ""]
     advance("writing")
-    lines += ["## What is not built yet", "",
-              "Directed ribbons (§3), spacetime optimization (§5): see the project's open "
-              "issues.", ""]
     path = out_dir / "report.md"
     text = "\n".join(lines)
     path.write_text(text, encoding="utf-8")

@@ -210,3 +210,79 @@ def read_strands(run) -> dict:
 
     return {name: open_dynamic_strands(Path(run) / name) for name in STRAND_STORES
             if (Path(run) / name).exists()}
+
+
+def strands_report_section(capture, run_dir, report_dir, view: str | None = None,
+                           score_frames: int = 3) -> str:
+    """Markdown section for the report: the §5 strands over an input view, overlay videos of
+    every view, and, with GT, the final result against the per-frame baseline.
+
+    Parameters
+    ----------
+    capture : Capture (or its path).
+    run_dir : run folder with ``strands.zarr`` (and ``strands_per_frame.zarr``).
+    report_dir : folder the report is written to; pictures and videos go there
+        (``strands_<view>.png``, ``strands_<view>.mp4``).
+    view : view of the picture (default: the middle view).
+    score_frames : frames scored for F1 (spread over the sequence; jitter, identity and
+        motion use every frame).
+
+    Returns
+    -------
+    str
+        The section (empty when the run has no strands).
+    """
+    from dynhair.capture import load_capture
+    from dynhair.figures.strands import draw_strands, strands_overlay_video
+
+    cap = load_capture(capture) if isinstance(capture, (str, Path)) else capture
+    stores = read_strands(run_dir)
+    final = stores.get(STRAND_STORES[0])
+    if final is None:
+        return ""
+    report_dir = Path(report_dir)
+    T, N = final.positions.shape[:2]
+    view = cap.view_names[len(cap.view_names) // 2] if view is None else view
+    frames = sorted({0, T // 2, T - 1})
+    v = cap.view(view)
+    tiles = [draw_strands(v.source.read(t), v.camera, np.asarray(final.positions[t]),
+                          np.asarray(final.valid[t])) for t in frames]
+    png = report_dir / f"strands_{view}.png"
+    png.parent.mkdir(parents=True, exist_ok=True)
+    import cv2
+
+    cv2.imwrite(str(png), cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR))
+    videos = [strands_overlay_video(cap, final, name, report_dir / f"strands_{name}.mp4")
+              for name in cap.view_names]
+    lines = ["## Strands (§5)", "",
+             f"{N} strands × {T} frames, each grown from a fixed scalp root, warped and "
+             "averaged over its neighbouring frames (EM of §5.3). "
+             f"Output: `{Path(run_dir) / STRAND_STORES[0]}` (`dynhair export` writes USD, "
+             "`.hair`, …).", "",
+             f"![strands over {view}]({png.name})", "",
+             f"View {view}, frames {', '.join(map(str, frames))}: one colour per strand id, so "
+             "the same hair keeps its colour from frame to frame. Videos of every view: "
+             + ", ".join(f"[{p.stem.removeprefix('strands_')}]({p.name})" for p in videos) + ".",
+             ""]
+    if cap.ground_truth is not None and T >= 3:
+        from dynhair.evaluate.temporal import evaluate_sequence
+
+        pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
+        res = evaluate_sequence(cap, stores, frames=pick)
+        names = {STRAND_STORES[0]: "final (EM)", STRAND_STORES[1]: "per-frame baseline"}
+        lines += ["| strands | F1 | precision | recall (seen by 2 views) | jitter / GT | "
+                  "identity kept | motion error / no motion |", "|---|---|---|---|---|---|---|"]
+        for name, r in res.items():
+            if not isinstance(r, dict):
+                continue
+            lines.append(f"| {names.get(name, name)} | {r['f1']:.2f} | {r['precision']:.2f} | "
+                         f"{r['recall']:.2f} | {r['jitter_ratio']:.2f} | "
+                         f"{100 * r['identity']:.0f} % | {100 * r['motion']['share']:.0f} % |")
+        lines += ["", f"At 3 mm / 30° (signed tangents), frames {', '.join(map(str, pick))}; "
+                  "jitter = mean second temporal difference of the points, as a ratio to the "
+                  "GT's; identity = strands whose error to the GT strand matched at frame 0 "
+                  "stays within 1.5× the error to the nearest GT strand.", ""]
+    return "\n".join(lines)
+
+
+__all__ += ["strands_report_section"]
