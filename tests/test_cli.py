@@ -238,3 +238,23 @@ def test_run_caches_nothing_from_bad_frames(bad_frames, tmp_path, monkeypatch):
     done = sorted(p.name for p in (run / "frames").iterdir() if p.is_dir())
     assert "cam01_f000007" not in done and "cam00_f000005" not in done
     assert len(done) == 18 and "cam01_f000006" in done
+
+
+def test_evaluate_strands_scores_a_run_and_says_when_there_are_none(tmp_path):
+    from dynhair.capture import load_capture
+    from dynhair.capture.testing import make_tiny_capture
+    from dynhair.export.store import write_dynamic_strands
+    from dynhair.strands import DynamicStrands
+
+    cap = make_tiny_capture(tmp_path / "cap", views=2, frames=5)
+    run = tmp_path / "run"
+    run.mkdir()
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--strands"])
+    assert result.exit_code != 0 and "strands.zarr" in result.output
+    assert "Traceback" not in result.output
+    gt = load_capture(cap).load_ground_truth()          # the GT itself: perfect scores
+    write_dynamic_strands(run / "strands.zarr", DynamicStrands(gt, gt[0, :, 0]))
+    result = runner.invoke(app, ["evaluate", str(cap), str(run), "--strands"])
+    assert result.exit_code == 0, result.output
+    row = [ln for ln in result.output.splitlines() if ln.startswith("| final (EM)")][0]
+    assert "| 1.00 |" in row and "100 %" in row

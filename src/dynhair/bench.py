@@ -12,7 +12,11 @@ Sections:
 * §3 preprocessing: chessboard detection rate in the views facing the board, head pose
   error, GMM hair-mask IoU — on the synthetic capture and on ``blender_dev`` when present;
 * §4.1 motion paths against Farneback and DIS optical flow under clean, noise, blur and
-  temporal-aliasing conditions (+ ``blender_dev``), and their speed on a 720p view.
+  temporal-aliasing conditions (+ ``blender_dev``), and their speed on a 720p view;
+* §4.2 strand prediction along the paths;
+* §3 directed ribbons from the images (and their ceiling on GT stand-in points), §5 strands
+  from GT-made and from real ribbons, final beside the per-frame baseline, on the synthetic
+  standard and wind presets and on the Cycles captures.
 """
 
 from __future__ import annotations
@@ -343,7 +347,157 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
               "Masks: GMM colour+texture classifier trained on the painted masks only.", ""]
     lines += _motion_section(work, quick, bdev)
     lines += _prediction_section(work, quick, bdev)
+    cycles = {} if bdev is None else {"blender_dev": bdev}
+    shake = (bdev or Path(".")).parent / "blender_shake"
+    if bdev is not None and (shake / "capture.json").exists():
+        cycles["blender_shake"] = shake
+    lines += _ribbons_section(work, quick, cycles)
+    lines += _spacetime_section(work, quick, cycles)
     out_path.write_text("\n".join(lines))
     if tmp is not None:
         tmp.cleanup()
     return out_path
+
+
+# ---------------------------------------------------------------- §3 ribbons and §5 strands
+
+def _strand_captures(work: Path, quick: bool) -> dict:
+    """The synthetic captures of the §3 / §5 sections: the standard and wind presets, with
+    fewer views, pixels and frames than the issue's reference capture so that §5's EM (which
+    warps every strand to 6 neighbouring frames per iteration) fits in the benchmark's time."""
+    from .synth import make_capture
+
+    small = dict(views=2, width=160, height=120, frames=4, strands=600) if quick else \
+        dict(views=8, width=320, height=240, frames=8)
+    out = {}
+    for name, preset, extra in (("standard", "standard", {}), ("wind", "wind", {"strands": 5000})):
+        cap = work / "strands" / name
+        if not (cap / "capture.json").exists():
+            make_capture(cap, preset=preset, seed=0, progress=False, **{**extra, **small})
+        out[name] = cap
+    return out
+
+
+def _fmt_row(*cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
+    """§3: oriented points and directed ribbons from the images, against GT; the ceiling of
+    linking on GT stand-in points; seconds per frame·view of each step."""
+    from .evaluate.ribbons import ribbons_bench
+    from .stages import read_item_seconds, run_stages
+    from .stages.ribbons import evaluate_run_ribbons
+
+    captures = {**_strand_captures(work, quick), **blender}
+    rows, speed = [], []
+    for name, cap in captures.items():
+        run = work / "strands" / f"run_{name}"
+        try:
+            run_stages(cap, run, only=["ribbons"], progress=False)
+        except Exception as e:          # e.g. no painted masks to train the hair classifier
+            rows.append(_fmt_row(name, f"not run: {str(e).splitlines()[0][:160]}",
+                                 *[""] * 8))
+            continue
+        scored = evaluate_run_ribbons(cap, run)[:3 if quick else 4]
+        for kind in ("points", "ribbons"):
+            r = [s[kind] for s in scored if s.get(kind)]
+            if not r:
+                continue
+            m = {k: float(np.mean([x[k] for x in r])) for k in r[0] if isinstance(r[0][k], float)}
+            rows.append(_fmt_row(name, kind, len(scored), f"{m['p@3mm']:.3f}",
+                                 f"{m['located_r@3mm']:.3f}", f"{m['r@3mm']:.3f}",
+                                 f"{m.get('signed_p@3mm', float('nan')):.3f}",
+                                 f"{100 * m['direction_right']:.1f} %" if "direction_right" in m
+                                 else "", f"{m['p@2mm']:.2f} / {m['p@4mm']:.2f}"))
+        n_items = {s: len(json.loads((run / s / "manifest.json").read_text())["items"])
+                   for s in ("hair_orientation", "hair_depth", "hair_points", "ribbons")}
+        per = {s: read_item_seconds(run, s) / n_items[s] for s in n_items}
+        views = len(json.loads((Path(cap) / "capture.json").read_text())["views"])
+        speed.append(_fmt_row(name, f"{per['hair_orientation']:.2f}", f"{per['hair_depth']:.2f}",
+                              f"{per['hair_points'] / views:.2f}", f"{per['ribbons'] / views:.2f}"))
+    ceiling = ribbons_bench({k: v for k, v in captures.items()}, frames=(0,),
+                            max_strands=2000 if quick else None)
+    ceil_rows = [_fmt_row(r["capture"], f"{r['ribbons']['p@3mm']:.3f}",
+                          f"{r['ribbons']['located_r@3mm']:.3f}",
+                          f"{100 * r['ribbons']['direction_right']:.1f} %",
+                          f"{r['seconds']:.1f}") for r in ceiling]
+    return ["## Directed hair ribbons (§3) against ground truth", "",
+            "`dynhair run` up to the `ribbons` stage (line-stereo depth maps per view, fused "
+            "oriented points, linked isocurves, direction of growth by minimum cut), scored at "
+            "3 mm / 30° (HairGS protocol, tangents unsigned unless *signed*) on up to four "
+            "frames: precision, recall of the GT hair that two or more views see (*located*), "
+            "recall of all GT hair; signed precision and the share of matched ribbon length "
+            "whose direction of growth is right. Bar (issue 16): precision ≥ 0.85, located "
+            "recall ≥ 0.5, direction right ≥ 90 %.", "",
+            "| capture | what | frames | precision | located recall | recall (all) | signed "
+            "precision | direction right | precision 2 mm / 4 mm |",
+            "|---|---|---|---|---|---|---|---|---|", *rows, "",
+            "Ceiling of linking and direction: the same linking and minimum cut on GT stand-in "
+            "points (the GT hair two views see, with 1 mm noise and unsigned tangents; "
+            "`dynhair.evaluate.ribbons.ribbons_bench`), frame 0:", "",
+            "| capture | precision | located recall | direction right | seconds |",
+            "|---|---|---|---|---|", *ceil_rows, "",
+            "Seconds per frame·view of each step (summed over the stage's items as computed, "
+            "one numba thread per item; the machine is shared):", "",
+            "| capture | orientation | line stereo | fusion | ribbons |", "|---|---|---|---|---|",
+            *speed, ""]
+
+
+def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
+    """§5 end to end: strands from GT-made ribbons (the ceiling) and from the images'
+    ribbons, the final (EM) result beside the per-frame baseline."""
+    from .evaluate.temporal import evaluate_sequence
+    from .stages import default_stages, run_stages
+    from .stages.spacetime import SpacetimeConfig, read_strands
+
+    n = 300 if quick else 1500
+    cfg = SpacetimeConfig(strands=n)
+    rows, secs = [], []
+    sources = {**_strand_captures(work, quick), **blender}
+    for name, cap in sources.items():
+        for ribbons in ("gt", "real"):
+            if ribbons == "real" and name in blender and not (Path(cap) / "masks").is_dir():
+                continue
+            run = work / "strands" / f"run_{name}" if ribbons == "real" else \
+                work / "strands" / f"run_{name}_gt"
+            try:
+                run_stages(cap, run, default_stages(ribbons=ribbons, spacetime=cfg),
+                           only=["spacetime"], progress=False)
+            except Exception as e:
+                rows.append(_fmt_row(name, ribbons, f"not run: {str(e).splitlines()[0][:160]}",
+                                     *[""] * 6))
+                continue
+            res = evaluate_sequence(cap, read_strands(run))
+            summary = json.loads((run / "spacetime" / "capture" / "summary.json").read_text())
+            for store, label in (("strands.zarr", "final (EM)"),
+                                 ("strands_per_frame.zarr", "per-frame baseline")):
+                r = res.get(store)
+                if r is None:
+                    continue
+                rows.append(_fmt_row(name, ribbons, label, f"{r['f1']:.3f}",
+                                     f"{r['precision']:.3f}", f"{r['recall']:.3f}",
+                                     f"{r['jitter_ratio']:.2f}", f"{100 * r['identity']:.0f} %",
+                                     f"{100 * r['motion']['share']:.0f} %"))
+            sp = summary.get("seconds_per_frame", {})
+            secs.append(_fmt_row(name, ribbons, *[f"{sp.get(k, float('nan')):.1f}" for k in
+                                                  ("warp", "fields", "grow", "e_step", "m_step")],
+                                 len(summary["em"]["energies"]),
+                                 f"{summary.get('peak_rss_mb', float('nan')):.0f}"))
+    return ["## Spacetime strands (§5) against ground truth", "",
+            f"`dynhair run --ribbons gt|real` with {n} strands (a seeded subset of the scalp "
+            "roots), every frame: *gt* grows from ribbons cut from the GT hair two views see "
+            "(1 mm noise; the ceiling for real ribbons), *real* from the §3 ribbons above. F1, "
+            "precision and recall (of the hair two views see) at 3 mm / 30° with signed "
+            "tangents, means over frames; jitter = mean second temporal difference as a ratio "
+            "to GT's; identity = strands whose error to the GT strand matched at the first "
+            "frame stays within 1.5× the nearest-strand error; motion = frame-to-frame motion "
+            "error against no motion. Recall (so F1) grows with the number of strands: "
+            "this is a subset. Bar (issue 17, real ribbons): F1 ≥ 0.7, jitter ≤ 1.3, identity "
+            "≥ 90 %.", "",
+            "| capture | ribbons | strands | F1 | precision | recall | jitter / GT | identity | "
+            "motion / no motion |", "|---|---|---|---|---|---|---|---|---|", *rows, "",
+            "Seconds per frame of each §5 step (one process, one numba thread), EM iterations "
+            "and peak memory:", "",
+            "| capture | ribbons | warping | fields | growing | E-step | M-step | EM iterations "
+            "| peak MB |", "|---|---|---|---|---|---|---|---|---|", *secs, ""]

@@ -12,7 +12,7 @@
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
-    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--report R]
+    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--strands] [--report R]
                                               score against ground truth
     dynhair export SRC OUT [--format usd|zarr|npz|hair|data|ply] [--fps F] [--width-um 70]
                                               convert dynamic strands (a .zarr store, .npz,
@@ -316,6 +316,8 @@ def evaluate(
                                     "motion paths against no motion and DIS (§4.2)."),
     ribbons: bool = typer.Option(False, "--ribbons", help="Score the §3 directed ribbons (and the "
                                  "points before linking) per frame: P/R/F1, direction of growth."),
+    strands: bool = typer.Option(False, "--strands", help="Score the §5 strands (final and "
+                                 "per-frame baseline): F1, jitter, identity, motion."),
     report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
 ):
@@ -340,6 +342,17 @@ def evaluate(
             rows = evaluate_run_ribbons(cap, run_dir)
             typer.echo(json.dumps(rows, indent=1, default=float))
             typer.echo(format_ribbons_table(rows, cap.root.name))
+        if strands:
+            from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
+            from dynhair.stages.spacetime import read_strands
+
+            stores = read_strands(run_dir)
+            if not stores:
+                raise FileNotFoundError(f"{run_dir}: no strands.zarr; run `dynhair run "
+                                        f"{capture} -o {run_dir} --ribbons real` first")
+            res = evaluate_sequence(cap, stores)
+            typer.echo(json.dumps(res, indent=1, default=float))
+            typer.echo(format_sequence_table(res))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
@@ -376,7 +389,7 @@ def evaluate(
                     typer.echo(f"no prediction figure: {exc}")
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise _fail(f"{capture}, {run_dir}: {exc}") from None
-    if paths or prediction or ribbons:
+    if paths or prediction or ribbons or strands:
         return
     from dynhair.evaluate.preprocess import evaluate_preprocessing
     from dynhair.stages import has_stage_output

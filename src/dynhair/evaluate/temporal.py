@@ -296,3 +296,28 @@ def evaluate_sequence(capture, strand_sets, frames=None, dist_m: float = 0.003) 
                      "nearest_mm": ident.nearest_mm, "motion": motion_error(x, gt),
                      "valid": float((valid > 0).mean())}
     return out
+
+
+_STORE_LABELS = {"strands.zarr": "final (EM)", "strands_per_frame.zarr": "per-frame baseline"}
+
+
+def format_sequence_table(results: dict) -> str:
+    """Markdown table of :func:`evaluate_sequence`'s result, one row per strand set.
+
+    Examples
+    --------
+    >>> row = {"f1": 0.7, "precision": 0.8, "recall": 0.6, "jitter_ratio": 1.2,
+    ...        "identity": 0.95, "motion": {"share": 0.3}}
+    >>> print(format_sequence_table({"gt_jitter_mm": 0.2, "strands.zarr": row}).splitlines()[2])
+    | final (EM) | 0.70 | 0.80 | 0.60 | 1.20 | 95 % | 30 % |
+    """
+    lines = ["| strands | F1 | precision | recall (seen by 2 views) | jitter / GT | "
+             "identity kept | motion error / no motion |", "|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        if not isinstance(r, dict):
+            continue
+        jit = r.get("jitter_ratio")
+        lines.append(f"| {_STORE_LABELS.get(name, name)} | {r['f1']:.2f} | {r['precision']:.2f} "
+                     f"| {r['recall']:.2f} | {'n/a' if jit is None else f'{jit:.2f}'} | "
+                     f"{100 * r['identity']:.0f} % | {100 * r['motion']['share']:.0f} % |")
+    return "\n".join(lines)

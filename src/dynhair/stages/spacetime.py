@@ -265,19 +265,11 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
              + ", ".join(f"[{p.stem.removeprefix('strands_')}]({p.name})" for p in videos) + ".",
              ""]
     if cap.ground_truth is not None and T >= 3:
-        from dynhair.evaluate.temporal import evaluate_sequence
+        from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
 
         pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
         res = evaluate_sequence(cap, stores, frames=pick)
-        names = {STRAND_STORES[0]: "final (EM)", STRAND_STORES[1]: "per-frame baseline"}
-        lines += ["| strands | F1 | precision | recall (seen by 2 views) | jitter / GT | "
-                  "identity kept | motion error / no motion |", "|---|---|---|---|---|---|---|"]
-        for name, r in res.items():
-            if not isinstance(r, dict):
-                continue
-            lines.append(f"| {names.get(name, name)} | {r['f1']:.2f} | {r['precision']:.2f} | "
-                         f"{r['recall']:.2f} | {r['jitter_ratio']:.2f} | "
-                         f"{100 * r['identity']:.0f} % | {100 * r['motion']['share']:.0f} % |")
+        lines += [format_sequence_table(res)]
         lines += ["", f"At 3 mm / 30° (signed tangents), frames {', '.join(map(str, pick))}; "
                   "jitter = mean second temporal difference of the points, as a ratio to the "
                   "GT's; identity = strands whose error to the GT strand matched at frame 0 "
