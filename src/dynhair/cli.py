@@ -488,8 +488,17 @@ def bench(
     blender_dev: Path | None = typer.Option(None, help="Blender-rendered capture to score too "
                                                "(default ../shared/data/blender_dev when present)."),
     workdir: Path | None = typer.Option(None, help="Keep the benchmark captures and runs here."),
+    only: str | None = typer.Option(None, help="Rerun only these sections (comma-separated: "
+                                    "capture, simulation, preprocess, motion, prediction, "
+                                    "ribbons, strands), replacing them in the existing file."),
 ):
     """Measure accuracy against ground truth and speed; write BENCHMARKS.md."""
     from dynhair.bench import run_benchmarks
 
-    typer.echo(f"wrote {run_benchmarks(out, quick=quick, blender_dev=blender_dev, workdir=workdir)}")
+    sections = None if only is None else [x.strip() for x in only.split(",") if x.strip()]
+    try:
+        path = run_benchmarks(out, quick=quick, blender_dev=blender_dev, workdir=workdir,
+                              only=sections)
+    except (ValueError, FileNotFoundError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"wrote {path}")
