@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -121,11 +122,7 @@ def strand_distances(strands, gt_frame, gt_ids=None, gt_spacing: float = 0.001,
         own = np.stack([np.arange(len(idx)), np.asarray(gt_ids)[idx]], 1)
         cand = np.unique(np.concatenate([cand, own]), axis=0)
     gt3 = pts.reshape(-1, kk, 3)
-    dist = np.empty(len(cand))
-    for a in range(0, len(cand), 128):                 # chunks of 128 pairs: (128, K, K')
-        c = cand[a:a + 128]
-        d = np.linalg.norm(s[idx[c[:, 0]]][:, :, None] - gt3[c[:, 1]][:, None], axis=3)
-        dist[a:a + 128] = d.min(2).mean(1)
+    dist = _pair_distances(s[idx], gt3, cand[:, 0].copy(), cand[:, 1].copy())
     order = np.lexsort((dist, cand[:, 0]))
     first = np.r_[True, np.diff(cand[order, 0]) != 0]
     best = order[first]
@@ -135,6 +132,29 @@ def strand_distances(strands, gt_frame, gt_ids=None, gt_spacing: float = 0.001,
         mine = cand[:, 1] == np.asarray(gt_ids)[idx[cand[:, 0]]]
         tracked[idx[cand[mine, 0]]] = dist[mine]
     return nearest, nearest_id, tracked
+
+
+@numba.njit(cache=True, parallel=True)
+def _pair_distances(strands, gt, a, b):
+    """For each pair p: mean over the K points of strand a[p] of the distance to the
+    nearest point of GT polyline b[p] ((N, K, 3), (M, K', 3), (P,), (P,) → (P,))."""
+    out = np.empty(len(a))
+    K, G = strands.shape[1], gt.shape[1]
+    for p in numba.prange(len(a)):
+        total = 0.0
+        for i in range(K):
+            x, y, z = strands[a[p], i, 0], strands[a[p], i, 1], strands[a[p], i, 2]
+            best = np.inf
+            for j in range(G):
+                dx = x - gt[b[p], j, 0]
+                dy = y - gt[b[p], j, 1]
+                dz = z - gt[b[p], j, 2]
+                d = dx * dx + dy * dy + dz * dz
+                if d < best:
+                    best = d
+            total += np.sqrt(best)
+        out[p] = total / K
+    return out
 
 
 @dataclass(frozen=True)

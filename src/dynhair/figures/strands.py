@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["strand_colours", "draw_strands", "strands_overlay_video"]
 
-_BINS = 32          # colours actually used: one cv2.polylines call per colour
+_BINS = 32          # distinct colours
 
 
 def strand_colours(ids) -> np.ndarray:
@@ -86,14 +86,12 @@ def draw_strands(image, camera, positions, valid=None, *, ids=None, thickness: i
     bins = _colour_bin(np.arange(N) if ids is None else np.asarray(ids, np.int64))
     pal = _palette()
     pix = np.round(np.nan_to_num(uv) * 4).astype(np.int32)          # 2 bits of sub-pixel
-    whole = keep.all(1) & (n_valid >= 2)
-    for b in np.unique(bins[whole]):
-        curves = list(pix[whole & (bins == b)])
-        cv2.polylines(out, curves, False, tuple(int(c) for c in pal[b]), int(thickness),
-                      cv2.LINE_8, shift=2)
-    for i in np.flatnonzero(~whole & (keep.sum(1) >= 2)):           # rare: gaps or behind
-        curve = pix[i][keep[i]]
-        cv2.polylines(out, [curve], False, tuple(int(c) for c in pal[bins[i]]),
+    drawn = keep.sum(1) >= 2
+    depth = np.where(keep, z, 0.0).sum(1) / np.maximum(keep.sum(1), 1)
+    # far strands first so that near ones cover them (a figure, not a hot path: one
+    # polyline call per strand keeps the occlusion order)
+    for i in np.flatnonzero(drawn)[np.argsort(-depth[drawn], kind="stable")]:
+        cv2.polylines(out, [pix[i][keep[i]]], False, tuple(int(c) for c in pal[bins[i]]),
                       int(thickness), cv2.LINE_8, shift=2)
     return out
 
