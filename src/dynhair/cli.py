@@ -418,7 +418,7 @@ def _demo_spacetime():
     from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
 
     return SpacetimeConfig(strands=600, points=24, grow=GrowParams(distance_method="euclidean"),
-                           em=EMParams(max_iterations=6))
+                           em=EMParams(max_iterations=6), baseline=False)
 
 
 @app.command()
