@@ -12,7 +12,7 @@
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
-    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--report R]
+    dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--strands] [--report R]
                                               score against ground truth
     dynhair export SRC OUT [--format usd|zarr|npz|hair|data|ply] [--fps F] [--width-um 70]
                                               convert dynamic strands (a .zarr store, .npz,
@@ -316,6 +316,8 @@ def evaluate(
                                     "motion paths against no motion and DIS (§4.2)."),
     ribbons: bool = typer.Option(False, "--ribbons", help="Score the §3 directed ribbons (and the "
                                  "points before linking) per frame: P/R/F1, direction of growth."),
+    strands: bool = typer.Option(False, "--strands", help="Score the §5 strands (final and "
+                                 "per-frame baseline): F1, jitter, identity, motion."),
     report: Path | None = typer.Option(None, help="Also write a Markdown report with pictures here "
                                           "(with --prediction: a picture of predicted strands)."),
     motion: str = typer.Option("both", help="§4.2 target sources for --prediction: 'both' (motion "
@@ -343,6 +345,17 @@ def evaluate(
             rows = evaluate_run_ribbons(cap, run_dir)
             typer.echo(json.dumps(rows, indent=1, default=float))
             typer.echo(format_ribbons_table(rows, cap.root.name))
+        if strands:
+            from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
+            from dynhair.stages.spacetime import read_strands
+
+            stores = read_strands(run_dir)
+            if not stores:
+                raise FileNotFoundError(f"{run_dir}: no strands.zarr; run `dynhair run "
+                                        f"{capture} -o {run_dir} --ribbons real` first")
+            res = evaluate_sequence(cap, stores)
+            typer.echo(json.dumps(res, indent=1, default=float))
+            typer.echo(format_sequence_table(res))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
@@ -383,7 +396,7 @@ def evaluate(
                     typer.echo(f"no prediction figure: {exc}")
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise _fail(f"{capture}, {run_dir}: {exc}") from None
-    if paths or prediction or ribbons:
+    if paths or prediction or ribbons or strands:
         return
     from dynhair.evaluate.preprocess import evaluate_preprocessing
     from dynhair.stages import has_stage_output
@@ -406,6 +419,13 @@ def evaluate(
         _run_stages(capture, run_dir, [*default_stages(), *evaluation_stages()],
                     make_executor(None, None), [EVALUATION], False, True)
         typer.echo(f"report: {write_report(capture, run_dir, report, progress=True)}")
+
+
+def _demo_spacetime():
+    from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
+
+    return SpacetimeConfig(strands=600, points=24, grow=GrowParams(distance_method="euclidean"),
+                           em=EMParams(max_iterations=6), baseline=False)
 
 
 @app.command()
@@ -433,7 +453,10 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        summary = run_pipeline(capture, run_dir, [*default_stages(), *evaluation_stages()],
+        # the whole pipeline, §5 on the §3 ribbons from the images (a subset of the roots
+        # keeps the demo to minutes on 2 cores)
+        stages = default_stages(ribbons="real", spacetime=_demo_spacetime())
+        summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages()],
                                executor=executor)
     finally:
         executor.close()
@@ -447,10 +470,19 @@ def demo(
     rest_file = capture / "gt" / "rest_strands.npz"
     roots = np.load(rest_file)["roots"] if rest_file.exists() else gt[0, :, 0]
     export_strands(gt_usd, DynamicStrands(gt, roots, fps=cap.fps))
+    from dynhair.stages.spacetime import read_strands
+
+    final = read_strands(run_dir).get("strands.zarr")
+    usd = folder / "strands.usdc"
+    if final is not None:
+        export_strands(usd, final)
     report = write_report(capture, run_dir, folder, progress=True)
     typer.echo(str(summary))
     typer.echo(f"capture:  {capture}  (contact sheet: {capture / 'contact_sheet.png'}, videos: {capture / 'previews'})")
     typer.echo(f"run:      {run_dir}  (each stage's manifest.json lists its items)")
+    if final is not None:
+        typer.echo(f"strands:  {usd}  ({final.positions.shape[1]} reconstructed strands × "
+                   f"{final.num_frames} frames, time-sampled USD BasisCurves)")
     typer.echo(f"export:   {gt_usd}  (ground-truth strands as time-sampled USD BasisCurves)")
     typer.echo(f"report:   {report}  and {report.with_suffix('.html')} (open in a browser)")
     typer.echo(f"figures:  {report.parent / 'figures'}/  scores: {report.parent / 'report.json'}")
@@ -463,8 +495,17 @@ def bench(
     blender_dev: Path | None = typer.Option(None, help="Blender-rendered capture to score too "
                                                "(default ../shared/data/blender_dev when present)."),
     workdir: Path | None = typer.Option(None, help="Keep the benchmark captures and runs here."),
+    only: str | None = typer.Option(None, help="Rerun only these sections (comma-separated: "
+                                    "capture, simulation, preprocess, motion, prediction, "
+                                    "ribbons, strands), replacing them in the existing file."),
 ):
     """Measure accuracy against ground truth and speed; write BENCHMARKS.md."""
     from dynhair.bench import run_benchmarks
 
-    typer.echo(f"wrote {run_benchmarks(out, quick=quick, blender_dev=blender_dev, workdir=workdir)}")
+    sections = None if only is None else [x.strip() for x in only.split(",") if x.strip()]
+    try:
+        path = run_benchmarks(out, quick=quick, blender_dev=blender_dev, workdir=workdir,
+                              only=sections)
+    except (ValueError, FileNotFoundError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"wrote {path}")
