@@ -78,7 +78,7 @@ def main():
     ap.add_argument("--variants", default="full,orient,photo")
     ap.add_argument("--set", action="append", default=[], help="MVSParams field=value")
     ap.add_argument("--sweep", default="", help="fusion settings tried on the full variant's "
-                    "maps: min_views:depth_tol_m:max_cost,... e.g. 3:0.002:0.3")
+                    "maps: min_views:depth_tol_m:max_cost[:match_radius_px],... e.g. 3:0.002:0.3")
     ap.add_argument("--all-thresholds", action="store_true")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
@@ -109,10 +109,10 @@ def main():
                                          refine_passes=base.refine_passes, mask=m)
                        for im, m in zip(images, masks)])
         t_orient = (time.process_time() - t0) / len(cams)
-        stack = stack_views(cams, images, masks, th, cf, base)
         t0 = time.process_time()
         hz = [head_depth(c, verts, faces) for c in cams]
         t_head = (time.process_time() - t0) / len(cams)
+        stack = stack_views(cams, images, masks, th, cf, base, hz)
         fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
               round(t_head, 3), "hair_pixels_per_view": int(np.mean([m.sum() for m in masks])),
               "variants": {}}
@@ -140,8 +140,9 @@ def main():
             if name == "full" and a.sweep:
                 fr["sweep"] = {}
                 for spec in a.sweep.split(","):
-                    mv, dt, mc = spec.split(":")
-                    q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc))
+                    mv, dt, mc, rad = (spec + ":0").split(":")[:4]
+                    q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc),
+                                match_radius_px=int(rad))
                     fp = fuse_depth_maps(maps, cams, q)
                     sc = score_hair_points(fp.points, fp.tangents, gt, vis,
                                            thresholds=((0.003, 30.0),), recall_all=False)

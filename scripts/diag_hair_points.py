@@ -65,7 +65,8 @@ def main():
     vis = strand_visibility(cams, gt, verts, faces)
     masks = _masks(cap, 0, spec, cams, gt, vis)
     images = [cap.view(v).source.read(0) for v in cap.view_names]
-    st = stack_views(cams, images, masks, params=p)
+    st = stack_views(cams, images, masks, params=p,
+                     head_z=[head_depth(c, verts, faces) for c in cams])
     cam = cams[ref]
     pts, tan, src = densify_strands(gt, 0.0005)
     keep = vis[ref].reshape(-1)[src]

@@ -92,8 +92,8 @@ def orientation_stage(item: Item, config: HairOrientationConfig, ctx, out: Path)
         {"seconds": round(time.perf_counter() - start, 3), "hair_pixels": int(mask.sum())}))
 
 
-def _frame_stack(ctx, frame, params):
-    from dynhair.static.mvs import stack_views
+def _frame_stack(ctx, frame, params, head_vertices, head_faces):
+    from dynhair.static.mvs import head_depth, stack_views
 
     cap = ctx.capture()
     names = cap.view_names
@@ -105,21 +105,21 @@ def _frame_stack(ctx, frame, params):
         with np.load(ctx.input("hair_orientation", Item(view=v, frame=frame)) / "orientation.npz") as z:
             thetas.append(z["theta"].astype(np.float32))
             confs.append(z["confidence"].astype(np.float32))
-    return cams, stack_views(cams, images, masks, thetas, confs, params)
+    hz = [head_depth(c, head_vertices, head_faces) for c in cams]
+    return cams, stack_views(cams, images, masks, thetas, confs, params, hz), hz
 
 
 def depth_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
     """``hair_depth`` (per view·frame): the line-stereo map of one reference view."""
-    from dynhair.static.mvs import depth_map, head_depth
+    from dynhair.static.mvs import depth_map
 
     start = time.perf_counter()
     cap = ctx.capture()
-    cams, stack = _frame_stack(ctx, item.frame, config)
-    ref = cap.view_names.index(item.view)
     verts, faces = _head_world(cap, ctx, item.frame)
+    cams, stack, hz = _frame_stack(ctx, item.frame, config, verts, faces)
+    ref = cap.view_names.index(item.view)
     loaded = time.perf_counter()
-    hz = head_depth(cams[ref], verts, faces)
-    dm = depth_map(stack, cams, ref, verts.mean(0), hz, config)
+    dm = depth_map(stack, cams, ref, verts.mean(0), hz[ref], config)
     save_depth_map(out / "depth.npz", dm)
     kept = dm.valid & (dm.cost <= config.max_cost)
     (out / "stats.json").write_text(json.dumps({

@@ -81,24 +81,46 @@ def consistency_counts(depth_maps, cameras, params: MVSParams = MVSParams()):
             iu = np.floor(uv[:, 0] + 0.5).astype(np.int64)
             iv = np.floor(uv[:, 1] + 0.5).astype(np.int64)
             inside = (z > 0) & (iu >= 0) & (iv >= 0) & (iu < cam.width) & (iv < cam.height)
-            hit = np.full(len(flat), -1, np.int64)
-            hit[inside] = lookup[b][iv[inside] * cam.width + iu[inside]]
-            m = hit >= 0
-            if not m.any():
-                continue
             _, opts, odirs, ocost = sparse[b]
-            zb = dm.depth.reshape(-1)[sparse[b][0][hit[m]]]
-            dot = np.einsum("ij,ij->i", dirs[m], odirs[hit[m]])
-            agree = (np.abs(z[m] - zb) <= params.depth_tol_m) & (np.abs(dot) >= cos_tol)
-            rows = np.flatnonzero(m)[agree]
-            sel = hit[m][agree]
+            sel, dot = _best_match(z, dirs, iu, iv, inside, cam.width, cam.height, lookup[b],
+                                   dm.depth.reshape(-1)[sparse[b][0]], odirs,
+                                   params.depth_tol_m, cos_tol, params.match_radius_px)
+            rows = np.flatnonzero(sel >= 0)
+            sel = sel[rows]
+            dot = dot[rows]
+            if len(rows) == 0:
+                continue
             acc_p[rows] += opts[sel]
-            acc_d[rows] += np.sign(dot[agree])[:, None] * odirs[sel]
+            acc_d[rows] += np.sign(dot)[:, None] * odirs[sel]
             acc_c[rows] += ocost[sel]
             n[rows] += 1
         d = acc_d / np.maximum(np.linalg.norm(acc_d, axis=1, keepdims=True), 1e-12)
         out.append((flat, acc_p / n[:, None], d, cost, acc_c / n, n))
     return out
+
+
+def _best_match(z, dirs, iu, iv, inside, width, height, lookup, zb, odirs, depth_tol, cos_tol,
+                radius):
+    """Per projected point: the agreeing hypothesis of the other view nearest in depth within
+    ``radius`` pixels of the projection (-1 if none), and the dot of the two directions."""
+    best = np.full(len(z), -1, np.int64)
+    best_dz = np.full(len(z), np.inf)
+    best_dot = np.zeros(len(z))
+    rows = np.flatnonzero(inside)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            x, y = iu[rows] + dx, iv[rows] + dy
+            ok = (x >= 0) & (y >= 0) & (x < width) & (y < height)
+            r = rows[ok]
+            hit = lookup[y[ok] * width + x[ok]]
+            m = hit >= 0
+            r, hit = r[m], hit[m]
+            dz = np.abs(z[r] - zb[hit])
+            dot = np.einsum("ij,ij->i", dirs[r], odirs[hit])
+            better = (dz <= depth_tol) & (np.abs(dot) >= cos_tol) & (dz < best_dz[r])
+            r, hit = r[better], hit[better]
+            best[r], best_dz[r], best_dot[r] = hit, dz[better], dot[better]
+    return best, best_dot
 
 
 def thin_points(points: OrientedPoints, voxel_m: float) -> OrientedPoints:
@@ -190,16 +212,15 @@ def reconstruct_hair_points(images, masks, cameras, head_vertices=None, head_fac
     from .mvs import depth_map, head_depth, stack_views
 
     cams = list(cameras)
-    stack = stack_views(cams, images, masks, theta, conf, params)
-    if head_vertices is not None and head_faces is not None and len(head_vertices):
+    has_head = head_vertices is not None and head_faces is not None and len(head_vertices)
+    hz = [head_depth(cam, head_vertices, head_faces) for cam in cams] if has_head else None
+    stack = stack_views(cams, images, masks, theta, conf, params, hz)
+    if has_head:
         center = np.asarray(head_vertices, np.float64).reshape(-1, 3).mean(0)
     else:
         center = _hull_center(stack, cams)
-    maps = []
-    for r, cam in enumerate(cams):
-        hz = (head_depth(cam, head_vertices, head_faces)
-              if head_vertices is not None and head_faces is not None else None)
-        maps.append(depth_map(stack, cams, r, center, hz, params))
+    maps = [depth_map(stack, cams, r, center, hz[r] if has_head else None, params)
+            for r in range(len(cams))]
     pts = fuse_depth_maps(maps, cams, params)
     return (pts, maps) if return_maps else pts
 

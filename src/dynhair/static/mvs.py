@@ -12,7 +12,8 @@ confident hair pixel ``p`` (inside the hair mask, 2D orientation confidence abov
   that plane orthogonal to it (``tilt = 0``: parallel to the image plane).
 
 Hypotheses start at random inside the visual hull of the hair masks (depths along the ray
-whose projection falls in every other view's dilated mask, :func:`hull_depth_range`) and in
+whose projection falls in every other view's dilated mask, or behind the head there,
+:func:`hull_depth_range`) and in
 front of the head mesh (its z-buffer in the reference view, :func:`head_depth`), then improve
 by PatchMatch: sequential sweeps (forward then backward raster order) that propagate each
 causal neighbour's 3D line to ``p`` (the point of ``p``'s ray closest to that line and the
@@ -92,6 +93,9 @@ class MVSParams:
         by at most this, metres (0.003).
     angle_tol_deg : ... and its direction by at most this, degrees (20).
     min_views : a fused point needs this many agreeing views, its own included (2).
+    match_radius_px : fusion: the other view's hypotheses within this many pixels of the
+        projection (a square window) are candidates, the agreeing one nearest in depth is
+        taken (0: only the pixel the point projects to).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
     seed : random seed of the PatchMatch initialisation and refinement.
@@ -120,6 +124,7 @@ class MVSParams:
     depth_tol_m: float = 0.003
     angle_tol_deg: float = 20.0
     min_views: int = 2
+    match_radius_px: int = 0
     voxel_m: float = 0.0005
     seed: int = 0
 
@@ -140,8 +145,10 @@ class MVSParams:
             problems.append("need iterations >= 0, refine_steps >= 0, hull_samples >= 2")
         if self.depth_tol_m <= 0 or self.angle_tol_deg <= 0 or self.min_views < 1:
             problems.append("need depth_tol_m > 0 (m), angle_tol_deg > 0, min_views >= 1")
-        if self.hull_radius_m <= 0 or self.voxel_m < 0 or self.mask_dilate_px < 0:
-            problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0")
+        if self.hull_radius_m <= 0 or self.voxel_m < 0 or self.mask_dilate_px < 0 \
+                or self.match_radius_px < 0:
+            problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0, "
+                            "match_radius_px >= 0")
         if problems:
             raise ValueError("invalid MVSParams: " + "; ".join(problems))
 
@@ -159,6 +166,9 @@ class ViewStack:
     mask : (V, H, W) uint8 hair mask, 1 = hair, dilated by ``mask_dilate_px``.
     theta : (V, H, W) float32 2D strand orientation in [0, pi), radians (x right, y down).
     conf : (V, H, W) float32 orientation confidence in [0, 1] (0 outside the mask).
+    head_z : (V, H, W) float32 the head's camera z-buffer in each view, metres (``inf``
+        where the head is not seen, everywhere when no head was given): hair behind the
+        head in a view is occluded there, not outside its silhouette.
     """
 
     R: np.ndarray
@@ -170,6 +180,7 @@ class ViewStack:
     mask: np.ndarray
     theta: np.ndarray
     conf: np.ndarray
+    head_z: np.ndarray
 
     @property
     def num_views(self) -> int:
@@ -215,7 +226,7 @@ def _gray(image) -> np.ndarray:
 
 
 def stack_views(cameras, images, masks, theta=None, conf=None,
-                params: MVSParams = MVSParams()) -> ViewStack:
+                params: MVSParams = MVSParams(), head_z=None) -> ViewStack:
     """Stack one frame's views for the kernels, computing orientation fields where not given.
 
     Parameters
@@ -227,6 +238,7 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
         (:func:`dynhair.orient.orientation_field` with ``mask``); None computes them with
         ``params.n_orientations`` and ``params.refine_passes``.
     params : MVSParams (``mask_dilate_px``).
+    head_z : None, or sequence of V (H, W) head z-buffers (:func:`head_depth`), metres.
 
     Returns
     -------
@@ -245,6 +257,7 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
     mask = np.zeros((v, hmax, wmax), np.uint8)
     th = np.zeros((v, hmax, wmax), np.float32)
     cf = np.zeros((v, hmax, wmax), np.float32)
+    hz = np.full((v, hmax, wmax), np.inf, np.float32)
     st = ndimage.generate_binary_structure(2, 1)
     for i, c in enumerate(cams):
         g = _gray(images[i])
@@ -268,9 +281,15 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
         if params.mask_dilate_px:
             m = ndimage.binary_dilation(m, st, iterations=params.mask_dilate_px)
         mask[i, :c.height, :c.width] = m
+        if head_z is not None:
+            z_i = np.asarray(head_z[i], np.float32)
+            if z_i.shape != (c.height, c.width):
+                raise ValueError(f"view {i}: head_z {z_i.shape} must be the camera's (height, "
+                                 f"width) = ({c.height}, {c.width})")
+            hz[i, :c.height, :c.width] = z_i
     return ViewStack(np.stack([c.R for c in cams]), np.stack([c.t for c in cams]),
                      np.stack([c.K for c in cams]), np.stack([c.dist for c in cams]),
-                     np.array([[c.width, c.height] for c in cams], np.int64), gray, mask, th, cf)
+                     np.array([[c.width, c.height] for c in cams], np.int64), gray, mask, th, cf, hz)
 
 
 def select_neighbors(cameras, center, reference: int, count: int, min_angle_deg: float = 4.0,
@@ -371,8 +390,24 @@ def _bilinear(img, v, x, y, w, h):
 
 
 @numba.njit(cache=True)
-def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask):
-    """Per ray: first and last sampled depth inside every other view's mask (NaN if none)."""
+def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z):
+    """Whether a world point is in every other view's mask or behind the head there."""
+    for vi in range(views.shape[0]):
+        v = views[vi]
+        u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
+        iu = int(math.floor(u + 0.5))
+        iv = int(math.floor(vv + 0.5))
+        if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
+            continue  # not seen by this view: it does not carve
+        if mask[v, iv, iu] == 0 and not head_z[v, iv, iu] < zc:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, head_z):
+    """Per ray: first and last sampled depth inside every other view's mask or behind the
+    head there (NaN if none), each end refined by bisection to 1/64 of the sampling step."""
     P = dirs.shape[0]
     lo = np.full(P, np.nan, np.float32)
     hi = np.full(P, np.nan, np.float32)
@@ -380,24 +415,30 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask):
         step = (z_hi[p] - z_lo[p]) / (n - 1)
         for s in range(n):
             z = z_lo[p] + s * step  # z is the camera depth; dirs are scaled to unit camera z
-            x = origin[0] + z * dirs[p, 0]
-            y = origin[1] + z * dirs[p, 1]
-            w = origin[2] + z * dirs[p, 2]
-            inside = True
-            for vi in range(views.shape[0]):
-                v = views[vi]
-                u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
-                iu = int(math.floor(u + 0.5))
-                iv = int(math.floor(vv + 0.5))
-                if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
-                    continue  # not seen by this view: it does not carve
-                if mask[v, iv, iu] == 0:
-                    inside = False
-                    break
-            if inside:
+            if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                        origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask, head_z):
                 if np.isnan(lo[p]):
                     lo[p] = z
                 hi[p] = z
+        if np.isnan(lo[p]):
+            continue
+        for end in range(2):
+            inside = float(lo[p]) if end == 0 else float(hi[p])
+            outside = inside - step if end == 0 else inside + step
+            if outside < z_lo[p] or outside > z_hi[p]:
+                continue
+            for _ in range(6):
+                z = 0.5 * (inside + outside)
+                if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                            origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask,
+                            head_z):
+                    inside = z
+                else:
+                    outside = z
+            if end == 0:
+                lo[p] = inside
+            else:
+                hi[p] = inside
     return lo, hi
 
 
@@ -637,7 +678,8 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
 
     The ray is sampled at ``samples`` depths over its chord through the sphere of
     ``radius_m`` about ``center``; a sample is in the hull when every other view that sees it
-    (projects inside its image, in front of it) has it inside its (dilated) hair mask.
+    (projects inside its image, in front of it) has it inside its (dilated) hair mask, or
+    behind the head there (``stack.head_z``: the head hides the hair, the mask cannot show it).
 
     Parameters
     ----------
@@ -667,7 +709,7 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
     z_hi = np.maximum((-b + np.sqrt(disc)) / (2 * a), z_lo + 1e-3)
     views = np.array([v for v in range(stack.num_views) if v != reference], np.int64)
     return _hull_range(o, np.ascontiguousarray(dirs), z_lo, z_hi, int(samples), views, stack.R,
-                       stack.t, stack.K, stack.dist, stack.size, stack.mask)
+                       stack.t, stack.K, stack.dist, stack.size, stack.mask, stack.head_z)
 
 
 def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, tilt,
