@@ -91,7 +91,8 @@ def main():
     base = MVSParams()
     for kv in a.set:
         k, v = kv.split("=")
-        base = replace(base, **{k: type(getattr(base, k))(v)})
+        kind = type(getattr(base, k))
+        base = replace(base, **{k: v.lower() in ("1", "true") if kind is bool else kind(v)})
     report = {"capture": str(cap.root), "views": len(cams),
               "size": [cams[0].width, cams[0].height],
               "params": {k: getattr(base, k) for k in base.__dataclass_fields__}, "frames": {}}

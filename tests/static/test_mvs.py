@@ -112,6 +112,38 @@ def test_hull_range_brackets_the_true_depth(scene):
     assert np.median(hi[ok] - lo[ok]) < 0.2       # carved well below the 40 cm chord
 
 
+def test_hull_keeps_hair_a_view_sees_behind_the_head(scene):
+    cams, images, masks, _, gd, _, _ = scene
+    # view 0 sees no hair: the head hides it (its z-buffer 5 cm from the camera everywhere)
+    empty = [np.zeros_like(masks[0]), *masks[1:]]
+    hz = [np.full(masks[0].shape, 0.05, np.float32),
+          *[np.full(m.shape, np.inf, np.float32) for m in masks[1:]]]
+    stack = stack_views(cams, images, empty, params=PARAMS, head_z=hz)
+    ys, xs = np.nonzero(np.isfinite(gd[1]))
+    lo, hi = hull_depth_range(cams[1], stack, 1, xs, ys, [0, 0, 0], 0.2, 200)
+    z = gd[1][ys, xs]
+    assert ((z >= lo - 0.003) & (z <= hi + 0.003)).mean() > 0.95
+    lo2, hi2 = hull_depth_range(cams[1], stack, 1, xs, ys, [0, 0, 0], 0.2, 200,
+                                head_occludes=False)
+    # the empty mask alone carves the hair away (but where view 0 does not see)
+    assert ((z >= lo2 - 0.003) & (z <= hi2 + 0.003)).mean() < 0.25
+
+
+def test_fusion_window_finds_agreement_a_pixel_away(scene):
+    cams, _, _, _, _, _, stack = scene
+    maps = [depth_map(stack, cams, r, [0, 0, 0], None, PARAMS) for r in range(len(cams))]
+    # every other pixel of the other views' maps dropped, as holes in a real map
+    holed = [maps[0]]
+    for dm in maps[1:]:
+        cost = dm.cost.copy()
+        cost[:, ::2] = np.nan
+        holed.append(DepthMap(dm.view, dm.depth, dm.points, dm.direction, cost, dm.tilt))
+    n0 = consistency_counts(holed, cams, PARAMS)[0][-1]
+    p1 = MVSParams(**{**PARAMS.__dict__, "match_radius_px": 1})
+    n1 = consistency_counts(holed, cams, p1)[0][-1]
+    assert (n1 >= n0).all() and (n1 >= 2).mean() > (n0 >= 2).mean() + 0.1
+
+
 def test_select_neighbors_by_angle():
     cams = [Camera.look_at([np.sin(a), -np.cos(a), 0], [0, 0, 0], [0, 0, 1], 64, 48, 40)
             for a in np.radians([0, 30, -10, 2, 100])]

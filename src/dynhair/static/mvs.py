@@ -87,6 +87,8 @@ class MVSParams:
         bounds the depths carved.
     mask_dilate_px : hair masks are dilated by this many pixels before carving and before the
         in-mask test of the cost (2), so a mask a little too tight does not carve hair away.
+    hull_head_occludes : carving, a point behind the head in a view is occluded there, not
+        outside the hair (True); False carves it away (the hair mask alone).
     head_margin_m : a hypothesis stays this far in front of the head surface, metres (0.001).
     max_cost : pixels whose best cost exceeds this are dropped before fusion (0.5).
     depth_tol_m : fusion: a point agrees with another view's map when its depth there differs
@@ -119,6 +121,7 @@ class MVSParams:
     hull_samples: int = 96
     hull_radius_m: float = 0.45
     mask_dilate_px: int = 2
+    hull_head_occludes: bool = True
     head_margin_m: float = 0.001
     max_cost: float = 0.5
     depth_tol_m: float = 0.003
@@ -390,7 +393,7 @@ def _bilinear(img, v, x, y, w, h):
 
 
 @numba.njit(cache=True)
-def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z):
+def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z, occl):
     """Whether a world point is in every other view's mask or behind the head there."""
     for vi in range(views.shape[0]):
         v = views[vi]
@@ -399,13 +402,13 @@ def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z):
         iv = int(math.floor(vv + 0.5))
         if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
             continue  # not seen by this view: it does not carve
-        if mask[v, iv, iu] == 0 and not head_z[v, iv, iu] < zc:
+        if mask[v, iv, iu] == 0 and not (occl and head_z[v, iv, iu] < zc):
             return False
     return True
 
 
 @numba.njit(cache=True)
-def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, head_z):
+def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, head_z, occl):
     """Per ray: first and last sampled depth inside every other view's mask or behind the
     head there (NaN if none), each end refined by bisection to 1/64 of the sampling step."""
     P = dirs.shape[0]
@@ -416,7 +419,8 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, h
         for s in range(n):
             z = z_lo[p] + s * step  # z is the camera depth; dirs are scaled to unit camera z
             if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
-                        origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask, head_z):
+                        origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask, head_z,
+                        occl):
                 if np.isnan(lo[p]):
                     lo[p] = z
                 hi[p] = z
@@ -431,7 +435,7 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, h
                 z = 0.5 * (inside + outside)
                 if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
                             origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask,
-                            head_z):
+                            head_z, occl):
                     inside = z
                 else:
                     outside = z
@@ -475,20 +479,12 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
             ns += 1
     centre = across * (2 * line_half + 1) + line_half
     w_photo = 1.0 - alpha
-    mean_r = 0.0
-    var_r = 0.0
-    if w_photo > 0.0:
-        wr, hr = size[ref, 0], size[ref, 1]
-        for s in range(ns):
-            u, v, zc = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rr, tr, K[ref],
-                                dist[ref])
-            g = _bilinear(gray, ref, u, v, wr, hr)
-            vals_r[s] = g if g >= 0.0 else 0.0
-            mean_r += vals_r[s]
-        mean_r /= ns
-        for s in range(ns):
-            var_r += (vals_r[s] - mean_r) ** 2
-    for k in range(nb.shape[0]):
+    n = nb.shape[0]
+    kk = min(best_k, n)
+    # pass 1, cheap: in-mask test and orientation term; costs[k] holds the orientation part,
+    # a lower bound of view k's cost (the photometric part is >= 0), costs[3n + k] = 1 once
+    # view k's cost is complete
+    for k in range(n):
         j = nb[k]
         wj, hj = size[j, 0], size[j, 1]
         Rj, tj, Kj, dj = R[j], t[j], K[j], dist[j]
@@ -498,9 +494,10 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
         iv = int(math.floor(vc + 0.5))
         if zc < NEAR or iu < 0 or iv < 0 or iu >= wj or iv >= hj or mask[j, iv, iu] == 0:
             costs[k] = 1.0
-            costs[nb.shape[0] + k] = 1.0
+            costs[n + k] = 1.0
+            costs[3 * n + k] = 1.0
             continue
-        costs[nb.shape[0] + k] = alpha * max(conf[j, iv, iu], 0.05) + w_photo
+        costs[n + k] = alpha * max(conf[j, iv, iu], 0.05) + w_photo
         c = 0.0
         if alpha > 0.0:
             a0 = centre - line_half
@@ -511,34 +508,77 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
             diff = abs(ang - theta[j, iv, iu]) % math.pi
             diff = min(diff, math.pi - diff)
             c += alpha * min(diff / tau, 1.0)
-        if w_photo > 0.0:
-            mean_n = 0.0
-            bad = False
-            for s in range(ns):
-                u, v, _ = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rj, tj, Kj, dj)
-                g = _bilinear(gray, j, u, v, wj, hj)
-                if g < 0.0:
-                    bad = True
-                    break
-                vals_n[s] = g
-                mean_n += g
-            if bad:
-                c += w_photo
-            else:
-                mean_n /= ns
-                cov = 0.0
-                var_n = 0.0
-                for s in range(ns):
-                    cov += (vals_r[s] - mean_r) * (vals_n[s] - mean_n)
-                    var_n += (vals_n[s] - mean_n) ** 2
-                # a variance floor (grey level 0.01 per sample): flat patches say little
-                floor = ns * 1e-4
-                ncc = cov / math.sqrt((var_r + floor) * (var_n + floor))
-                c += w_photo * 0.5 * (1.0 - ncc)
         costs[k] = c
+        costs[3 * n + k] = 0.0 if w_photo > 0.0 else 1.0
+    # pass 2: the photometric term, views in increasing lower bound, stopping once no
+    # remaining view can enter the best_k (exact: the best_k and their costs are unchanged)
+    mean_r = -1.0
+    var_r = 0.0
+    while w_photo > 0.0:
+        bi = -1
+        for k in range(n):
+            if costs[3 * n + k] == 0.0 and (bi < 0 or costs[k] < costs[bi]):
+                bi = k
+        if bi < 0:
+            break
+        # kk-th lowest complete cost
+        done = 0
+        for k in range(n):
+            if costs[3 * n + k] == 1.0:
+                costs[2 * n + done] = costs[k]
+                done += 1
+        if done >= kk:
+            for i in range(kk):
+                for k in range(i + 1, done):
+                    if costs[2 * n + k] < costs[2 * n + i]:
+                        tmp = costs[2 * n + i]
+                        costs[2 * n + i] = costs[2 * n + k]
+                        costs[2 * n + k] = tmp
+            if costs[bi] >= costs[2 * n + kk - 1]:
+                for k in range(n):      # the rest cannot be among the best_k
+                    if costs[3 * n + k] == 0.0:
+                        costs[k] = 2.0
+                break
+        if mean_r < 0.0:               # the reference's samples, once
+            mean_r = 0.0
+            wr, hr = size[ref, 0], size[ref, 1]
+            for s in range(ns):
+                u, v, zc = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rr, tr,
+                                    K[ref], dist[ref])
+                g = _bilinear(gray, ref, u, v, wr, hr)
+                vals_r[s] = g if g >= 0.0 else 0.0
+                mean_r += vals_r[s]
+            mean_r /= ns
+            for s in range(ns):
+                var_r += (vals_r[s] - mean_r) ** 2
+        j = nb[bi]
+        wj, hj = size[j, 0], size[j, 1]
+        Rj, tj, Kj, dj = R[j], t[j], K[j], dist[j]
+        mean_n = 0.0
+        bad = False
+        for s in range(ns):
+            u, v, _ = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rj, tj, Kj, dj)
+            g = _bilinear(gray, j, u, v, wj, hj)
+            if g < 0.0:
+                bad = True
+                break
+            vals_n[s] = g
+            mean_n += g
+        if bad:
+            costs[bi] += w_photo
+        else:
+            mean_n /= ns
+            cov = 0.0
+            var_n = 0.0
+            for s in range(ns):
+                cov += (vals_r[s] - mean_r) * (vals_n[s] - mean_n)
+                var_n += (vals_n[s] - mean_n) ** 2
+            # a variance floor (grey level 0.01 per sample): flat patches say little
+            floor = ns * 1e-4
+            ncc = cov / math.sqrt((var_r + floor) * (var_n + floor))
+            costs[bi] += w_photo * 0.5 * (1.0 - ncc)
+        costs[3 * n + bi] = 1.0
     # confidence-weighted mean of the best_k lowest (weights in costs[n:])
-    n = nb.shape[0]
-    kk = min(best_k, n)
     total = 0.0
     wsum = 0.0
     for i in range(kk):
@@ -603,7 +643,7 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
     vals_r = np.empty(ns)
     vals_n = np.empty(ns)
     samples = np.empty((ns, 3))
-    costs = np.empty(2 * nb.shape[0])
+    costs = np.empty(4 * nb.shape[0])
     depth = np.empty(P)
     tilt = np.empty(P)
     cost = np.empty(P)
@@ -632,6 +672,8 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
                 zp, tp = _transfer(q, p, depth, tilt, xn, e1, e2, max_tilt)
                 if not (zp >= lo[p] and zp <= hi[p]):
                     continue
+                if abs(zp - depth[p]) < 1e-5 and abs(tp - tilt[p]) < 1e-3:
+                    continue    # the hypothesis p already has (10 µm, 0.06°)
                 c = _cost(p, zp, tp, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask,
                           theta, conf, alpha, tau, best_k, line_half, across, step_px, vals_r,
                           vals_n, costs, samples)
@@ -673,7 +715,7 @@ def _ray_frames(camera, xs, ys, theta):
 
 
 def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, radius_m: float,
-                     samples: int = 96):
+                     samples: int = 96, head_occludes: bool = True):
     """Depth interval of each pixel's ray inside the visual hull of the hair masks.
 
     The ray is sampled at ``samples`` depths over its chord through the sphere of
@@ -689,6 +731,7 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
     xs, ys : (P,) int pixel coordinates in the reference view.
     center : (3,) world metres; radius_m : float, metres.
     samples : int >= 2, depths sampled per ray.
+    head_occludes : bool, whether a view where the point is behind the head keeps it.
 
     Returns
     -------
@@ -708,8 +751,10 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
     z_lo = np.maximum((-b - np.sqrt(disc)) / (2 * a), 0.01)
     z_hi = np.maximum((-b + np.sqrt(disc)) / (2 * a), z_lo + 1e-3)
     views = np.array([v for v in range(stack.num_views) if v != reference], np.int64)
+    head_z = stack.head_z if head_occludes else np.full((1, 1, 1), np.inf, np.float32)
     return _hull_range(o, np.ascontiguousarray(dirs), z_lo, z_hi, int(samples), views, stack.R,
-                       stack.t, stack.K, stack.dist, stack.size, stack.mask, stack.head_z)
+                       stack.t, stack.K, stack.dist, stack.size, stack.mask, head_z,
+                       bool(head_occludes))
 
 
 def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, tilt,
@@ -750,7 +795,7 @@ def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, 
                        stack.mask, stack.theta, stack.conf, params.alpha,
                        math.radians(params.tau_deg), min(params.best_k, len(nb)),
                        params.line_half, params.across, params.step_px, np.empty(ns),
-                       np.empty(ns), np.empty(2 * len(nb)), np.empty((ns, 3)))
+                       np.empty(ns), np.empty(4 * len(nb)), np.empty((ns, 3)))
     return out
 
 
@@ -796,7 +841,7 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
         return empty
     ys, xs = np.nonzero(sel)
     lo, hi = hull_depth_range(cam, stack, reference, xs, ys, center, params.hull_radius_m,
-                              params.hull_samples)
+                              params.hull_samples, params.hull_head_occludes)
     if head_z is not None:
         hz = np.asarray(head_z, np.float32)
         if hz.shape != (h, w):
