@@ -24,7 +24,7 @@ from dynhair.static.mvs import (  # noqa: E402
     stack_views,
 )
 
-PARAMS = MVSParams(min_confidence=0.1, n_orientations=36)
+PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4)  # a tiny scene: 4 sweeps
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ def test_fusion_window_finds_agreement_a_pixel_away(scene):
         cost = dm.cost.copy()
         cost[:, ::2] = np.nan
         holed.append(DepthMap(dm.view, dm.depth, dm.points, dm.direction, cost, dm.tilt))
-    n0 = consistency_counts(holed, cams, PARAMS)[0][-1]
+    n0 = consistency_counts(holed, cams, MVSParams(**{**PARAMS.__dict__, "match_radius_px": 0}))[0][-1]
     p1 = MVSParams(**{**PARAMS.__dict__, "match_radius_px": 1})
     n1 = consistency_counts(holed, cams, p1)[0][-1]
     assert (n1 >= n0).all() and (n1 >= 2).mean() > (n0 >= 2).mean() + 0.1

@@ -64,13 +64,13 @@ class MVSParams:
     ----------
     min_confidence : orientation confidence (of :func:`dynhair.orient.orientation_field`, in
         [0, 1]) a reference pixel needs to get a hypothesis (0.1). Standard synthetic capture
-        (12 views, 640x480, 10k strands), fused points at 3 mm / 30°: 0.1 with ``max_cost``
-        0.5 gives precision 0.878, recall of the 2-view-seen hair 0.346, 3.7 CPU s per
-        view; 0.2 with ``max_cost`` 0.35 gives 0.898 / 0.179 at 1.9 s.
+        (12 views, 640x480, 10k strands), fused points at 3 mm / 30° with these defaults:
+        precision 0.857, recall of the 2-view-seen hair 0.401, 2.3 CPU s per view
+        (docs/hair_points.md has all four captures).
     n_orientations, refine_passes : the orientation field's bank size and Chai refinement
         passes (36, 1) when the maps are computed here.
-    neighbors : neighbour views per reference view, chosen by baseline angle (6).
-    best_k : the cost is the mean of this many lowest view costs (3).
+    neighbors : neighbour views per reference view, chosen by baseline angle (4).
+    best_k : the cost is the mean of this many lowest view costs (2).
     min_angle_deg, max_angle_deg : baseline angles (between the rays from the two camera
         centres to the hair centre) a neighbour may have, degrees (4, 80).
     alpha : weight of the orientation term; ``1 - alpha`` of the photometric one (0.5;
@@ -80,9 +80,10 @@ class MVSParams:
     across : rows either side across the line in the photometric patch (1: 3 rows).
     step_px : spacing of the samples, pixels in the reference view (1).
     max_tilt_deg : largest |tilt| searched, degrees (80; 90 is a line along the ray).
-    iterations : PatchMatch sweeps (4; even forward, odd backward).
-    refine_steps : random perturbations per pixel and sweep, ranges halving (3).
-    hull_samples : depths sampled along each ray when carving the visual hull (96).
+    iterations : PatchMatch sweeps (3; even forward, odd backward).
+    refine_steps : random perturbations per pixel and sweep, ranges halving (2).
+    hull_samples : depths sampled along each ray when carving the visual hull (48; both
+        ends are then refined by bisection).
     hull_radius_m : the hair lies within this distance of the head's centre, metres (0.45);
         bounds the depths carved.
     mask_dilate_px : hair masks are dilated by this many pixels before carving and before the
@@ -94,10 +95,12 @@ class MVSParams:
     depth_tol_m : fusion: a point agrees with another view's map when its depth there differs
         by at most this, metres (0.003).
     angle_tol_deg : ... and its direction by at most this, degrees (20).
-    min_views : a fused point needs this many agreeing views, its own included (2).
+    min_views : a fused point needs this many agreeing views, its own included (3).
     match_radius_px : fusion: the other view's hypotheses within this many pixels of the
         projection (a square window) are candidates, the agreeing one nearest in depth is
-        taken (0: only the pixel the point projects to).
+        taken (2; 0: only the pixel the point projects to). With perfect maps (the GT hair
+        surface) on the standard capture, radius 1 lifts the recall of 2-view-seen hair
+        from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
     seed : random seed of the PatchMatch initialisation and refinement.
@@ -106,8 +109,8 @@ class MVSParams:
     min_confidence: float = 0.1
     n_orientations: int = 36
     refine_passes: int = 1
-    neighbors: int = 6
-    best_k: int = 3
+    neighbors: int = 4
+    best_k: int = 2
     min_angle_deg: float = 4.0
     max_angle_deg: float = 80.0
     alpha: float = 0.5
@@ -116,9 +119,9 @@ class MVSParams:
     across: int = 1
     step_px: float = 1.0
     max_tilt_deg: float = 80.0
-    iterations: int = 4
-    refine_steps: int = 3
-    hull_samples: int = 96
+    iterations: int = 3
+    refine_steps: int = 2
+    hull_samples: int = 48
     hull_radius_m: float = 0.45
     mask_dilate_px: int = 2
     hull_head_occludes: bool = True
@@ -126,8 +129,8 @@ class MVSParams:
     max_cost: float = 0.5
     depth_tol_m: float = 0.003
     angle_tol_deg: float = 20.0
-    min_views: int = 2
-    match_radius_px: int = 0
+    min_views: int = 3
+    match_radius_px: int = 2
     voxel_m: float = 0.0005
     seed: int = 0
 
