@@ -20,6 +20,7 @@ consistency filter).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .mvs import DepthMap, MVSParams
@@ -99,27 +100,29 @@ def consistency_counts(depth_maps, cameras, params: MVSParams = MVSParams()):
     return out
 
 
+@numba.njit(cache=True)
 def _best_match(z, dirs, iu, iv, inside, width, height, lookup, zb, odirs, depth_tol, cos_tol,
                 radius):
     """Per projected point: the agreeing hypothesis of the other view nearest in depth within
     ``radius`` pixels of the projection (-1 if none), and the dot of the two directions."""
-    best = np.full(len(z), -1, np.int64)
-    best_dz = np.full(len(z), np.inf)
-    best_dot = np.zeros(len(z))
-    rows = np.flatnonzero(inside)
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            x, y = iu[rows] + dx, iv[rows] + dy
-            ok = (x >= 0) & (y >= 0) & (x < width) & (y < height)
-            r = rows[ok]
-            hit = lookup[y[ok] * width + x[ok]]
-            m = hit >= 0
-            r, hit = r[m], hit[m]
-            dz = np.abs(z[r] - zb[hit])
-            dot = np.einsum("ij,ij->i", dirs[r], odirs[hit])
-            better = (dz <= depth_tol) & (np.abs(dot) >= cos_tol) & (dz < best_dz[r])
-            r, hit = r[better], hit[better]
-            best[r], best_dz[r], best_dot[r] = hit, dz[better], dot[better]
+    n = z.shape[0]
+    best = np.full(n, -1, np.int64)
+    best_dot = np.zeros(n)
+    for i in range(n):
+        if not inside[i]:
+            continue
+        best_dz = np.inf
+        for y in range(max(iv[i] - radius, 0), min(iv[i] + radius + 1, height)):
+            for x in range(max(iu[i] - radius, 0), min(iu[i] + radius + 1, width)):
+                h = lookup[y * width + x]
+                if h < 0:
+                    continue
+                dz = abs(z[i] - zb[h])
+                dot = dirs[i, 0] * odirs[h, 0] + dirs[i, 1] * odirs[h, 1] + dirs[i, 2] * odirs[h, 2]
+                if dz <= depth_tol and abs(dot) >= cos_tol and dz < best_dz:
+                    best_dz = dz
+                    best[i] = h
+                    best_dot[i] = dot
     return best, best_dot
 
 
