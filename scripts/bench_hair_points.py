@@ -80,6 +80,8 @@ def main():
     ap.add_argument("--sweep", default="", help="fusion settings tried on the full variant's "
                     "maps: min_views:depth_tol_m:max_cost[:match_radius_px],... e.g. 3:0.002:0.3")
     ap.add_argument("--all-thresholds", action="store_true")
+    ap.add_argument("--ribbons", action="store_true", help="also link the full variant's fused "
+                    "points into directed ribbons (default RibbonsConfig) and score them")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     global THR
@@ -137,6 +139,17 @@ def main():
                 "depth_map_s_per_view": round(t_pm, 3), "fusion_s_per_view": round(t_fuse, 3),
                 "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
                 "fused": score, "raw_3mm_30deg": raw["3mm_30deg"]}
+            if name == "full" and a.ribbons:
+                from dynhair.evaluate.ribbons import score_ribbons
+                from dynhair.static.direction import RibbonsConfig, build_ribbons
+
+                roots = cap.head.scalp_points.astype(np.float64) @ R.T + t
+                t0 = time.process_time()
+                rib, _ = build_ribbons(pts, roots, verts, RibbonsConfig())
+                sr = score_ribbons(rib, gt, vis)["ribbons"]
+                fr["variants"][name]["ribbons"] = {
+                    "seconds": round(time.process_time() - t0, 2),
+                    **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in sr.items()}}
             print(frame, name, json.dumps(fr["variants"][name]), flush=True)
             if name == "full" and a.sweep:
                 fr["sweep"] = {}
