@@ -78,8 +78,10 @@ def main():
     ap.add_argument("--variants", default="full,orient,photo")
     ap.add_argument("--set", action="append", default=[], help="MVSParams field=value")
     ap.add_argument("--sweep", default="", help="fusion settings tried on the full variant's "
-                    "maps: min_views:depth_tol_m:max_cost,... e.g. 3:0.002:0.3")
+                    "maps: min_views:depth_tol_m:max_cost[:match_radius_px],... e.g. 3:0.002:0.3")
     ap.add_argument("--all-thresholds", action="store_true")
+    ap.add_argument("--ribbons", action="store_true", help="also link the full variant's fused "
+                    "points into directed ribbons (default RibbonsConfig) and score them")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     global THR
@@ -91,7 +93,8 @@ def main():
     base = MVSParams()
     for kv in a.set:
         k, v = kv.split("=")
-        base = replace(base, **{k: type(getattr(base, k))(v)})
+        kind = type(getattr(base, k))
+        base = replace(base, **{k: v.lower() in ("1", "true") if kind is bool else kind(v)})
     report = {"capture": str(cap.root), "views": len(cams),
               "size": [cams[0].width, cams[0].height],
               "params": {k: getattr(base, k) for k in base.__dataclass_fields__}, "frames": {}}
@@ -109,10 +112,10 @@ def main():
                                          refine_passes=base.refine_passes, mask=m)
                        for im, m in zip(images, masks)])
         t_orient = (time.process_time() - t0) / len(cams)
-        stack = stack_views(cams, images, masks, th, cf, base)
         t0 = time.process_time()
         hz = [head_depth(c, verts, faces) for c in cams]
         t_head = (time.process_time() - t0) / len(cams)
+        stack = stack_views(cams, images, masks, th, cf, base, hz)
         fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
               round(t_head, 3), "hair_pixels_per_view": int(np.mean([m.sum() for m in masks])),
               "variants": {}}
@@ -136,12 +139,24 @@ def main():
                 "depth_map_s_per_view": round(t_pm, 3), "fusion_s_per_view": round(t_fuse, 3),
                 "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
                 "fused": score, "raw_3mm_30deg": raw["3mm_30deg"]}
+            if name == "full" and a.ribbons:
+                from dynhair.evaluate.ribbons import score_ribbons
+                from dynhair.static.direction import RibbonsConfig, build_ribbons
+
+                roots = cap.head.scalp_points.astype(np.float64) @ R.T + t
+                t0 = time.process_time()
+                rib, _ = build_ribbons(pts, roots, verts, RibbonsConfig())
+                sr = score_ribbons(rib, gt, vis)["ribbons"]
+                fr["variants"][name]["ribbons"] = {
+                    "seconds": round(time.process_time() - t0, 2),
+                    **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in sr.items()}}
             print(frame, name, json.dumps(fr["variants"][name]), flush=True)
             if name == "full" and a.sweep:
                 fr["sweep"] = {}
                 for spec in a.sweep.split(","):
-                    mv, dt, mc = spec.split(":")
-                    q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc))
+                    mv, dt, mc, rad = (spec + ":0").split(":")[:4]
+                    q = replace(p, min_views=int(mv), depth_tol_m=float(dt), max_cost=float(mc),
+                                match_radius_px=int(rad))
                     fp = fuse_depth_maps(maps, cams, q)
                     sc = score_hair_points(fp.points, fp.tangents, gt, vis,
                                            thresholds=((0.003, 30.0),), recall_all=False)

@@ -12,7 +12,8 @@ confident hair pixel ``p`` (inside the hair mask, 2D orientation confidence abov
   that plane orthogonal to it (``tilt = 0``: parallel to the image plane).
 
 Hypotheses start at random inside the visual hull of the hair masks (depths along the ray
-whose projection falls in every other view's dilated mask, :func:`hull_depth_range`) and in
+whose projection falls in every other view's dilated mask, or behind the head there,
+:func:`hull_depth_range`) and in
 front of the head mesh (its z-buffer in the reference view, :func:`head_depth`), then improve
 by PatchMatch: sequential sweeps (forward then backward raster order) that propagate each
 causal neighbour's 3D line to ``p`` (the point of ``p``'s ray closest to that line and the
@@ -63,13 +64,13 @@ class MVSParams:
     ----------
     min_confidence : orientation confidence (of :func:`dynhair.orient.orientation_field`, in
         [0, 1]) a reference pixel needs to get a hypothesis (0.1). Standard synthetic capture
-        (12 views, 640x480, 10k strands), fused points at 3 mm / 30°: 0.1 with ``max_cost``
-        0.5 gives precision 0.878, recall of the 2-view-seen hair 0.346, 3.7 CPU s per
-        view; 0.2 with ``max_cost`` 0.35 gives 0.898 / 0.179 at 1.9 s.
+        (12 views, 640x480, 10k strands), fused points at 3 mm / 30° with these defaults:
+        precision 0.857, recall of the 2-view-seen hair 0.401, 2.3 CPU s per view
+        (docs/hair_points.md has all four captures).
     n_orientations, refine_passes : the orientation field's bank size and Chai refinement
         passes (36, 1) when the maps are computed here.
-    neighbors : neighbour views per reference view, chosen by baseline angle (6).
-    best_k : the cost is the mean of this many lowest view costs (3).
+    neighbors : neighbour views per reference view, chosen by baseline angle (4).
+    best_k : the cost is the mean of this many lowest view costs (2).
     min_angle_deg, max_angle_deg : baseline angles (between the rays from the two camera
         centres to the hair centre) a neighbour may have, degrees (4, 80).
     alpha : weight of the orientation term; ``1 - alpha`` of the photometric one (0.5;
@@ -79,19 +80,27 @@ class MVSParams:
     across : rows either side across the line in the photometric patch (1: 3 rows).
     step_px : spacing of the samples, pixels in the reference view (1).
     max_tilt_deg : largest |tilt| searched, degrees (80; 90 is a line along the ray).
-    iterations : PatchMatch sweeps (4; even forward, odd backward).
-    refine_steps : random perturbations per pixel and sweep, ranges halving (3).
-    hull_samples : depths sampled along each ray when carving the visual hull (96).
+    iterations : PatchMatch sweeps (3; even forward, odd backward).
+    refine_steps : random perturbations per pixel and sweep, ranges halving (2).
+    hull_samples : depths sampled along each ray when carving the visual hull (48; both
+        ends are then refined by bisection).
     hull_radius_m : the hair lies within this distance of the head's centre, metres (0.45);
         bounds the depths carved.
     mask_dilate_px : hair masks are dilated by this many pixels before carving and before the
         in-mask test of the cost (2), so a mask a little too tight does not carve hair away.
+    hull_head_occludes : carving, a point behind the head in a view is occluded there, not
+        outside the hair (True); False carves it away (the hair mask alone).
     head_margin_m : a hypothesis stays this far in front of the head surface, metres (0.001).
     max_cost : pixels whose best cost exceeds this are dropped before fusion (0.5).
     depth_tol_m : fusion: a point agrees with another view's map when its depth there differs
         by at most this, metres (0.003).
     angle_tol_deg : ... and its direction by at most this, degrees (20).
-    min_views : a fused point needs this many agreeing views, its own included (2).
+    min_views : a fused point needs this many agreeing views, its own included (3).
+    match_radius_px : fusion: the other view's hypotheses within this many pixels of the
+        projection (a square window) are candidates, the agreeing one nearest in depth is
+        taken (2; 0: only the pixel the point projects to). With perfect maps (the GT hair
+        surface) on the standard capture, radius 1 lifts the recall of 2-view-seen hair
+        from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
     seed : random seed of the PatchMatch initialisation and refinement.
@@ -100,8 +109,8 @@ class MVSParams:
     min_confidence: float = 0.1
     n_orientations: int = 36
     refine_passes: int = 1
-    neighbors: int = 6
-    best_k: int = 3
+    neighbors: int = 4
+    best_k: int = 2
     min_angle_deg: float = 4.0
     max_angle_deg: float = 80.0
     alpha: float = 0.5
@@ -110,16 +119,18 @@ class MVSParams:
     across: int = 1
     step_px: float = 1.0
     max_tilt_deg: float = 80.0
-    iterations: int = 4
-    refine_steps: int = 3
-    hull_samples: int = 96
+    iterations: int = 3
+    refine_steps: int = 2
+    hull_samples: int = 48
     hull_radius_m: float = 0.45
     mask_dilate_px: int = 2
+    hull_head_occludes: bool = True
     head_margin_m: float = 0.001
     max_cost: float = 0.5
     depth_tol_m: float = 0.003
     angle_tol_deg: float = 20.0
-    min_views: int = 2
+    min_views: int = 3
+    match_radius_px: int = 2
     voxel_m: float = 0.0005
     seed: int = 0
 
@@ -140,8 +151,10 @@ class MVSParams:
             problems.append("need iterations >= 0, refine_steps >= 0, hull_samples >= 2")
         if self.depth_tol_m <= 0 or self.angle_tol_deg <= 0 or self.min_views < 1:
             problems.append("need depth_tol_m > 0 (m), angle_tol_deg > 0, min_views >= 1")
-        if self.hull_radius_m <= 0 or self.voxel_m < 0 or self.mask_dilate_px < 0:
-            problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0")
+        if self.hull_radius_m <= 0 or self.voxel_m < 0 or self.mask_dilate_px < 0 \
+                or self.match_radius_px < 0:
+            problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0, "
+                            "match_radius_px >= 0")
         if problems:
             raise ValueError("invalid MVSParams: " + "; ".join(problems))
 
@@ -159,6 +172,9 @@ class ViewStack:
     mask : (V, H, W) uint8 hair mask, 1 = hair, dilated by ``mask_dilate_px``.
     theta : (V, H, W) float32 2D strand orientation in [0, pi), radians (x right, y down).
     conf : (V, H, W) float32 orientation confidence in [0, 1] (0 outside the mask).
+    head_z : (V, H, W) float32 the head's camera z-buffer in each view, metres (``inf``
+        where the head is not seen, everywhere when no head was given): hair behind the
+        head in a view is occluded there, not outside its silhouette.
     """
 
     R: np.ndarray
@@ -170,6 +186,7 @@ class ViewStack:
     mask: np.ndarray
     theta: np.ndarray
     conf: np.ndarray
+    head_z: np.ndarray
 
     @property
     def num_views(self) -> int:
@@ -215,7 +232,7 @@ def _gray(image) -> np.ndarray:
 
 
 def stack_views(cameras, images, masks, theta=None, conf=None,
-                params: MVSParams = MVSParams()) -> ViewStack:
+                params: MVSParams = MVSParams(), head_z=None) -> ViewStack:
     """Stack one frame's views for the kernels, computing orientation fields where not given.
 
     Parameters
@@ -227,6 +244,7 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
         (:func:`dynhair.orient.orientation_field` with ``mask``); None computes them with
         ``params.n_orientations`` and ``params.refine_passes``.
     params : MVSParams (``mask_dilate_px``).
+    head_z : None, or sequence of V (H, W) head z-buffers (:func:`head_depth`), metres.
 
     Returns
     -------
@@ -245,6 +263,7 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
     mask = np.zeros((v, hmax, wmax), np.uint8)
     th = np.zeros((v, hmax, wmax), np.float32)
     cf = np.zeros((v, hmax, wmax), np.float32)
+    hz = np.full((v, hmax, wmax), np.inf, np.float32)
     st = ndimage.generate_binary_structure(2, 1)
     for i, c in enumerate(cams):
         g = _gray(images[i])
@@ -268,9 +287,15 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
         if params.mask_dilate_px:
             m = ndimage.binary_dilation(m, st, iterations=params.mask_dilate_px)
         mask[i, :c.height, :c.width] = m
+        if head_z is not None:
+            z_i = np.asarray(head_z[i], np.float32)
+            if z_i.shape != (c.height, c.width):
+                raise ValueError(f"view {i}: head_z {z_i.shape} must be the camera's (height, "
+                                 f"width) = ({c.height}, {c.width})")
+            hz[i, :c.height, :c.width] = z_i
     return ViewStack(np.stack([c.R for c in cams]), np.stack([c.t for c in cams]),
                      np.stack([c.K for c in cams]), np.stack([c.dist for c in cams]),
-                     np.array([[c.width, c.height] for c in cams], np.int64), gray, mask, th, cf)
+                     np.array([[c.width, c.height] for c in cams], np.int64), gray, mask, th, cf, hz)
 
 
 def select_neighbors(cameras, center, reference: int, count: int, min_angle_deg: float = 4.0,
@@ -371,8 +396,24 @@ def _bilinear(img, v, x, y, w, h):
 
 
 @numba.njit(cache=True)
-def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask):
-    """Per ray: first and last sampled depth inside every other view's mask (NaN if none)."""
+def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z, occl):
+    """Whether a world point is in every other view's mask or behind the head there."""
+    for vi in range(views.shape[0]):
+        v = views[vi]
+        u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
+        iu = int(math.floor(u + 0.5))
+        iv = int(math.floor(vv + 0.5))
+        if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
+            continue  # not seen by this view: it does not carve
+        if mask[v, iv, iu] == 0 and not (occl and head_z[v, iv, iu] < zc):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, head_z, occl):
+    """Per ray: first and last sampled depth inside every other view's mask or behind the
+    head there (NaN if none), each end refined by bisection to 1/64 of the sampling step."""
     P = dirs.shape[0]
     lo = np.full(P, np.nan, np.float32)
     hi = np.full(P, np.nan, np.float32)
@@ -380,24 +421,31 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask):
         step = (z_hi[p] - z_lo[p]) / (n - 1)
         for s in range(n):
             z = z_lo[p] + s * step  # z is the camera depth; dirs are scaled to unit camera z
-            x = origin[0] + z * dirs[p, 0]
-            y = origin[1] + z * dirs[p, 1]
-            w = origin[2] + z * dirs[p, 2]
-            inside = True
-            for vi in range(views.shape[0]):
-                v = views[vi]
-                u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
-                iu = int(math.floor(u + 0.5))
-                iv = int(math.floor(vv + 0.5))
-                if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
-                    continue  # not seen by this view: it does not carve
-                if mask[v, iv, iu] == 0:
-                    inside = False
-                    break
-            if inside:
+            if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                        origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask, head_z,
+                        occl):
                 if np.isnan(lo[p]):
                     lo[p] = z
                 hi[p] = z
+        if np.isnan(lo[p]):
+            continue
+        for end in range(2):
+            inside = float(lo[p]) if end == 0 else float(hi[p])
+            outside = inside - step if end == 0 else inside + step
+            if outside < z_lo[p] or outside > z_hi[p]:
+                continue
+            for _ in range(6):
+                z = 0.5 * (inside + outside)
+                if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                            origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask,
+                            head_z, occl):
+                    inside = z
+                else:
+                    outside = z
+            if end == 0:
+                lo[p] = inside
+            else:
+                hi[p] = inside
     return lo, hi
 
 
@@ -434,20 +482,12 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
             ns += 1
     centre = across * (2 * line_half + 1) + line_half
     w_photo = 1.0 - alpha
-    mean_r = 0.0
-    var_r = 0.0
-    if w_photo > 0.0:
-        wr, hr = size[ref, 0], size[ref, 1]
-        for s in range(ns):
-            u, v, zc = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rr, tr, K[ref],
-                                dist[ref])
-            g = _bilinear(gray, ref, u, v, wr, hr)
-            vals_r[s] = g if g >= 0.0 else 0.0
-            mean_r += vals_r[s]
-        mean_r /= ns
-        for s in range(ns):
-            var_r += (vals_r[s] - mean_r) ** 2
-    for k in range(nb.shape[0]):
+    n = nb.shape[0]
+    kk = min(best_k, n)
+    # pass 1, cheap: in-mask test and orientation term; costs[k] holds the orientation part,
+    # a lower bound of view k's cost (the photometric part is >= 0), costs[3n + k] = 1 once
+    # view k's cost is complete
+    for k in range(n):
         j = nb[k]
         wj, hj = size[j, 0], size[j, 1]
         Rj, tj, Kj, dj = R[j], t[j], K[j], dist[j]
@@ -457,9 +497,10 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
         iv = int(math.floor(vc + 0.5))
         if zc < NEAR or iu < 0 or iv < 0 or iu >= wj or iv >= hj or mask[j, iv, iu] == 0:
             costs[k] = 1.0
-            costs[nb.shape[0] + k] = 1.0
+            costs[n + k] = 1.0
+            costs[3 * n + k] = 1.0
             continue
-        costs[nb.shape[0] + k] = alpha * max(conf[j, iv, iu], 0.05) + w_photo
+        costs[n + k] = alpha * max(conf[j, iv, iu], 0.05) + w_photo
         c = 0.0
         if alpha > 0.0:
             a0 = centre - line_half
@@ -470,34 +511,77 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
             diff = abs(ang - theta[j, iv, iu]) % math.pi
             diff = min(diff, math.pi - diff)
             c += alpha * min(diff / tau, 1.0)
-        if w_photo > 0.0:
-            mean_n = 0.0
-            bad = False
-            for s in range(ns):
-                u, v, _ = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rj, tj, Kj, dj)
-                g = _bilinear(gray, j, u, v, wj, hj)
-                if g < 0.0:
-                    bad = True
-                    break
-                vals_n[s] = g
-                mean_n += g
-            if bad:
-                c += w_photo
-            else:
-                mean_n /= ns
-                cov = 0.0
-                var_n = 0.0
-                for s in range(ns):
-                    cov += (vals_r[s] - mean_r) * (vals_n[s] - mean_n)
-                    var_n += (vals_n[s] - mean_n) ** 2
-                # a variance floor (grey level 0.01 per sample): flat patches say little
-                floor = ns * 1e-4
-                ncc = cov / math.sqrt((var_r + floor) * (var_n + floor))
-                c += w_photo * 0.5 * (1.0 - ncc)
         costs[k] = c
+        costs[3 * n + k] = 0.0 if w_photo > 0.0 else 1.0
+    # pass 2: the photometric term, views in increasing lower bound, stopping once no
+    # remaining view can enter the best_k (exact: the best_k and their costs are unchanged)
+    mean_r = -1.0
+    var_r = 0.0
+    while w_photo > 0.0:
+        bi = -1
+        for k in range(n):
+            if costs[3 * n + k] == 0.0 and (bi < 0 or costs[k] < costs[bi]):
+                bi = k
+        if bi < 0:
+            break
+        # kk-th lowest complete cost
+        done = 0
+        for k in range(n):
+            if costs[3 * n + k] == 1.0:
+                costs[2 * n + done] = costs[k]
+                done += 1
+        if done >= kk:
+            for i in range(kk):
+                for k in range(i + 1, done):
+                    if costs[2 * n + k] < costs[2 * n + i]:
+                        tmp = costs[2 * n + i]
+                        costs[2 * n + i] = costs[2 * n + k]
+                        costs[2 * n + k] = tmp
+            if costs[bi] >= costs[2 * n + kk - 1]:
+                for k in range(n):      # the rest cannot be among the best_k
+                    if costs[3 * n + k] == 0.0:
+                        costs[k] = 2.0
+                break
+        if mean_r < 0.0:               # the reference's samples, once
+            mean_r = 0.0
+            wr, hr = size[ref, 0], size[ref, 1]
+            for s in range(ns):
+                u, v, zc = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rr, tr,
+                                    K[ref], dist[ref])
+                g = _bilinear(gray, ref, u, v, wr, hr)
+                vals_r[s] = g if g >= 0.0 else 0.0
+                mean_r += vals_r[s]
+            mean_r /= ns
+            for s in range(ns):
+                var_r += (vals_r[s] - mean_r) ** 2
+        j = nb[bi]
+        wj, hj = size[j, 0], size[j, 1]
+        Rj, tj, Kj, dj = R[j], t[j], K[j], dist[j]
+        mean_n = 0.0
+        bad = False
+        for s in range(ns):
+            u, v, _ = _project(samples[s, 0], samples[s, 1], samples[s, 2], Rj, tj, Kj, dj)
+            g = _bilinear(gray, j, u, v, wj, hj)
+            if g < 0.0:
+                bad = True
+                break
+            vals_n[s] = g
+            mean_n += g
+        if bad:
+            costs[bi] += w_photo
+        else:
+            mean_n /= ns
+            cov = 0.0
+            var_n = 0.0
+            for s in range(ns):
+                cov += (vals_r[s] - mean_r) * (vals_n[s] - mean_n)
+                var_n += (vals_n[s] - mean_n) ** 2
+            # a variance floor (grey level 0.01 per sample): flat patches say little
+            floor = ns * 1e-4
+            ncc = cov / math.sqrt((var_r + floor) * (var_n + floor))
+            costs[bi] += w_photo * 0.5 * (1.0 - ncc)
+        costs[3 * n + bi] = 1.0
     # confidence-weighted mean of the best_k lowest (weights in costs[n:])
-    n = nb.shape[0]
-    kk = min(best_k, n)
     total = 0.0
     wsum = 0.0
     for i in range(kk):
@@ -562,7 +646,7 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
     vals_r = np.empty(ns)
     vals_n = np.empty(ns)
     samples = np.empty((ns, 3))
-    costs = np.empty(2 * nb.shape[0])
+    costs = np.empty(4 * nb.shape[0])
     depth = np.empty(P)
     tilt = np.empty(P)
     cost = np.empty(P)
@@ -591,6 +675,8 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size,
                 zp, tp = _transfer(q, p, depth, tilt, xn, e1, e2, max_tilt)
                 if not (zp >= lo[p] and zp <= hi[p]):
                     continue
+                if abs(zp - depth[p]) < 1e-5 and abs(tp - tilt[p]) < 1e-3:
+                    continue    # the hypothesis p already has (10 µm, 0.06°)
                 c = _cost(p, zp, tp, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask,
                           theta, conf, alpha, tau, best_k, line_half, across, step_px, vals_r,
                           vals_n, costs, samples)
@@ -632,12 +718,13 @@ def _ray_frames(camera, xs, ys, theta):
 
 
 def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, radius_m: float,
-                     samples: int = 96):
+                     samples: int = 96, head_occludes: bool = True):
     """Depth interval of each pixel's ray inside the visual hull of the hair masks.
 
     The ray is sampled at ``samples`` depths over its chord through the sphere of
     ``radius_m`` about ``center``; a sample is in the hull when every other view that sees it
-    (projects inside its image, in front of it) has it inside its (dilated) hair mask.
+    (projects inside its image, in front of it) has it inside its (dilated) hair mask, or
+    behind the head there (``stack.head_z``: the head hides the hair, the mask cannot show it).
 
     Parameters
     ----------
@@ -647,6 +734,7 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
     xs, ys : (P,) int pixel coordinates in the reference view.
     center : (3,) world metres; radius_m : float, metres.
     samples : int >= 2, depths sampled per ray.
+    head_occludes : bool, whether a view where the point is behind the head keeps it.
 
     Returns
     -------
@@ -666,8 +754,10 @@ def hull_depth_range(camera, stack: ViewStack, reference: int, xs, ys, center, r
     z_lo = np.maximum((-b - np.sqrt(disc)) / (2 * a), 0.01)
     z_hi = np.maximum((-b + np.sqrt(disc)) / (2 * a), z_lo + 1e-3)
     views = np.array([v for v in range(stack.num_views) if v != reference], np.int64)
+    head_z = stack.head_z if head_occludes else np.full((1, 1, 1), np.inf, np.float32)
     return _hull_range(o, np.ascontiguousarray(dirs), z_lo, z_hi, int(samples), views, stack.R,
-                       stack.t, stack.K, stack.dist, stack.size, stack.mask)
+                       stack.t, stack.K, stack.dist, stack.size, stack.mask, head_z,
+                       bool(head_occludes))
 
 
 def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, tilt,
@@ -708,7 +798,7 @@ def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, 
                        stack.mask, stack.theta, stack.conf, params.alpha,
                        math.radians(params.tau_deg), min(params.best_k, len(nb)),
                        params.line_half, params.across, params.step_px, np.empty(ns),
-                       np.empty(ns), np.empty(2 * len(nb)), np.empty((ns, 3)))
+                       np.empty(ns), np.empty(4 * len(nb)), np.empty((ns, 3)))
     return out
 
 
@@ -754,7 +844,7 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
         return empty
     ys, xs = np.nonzero(sel)
     lo, hi = hull_depth_range(cam, stack, reference, xs, ys, center, params.hull_radius_m,
-                              params.hull_samples)
+                              params.hull_samples, params.hull_head_occludes)
     if head_z is not None:
         hz = np.asarray(head_z, np.float32)
         if hz.shape != (h, w):
