@@ -439,17 +439,23 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
 
 # ---------------------------------------------------------------- §3 ribbons and §5 strands
 
-def _strand_captures(work: Path, quick: bool) -> dict:
-    """The synthetic captures of the §3 / §5 sections: the standard and wind presets, with
-    fewer views, pixels and frames than the issue's reference capture so that §5's EM (which
-    warps every strand to 6 neighbouring frames per iteration) fits in the benchmark's time."""
+def _strand_captures(work: Path, quick: bool, frames: int | None = None) -> dict:
+    """The synthetic captures of the §3 / §5 sections: the standard and wind presets.
+
+    ``frames=1``: the issue's 12 views × 640×480, one frame (§3 is per frame). Otherwise 8
+    views × 320×240 × 6 frames, so that §5's EM (every strand warped to 6 neighbouring
+    frames per iteration) fits in the benchmark's time."""
     from .synth import make_capture
 
-    small = dict(views=2, width=160, height=120, frames=4, strands=600) if quick else \
-        dict(views=8, width=320, height=240, frames=8)
+    if quick:
+        small = dict(views=2, width=160, height=120, frames=4, strands=600)
+    elif frames == 1:
+        small = dict(frames=1)
+    else:
+        small = dict(views=8, width=320, height=240, frames=6)
     out = {}
     for name, preset, extra in (("standard", "standard", {}), ("wind", "wind", {"strands": 5000})):
-        cap = work / "strands" / name
+        cap = work / ("ribbons" if frames == 1 and not quick else "strands") / name
         if not (cap / "capture.json").exists():
             make_capture(cap, preset=preset, seed=0, progress=False, **{**extra, **small})
         out[name] = cap
@@ -465,14 +471,25 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
     linking on GT stand-in points; seconds per frame·view of each step."""
     from .evaluate.ribbons import ribbons_bench
     from .stages import read_item_seconds, run_stages
-    from .stages.ribbons import evaluate_run_ribbons
+    from .stages.preprocess import preprocess_stages
+    from .stages.ribbons import evaluate_run_ribbons, ribbons_stages
+    from .stages.static import HairOrientationConfig, mvs_stages
+    from .static.mvs import MVSParams
 
-    captures = {**_strand_captures(work, quick), **blender}
+    synth = _strand_captures(work, quick, frames=1)
+    captures = {**synth, **blender}
+    # the two ablations of the cost, side by side on the standard capture
+    ablations = {"standard, orientation term only": 1.0, "standard, photometric term only": 0.0}
+    runs = [(name, cap, None) for name, cap in captures.items()]
+    runs[1:1] = [(label, synth["standard"], alpha) for label, alpha in ablations.items()]
     rows, speed = [], []
-    for name, cap in captures.items():
-        run = work / "strands" / f"run_{name}"
+    for name, cap, alpha in runs:
+        run = work / "ribbons" / f"run_{name.replace(', ', '_').replace(' ', '_')}"
+        stages = None if alpha is None else [
+            *preprocess_stages(), *mvs_stages(HairOrientationConfig(), MVSParams(alpha=alpha)),
+            *ribbons_stages()]
         try:
-            run_stages(cap, run, only=["ribbons"], progress=False)
+            run_stages(cap, run, stages, only=["ribbons"], progress=False)
         except Exception as e:          # e.g. no painted masks to train the hair classifier
             rows.append(_fmt_row(name, f"not run: {str(e).splitlines()[0][:160]}",
                                  *[""] * 8))
@@ -494,7 +511,7 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
         views = len(json.loads((Path(cap) / "capture.json").read_text())["views"])
         speed.append(_fmt_row(name, f"{per['hair_orientation']:.2f}", f"{per['hair_depth']:.2f}",
                               f"{per['hair_points'] / views:.2f}", f"{per['ribbons'] / views:.2f}"))
-    ceiling = ribbons_bench({k: v for k, v in captures.items()}, frames=(0,),
+    ceiling = ribbons_bench(captures, frames=(0,),
                             max_strands=2000 if quick else None)
     ceil_rows = [_fmt_row(r["capture"], f"{r['ribbons']['p@3mm']:.3f}",
                           f"{r['ribbons']['located_r@3mm']:.3f}",
@@ -506,8 +523,11 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
             "3 mm / 30° (HairGS protocol, tangents unsigned unless *signed*) on up to four "
             "frames: precision, recall of the GT hair that two or more views see (*located*), "
             "recall of all GT hair; signed precision and the share of matched ribbon length "
-            "whose direction of growth is right. Bar (issue 16): precision ≥ 0.85, located "
-            "recall ≥ 0.5, direction right ≥ 90 %.", "",
+            "whose direction of growth is right; *orientation / photometric term only*: the "
+            "two ablations of the stereo cost. Synthetic captures: the issue's 12 views × "
+            "640×480, one frame; `blender_shake` has no painted masks to train the hair "
+            "classifier on. Bar (issue 16): precision ≥ 0.85, located recall ≥ 0.5, "
+            "direction right ≥ 90 %.", "",
             "| capture | what | frames | precision | located recall | recall (all) | signed "
             "precision | direction right | precision 2 mm / 4 mm |",
             "|---|---|---|---|---|---|---|---|---|", *rows, "",
@@ -529,7 +549,7 @@ def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
     from .stages import default_stages, run_stages
     from .stages.spacetime import SpacetimeConfig, read_strands
 
-    n = 300 if quick else 1500
+    n = 300 if quick else 1000
     cfg = SpacetimeConfig(strands=n)
     rows, secs = [], []
     sources = {**_strand_captures(work, quick), **blender}
