@@ -52,11 +52,18 @@ class ChessboardConfig:
 @dataclass(frozen=True)
 class HeadTrackingConfig:
     """``source``: ``"auto"`` uses the chessboard when the capture has one, else the given
-    ``head_motion.json``; ``"chessboard"`` or ``"given"`` force one. ``smooth_sigma`` in frames."""
+    ``head_motion.json``; ``"chessboard"`` or ``"given"`` force one. ``smooth_sigma``: Gaussian
+    temporal smoothing of the tracked pose, frames. 1 frame by default: each frame's pose is
+    measured on its own, and that noise is what §5's roots (held on the tracked head) inherit
+    — a point 10 cm from the head's centre has a second temporal difference of 0.68–0.82 mm
+    per frame unsmoothed against 0.07–0.23 mm at σ = 1 (GT 0.01–0.12: synthetic standard 60
+    and 6 frames, blender_dev), for the same median pose error (0.12° / 0.31 mm → 0.11° /
+    0.26 mm on the 60-frame standard capture, 0.43° → 0.46° on blender_dev); σ = 2 starts to
+    cost rotation accuracy (0.19°, 0.55°)."""
 
     source: str = "auto"
     min_corner_views: int = 2
-    smooth_sigma: float = 0.0
+    smooth_sigma: float = 1.0
 
 
 @dataclass(frozen=True)
