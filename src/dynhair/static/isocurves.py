@@ -239,8 +239,34 @@ def _lower(keys, value):
 
 
 @numba.njit(cache=True)
+def _cells_near(x, origin, cs, dims, skeys, order, buf):
+    """Indices of the points in the 3×3×3 grid cells around ``x`` (cell side ``cs``, cells
+    keyed in ``skeys`` sorted, points in ``order``), written to ``buf``; returns how many."""
+    ix = int(np.floor((x[0] - origin[0]) / cs))
+    iy = int(np.floor((x[1] - origin[1]) / cs))
+    iz = int(np.floor((x[2] - origin[2]) / cs))
+    n = 0
+    for ax in range(ix - 1, ix + 2):
+        if ax < 0 or ax >= dims[0]:
+            continue
+        for ay in range(iy - 1, iy + 2):
+            if ay < 0 or ay >= dims[1]:
+                continue
+            for az in range(iz - 1, iz + 2):
+                if az < 0 or az >= dims[2]:
+                    continue
+                key = (ax * dims[1] + ay) * dims[2] + az
+                s = _lower(skeys, key)
+                while s < len(skeys) and skeys[s] == key:
+                    buf[n] = order[s]
+                    n += 1
+                    s += 1
+    return n
+
+
+@numba.njit(cache=True)
 def _step(x, d, P, T, C, used, cid, origin, cs, dims, skeys, order, radius, cover, cos_compat,
-          inv2s2, res):
+          inv2s2, res, buf):
     """Weighted statistics of the compatible neighbours of ``x`` (direction ``d``).
 
     res[0:3] lateral mean offset numerator, res[3:6] signed tangent sum, res[6] weight sum,
@@ -249,91 +275,62 @@ def _step(x, d, P, T, C, used, cid, origin, cs, dims, skeys, order, radius, cove
     """
     for q in range(12):
         res[q] = 0.0
-    ix = int(np.floor((x[0] - origin[0]) / cs))
-    iy = int(np.floor((x[1] - origin[1]) / cs))
-    iz = int(np.floor((x[2] - origin[2]) / cs))
     r2max = radius * radius
     c2max = cover * cover
-    for ax in range(ix - 1, ix + 2):
-        if ax < 0 or ax >= dims[0]:
+    for k in range(_cells_near(x, origin, cs, dims, skeys, order, buf)):
+        j = buf[k]
+        d0 = P[j, 0] - x[0]
+        d1 = P[j, 1] - x[1]
+        d2 = P[j, 2] - x[2]
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        if r2 > r2max:
             continue
-        for ay in range(iy - 1, iy + 2):
-            if ay < 0 or ay >= dims[1]:
-                continue
-            for az in range(iz - 1, iz + 2):
-                if az < 0 or az >= dims[2]:
-                    continue
-                key = (ax * dims[1] + ay) * dims[2] + az
-                s = _lower(skeys, key)
-                while s < len(skeys) and skeys[s] == key:
-                    j = order[s]
-                    s += 1
-                    d0 = P[j, 0] - x[0]
-                    d1 = P[j, 1] - x[1]
-                    d2 = P[j, 2] - x[2]
-                    r2 = d0 * d0 + d1 * d1 + d2 * d2
-                    if r2 > r2max:
-                        continue
-                    dt = T[j, 0] * d[0] + T[j, 1] * d[1] + T[j, 2] * d[2]
-                    if abs(dt) < cos_compat:
-                        continue
-                    g = np.exp(-r2 * inv2s2)
-                    w = C[j] * g
-                    sg = 1.0 if dt >= 0 else -1.0
-                    along = d0 * d[0] + d1 * d[1] + d2 * d[2]
-                    res[0] += w * (d0 - along * d[0])
-                    res[1] += w * (d1 - along * d[1])
-                    res[2] += w * (d2 - along * d[2])
-                    res[3] += w * sg * T[j, 0]
-                    res[4] += w * sg * T[j, 1]
-                    res[5] += w * sg * T[j, 2]
-                    res[6] += w
-                    res[7] += w * C[j]
-                    res[8] += g
-                    res[11] += w * along
-                    if r2 <= c2max:
-                        res[9] += 1.0
-                        if used[j] >= 0 and used[j] != cid:
-                            res[10] += 1.0
+        dt = T[j, 0] * d[0] + T[j, 1] * d[1] + T[j, 2] * d[2]
+        if abs(dt) < cos_compat:
+            continue
+        g = np.exp(-r2 * inv2s2)
+        w = C[j] * g
+        sg = 1.0 if dt >= 0 else -1.0
+        along = d0 * d[0] + d1 * d[1] + d2 * d[2]
+        res[0] += w * (d0 - along * d[0])
+        res[1] += w * (d1 - along * d[1])
+        res[2] += w * (d2 - along * d[2])
+        res[3] += w * sg * T[j, 0]
+        res[4] += w * sg * T[j, 1]
+        res[5] += w * sg * T[j, 2]
+        res[6] += w
+        res[7] += w * C[j]
+        res[8] += g
+        res[11] += w * along
+        if r2 <= c2max:
+            res[9] += 1.0
+            if used[j] >= 0 and used[j] != cid:
+                res[10] += 1.0
 
 
 @numba.njit(cache=True)
-def _claim(x, d, P, T, used, cid, origin, cs, dims, skeys, order, cover, cos_compat, log, nlog):
-    ix = int(np.floor((x[0] - origin[0]) / cs))
-    iy = int(np.floor((x[1] - origin[1]) / cs))
-    iz = int(np.floor((x[2] - origin[2]) / cs))
+def _claim(x, d, P, T, used, cid, origin, cs, dims, skeys, order, cover, cos_compat, log, nlog,
+           buf):
     c2max = cover * cover
-    for ax in range(ix - 1, ix + 2):
-        if ax < 0 or ax >= dims[0]:
+    for k in range(_cells_near(x, origin, cs, dims, skeys, order, buf)):
+        j = buf[k]
+        if used[j] >= 0:
             continue
-        for ay in range(iy - 1, iy + 2):
-            if ay < 0 or ay >= dims[1]:
-                continue
-            for az in range(iz - 1, iz + 2):
-                if az < 0 or az >= dims[2]:
-                    continue
-                key = (ax * dims[1] + ay) * dims[2] + az
-                s = _lower(skeys, key)
-                while s < len(skeys) and skeys[s] == key:
-                    j = order[s]
-                    s += 1
-                    if used[j] >= 0:
-                        continue
-                    d0 = P[j, 0] - x[0]
-                    d1 = P[j, 1] - x[1]
-                    d2 = P[j, 2] - x[2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 > c2max:
-                        continue
-                    dt = T[j, 0] * d[0] + T[j, 1] * d[1] + T[j, 2] * d[2]
-                    if abs(dt) >= cos_compat:
-                        used[j] = cid
-                        log[nlog[0]] = j
-                        nlog[0] += 1
+        d0 = P[j, 0] - x[0]
+        d1 = P[j, 1] - x[1]
+        d2 = P[j, 2] - x[2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > c2max:
+            continue
+        dt = T[j, 0] * d[0] + T[j, 1] * d[1] + T[j, 2] * d[2]
+        if abs(dt) >= cos_compat:
+            used[j] = cid
+            log[nlog[0]] = j
+            nlog[0] += 1
 
 
 @numba.njit(cache=True)
 def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, out, conf, log,
-               nlog):
+               nlog, buf):
     """Trace from x0 along d0; fills out[0..n) (out[0] = x0) and conf; returns n."""
     radius, cover, step, cos_compat, cos_turn, max_shift, min_weight, max_claimed, inv2s2 = (
         fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8])
@@ -348,7 +345,7 @@ def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, o
         for q in range(3):
             xn[q] = x[q] + step * d[q]
         _step(xn, d, P, T, C, used, cid, origin, cs, dims, skeys, order, radius, cover,
-              cos_compat, inv2s2, res)
+              cos_compat, inv2s2, res, buf)
         if res[6] < min_weight:
             break
         tn = res[3:6] / max(np.sqrt(res[3] ** 2 + res[4] ** 2 + res[5] ** 2), 1e-12)
@@ -367,7 +364,8 @@ def _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, o
         out[n] = x
         conf[n] = (res[7] / res[6]) * (1.0 - np.exp(-res[8] / 3.0))
         n += 1
-        _claim(x, d, P, T, used, cid, origin, cs, dims, skeys, order, cover, cos_compat, log, nlog)
+        _claim(x, d, P, T, used, cid, origin, cs, dims, skeys, order, cover, cos_compat, log, nlog,
+               buf)
     return n
 
 
@@ -386,6 +384,7 @@ def _trace_all(P, T, C, seeds, origin, cs, dims, skeys, order, fp, max_steps, mi
     res = np.zeros(12)
     log = np.zeros(n, np.int64)
     nlog = np.zeros(1, np.int64)
+    buf = np.zeros(n, np.int64)         # the points of a grid neighbourhood (_cells_near)
     nc = 0
     npts = 0
     for s in seeds:
@@ -395,15 +394,16 @@ def _trace_all(P, T, C, seeds, origin, cs, dims, skeys, order, fp, max_steps, mi
         x0 = P[s].astype(np.float64)
         d0 = T[s].astype(np.float64)
         _step(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp[0], fp[1], fp[3],
-              fp[8], res)
+              fp[8], res, buf)
         c0 = (res[7] / res[6]) * (1.0 - np.exp(-res[8] / 3.0)) if res[6] > 0 else 0.0
         nlog[0] = 0
-        _claim(x0, d0, P, T, used, cid, origin, cs, dims, skeys, order, fp[1], fp[3], log, nlog)
+        _claim(x0, d0, P, T, used, cid, origin, cs, dims, skeys, order, fp[1], fp[3], log, nlog,
+               buf)
         used[s] = cid
         nf = _trace_one(x0, d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, fwd, cf,
-                        log, nlog)
+                        log, nlog, buf)
         nb = _trace_one(x0, -d0, P, T, C, used, cid, origin, cs, dims, skeys, order, fp, bwd, cb,
-                        log, nlog)
+                        log, nlog, buf)
         total = nf + nb - 1
         if total < min_vertices:
             # too short: release what it claimed so other curves may use it; the seed stays
