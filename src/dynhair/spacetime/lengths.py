@@ -29,6 +29,17 @@ import numpy as np
 __all__ = ["correct_lengths", "preferred_lengths", "strand_lengths", "trim_strands"]
 
 
+def _checked(positions, valid) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (..., N, K, 3) float64, valid (..., N) int64), checked against each other."""
+    p = np.asarray(positions, np.float64)
+    if p.ndim < 3 or p.shape[-1] != 3:
+        raise ValueError(f"positions must be (..., N, K, 3), got {p.shape}")
+    v = np.asarray(valid).astype(np.int64)
+    if v.shape != p.shape[:-2]:
+        raise ValueError(f"valid {v.shape} must be positions' leading shape {p.shape[:-2]}")
+    return p, v
+
+
 def strand_lengths(positions, valid) -> np.ndarray:
     """Arc length of each strand's valid part.
 
@@ -50,12 +61,7 @@ def strand_lengths(positions, valid) -> np.ndarray:
     >>> strand_lengths(s, [3]).tolist()
     [2.0]
     """
-    p = np.asarray(positions, np.float64)
-    if p.ndim < 3 or p.shape[-1] != 3:
-        raise ValueError(f"positions must be (..., N, K, 3), got {p.shape}")
-    v = np.asarray(valid).astype(np.int64)
-    if v.shape != p.shape[:-2]:
-        raise ValueError(f"valid {v.shape} must be positions' leading shape {p.shape[:-2]}")
+    p, v = _checked(positions, valid)
     seg = np.linalg.norm(np.diff(p, axis=-2), axis=-1)              # (..., N, K-1)
     inside = np.arange(p.shape[-2] - 1) < (v[..., None] - 1)
     return np.where(inside, seg, 0.0).sum(-1)
@@ -151,12 +157,7 @@ def trim_strands(positions, valid, max_length) -> tuple[np.ndarray, np.ndarray]:
     ----------
     Xu et al. 2014 §5.2 "Strand length correction".
     """
-    p = np.asarray(positions, np.float64)
-    if p.ndim < 3 or p.shape[-1] != 3:
-        raise ValueError(f"positions must be (..., N, K, 3), got {p.shape}")
-    v = np.asarray(valid).astype(np.int64)
-    if v.shape != p.shape[:-2]:
-        raise ValueError(f"valid {v.shape} must be positions' leading shape {p.shape[:-2]}")
+    p, v = _checked(positions, valid)
     k = p.shape[-2]
     lmax = np.broadcast_to(np.asarray(max_length, np.float64), v.shape)
     seg = np.linalg.norm(np.diff(p, axis=-2), axis=-1)
