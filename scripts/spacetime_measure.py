@@ -21,7 +21,7 @@ from dynhair.pipeline import make_executor, run_pipeline
 from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
 from dynhair.stages import default_stages
-from dynhair.stages.spacetime import SpacetimeConfig, read_strands
+from dynhair.stages.spacetime import SpacetimeConfig, read_spacetime_summary, read_strands
 
 numba.set_num_threads(1)
 capture, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -38,6 +38,6 @@ finally:
     ex.close()
 print("pipeline wall s", round(time.time() - clock, 1))
 print(json.dumps(evaluate_sequence(capture, read_strands(run)), indent=1, default=float))
-s = json.load(open(f"{run}/spacetime/capture/summary.json"))
+s = read_spacetime_summary(run)
 print(json.dumps({k: s.get(k) for k in ("seconds_per_frame", "em", "warp", "grown", "valid",
                                         "frames", "strands", "peak_rss_mb")}, indent=1))

@@ -466,6 +466,13 @@ def _strand_captures(work: Path, quick: bool, frames: int | None = None) -> dict
     return out
 
 
+def _has_painted_masks(capture_path) -> bool:
+    """Whether the capture has painted hair masks for the GMM classifier to learn from."""
+    from .capture import load_capture
+
+    return bool(load_capture(capture_path).masks)
+
+
 def _fmt_row(*cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
@@ -473,8 +480,9 @@ def _fmt_row(*cells) -> str:
 def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
     """§3: oriented points and directed ribbons from the images, against GT; the ceiling of
     linking on GT stand-in points; seconds per frame·view of each step."""
+    from .capture import load_capture
     from .evaluate.ribbons import ribbons_bench
-    from .stages import read_item_seconds, run_stages
+    from .stages import read_item_count, read_item_seconds, run_stages
     from .stages.preprocess import preprocess_stages
     from .stages.ribbons import evaluate_run_ribbons, ribbons_stages
     from .stages.static import HairOrientationConfig, mvs_stages
@@ -492,7 +500,7 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
         stages = None if alpha is None else [
             *preprocess_stages(), *mvs_stages(HairOrientationConfig(), MVSParams(alpha=alpha)),
             *ribbons_stages()]
-        if not (Path(cap) / "masks").is_dir() and not (Path(cap) / "synth.json").exists():
+        if not _has_painted_masks(cap):
             rows.append(_fmt_row(name, "not run: no painted masks to train the hair "
                                  "classifier on", *[""] * 7))
             continue
@@ -513,10 +521,9 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
                                  f"{m.get('signed_p@3mm', float('nan')):.3f}",
                                  f"{100 * m['direction_right']:.1f} %" if "direction_right" in m
                                  else "", f"{m['p@2mm']:.2f} / {m['p@4mm']:.2f}"))
-        n_items = {s: len(json.loads((run / s / "manifest.json").read_text())["items"])
-                   for s in ("hair_orientation", "hair_depth", "hair_points", "ribbons")}
-        per = {s: read_item_seconds(run, s) / n_items[s] for s in n_items}
-        views = len(json.loads((Path(cap) / "capture.json").read_text())["views"])
+        per = {s: read_item_seconds(run, s) / read_item_count(run, s)
+               for s in ("hair_orientation", "hair_depth", "hair_points", "ribbons")}
+        views = len(load_capture(cap).view_names)
         speed.append(_fmt_row(name, f"{per['hair_orientation']:.2f}", f"{per['hair_depth']:.2f}",
                               f"{per['hair_points'] / views:.2f}", f"{per['ribbons'] / views:.2f}"))
     ceiling = ribbons_bench(captures, frames=(0,),
@@ -555,7 +562,7 @@ def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
     ribbons, the final (EM) result beside the per-frame baseline."""
     from .evaluate.temporal import evaluate_sequence
     from .stages import default_stages, run_stages
-    from .stages.spacetime import SpacetimeConfig, read_strands
+    from .stages.spacetime import SpacetimeConfig, read_spacetime_summary, read_strands
 
     n = 300 if quick else 1000
     cfg = SpacetimeConfig(strands=n)
@@ -563,7 +570,7 @@ def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
     sources = {**_strand_captures(work, quick), **blender}
     for name, cap in sources.items():
         for ribbons in ("gt", "real"):
-            if ribbons == "real" and name in blender and not (Path(cap) / "masks").is_dir():
+            if ribbons == "real" and not _has_painted_masks(cap):
                 continue
             run = work / "strands" / f"run_{name}" if ribbons == "real" else \
                 work / "strands" / f"run_{name}_gt"
@@ -575,7 +582,7 @@ def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
                                      *[""] * 6))
                 continue
             res = evaluate_sequence(cap, read_strands(run))
-            summary = json.loads((run / "spacetime" / "capture" / "summary.json").read_text())
+            summary = read_spacetime_summary(run)
             for store, label in (("strands.zarr", "final (EM)"),
                                  ("strands_per_frame.zarr", "per-frame baseline")):
                 r = res.get(store)

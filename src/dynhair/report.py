@@ -352,13 +352,13 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     if ev.get("prediction") is not None:
         lines += _prediction_section(run_dir, figs, ev)
     advance("ribbons")
-    ribbons = ribbons_report_section(cap, run_dir, figs)
-    lines += [ribbons.replace("](ribbons_", "](figures/ribbons_")] if ribbons else [
+    ribbons = ribbons_report_section(cap, run_dir, out_dir, figures=figs.name)
+    lines += [ribbons] if ribbons else [
         "## Directed hair ribbons (§3)", "", "This run has no ribbons (the `ribbons` stage did "
         "not run, or the line stereo found no hair points that two views agree on).", ""]
     advance("strands")
-    strands = strands_report_section(cap, run_dir, figs)
-    lines += [strands.replace("](strands_", "](figures/strands_")] if strands else [
+    strands = strands_report_section(cap, run_dir, out_dir, figures=figs.name)
+    lines += [strands] if strands else [
         "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN "
         "--ribbons real` (or `--ribbons gt` on a synthetic capture) adds the spacetime stage.",
         ""]

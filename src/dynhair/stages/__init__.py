@@ -30,7 +30,8 @@ from .ribbons import ribbons_stages
 from .spacetime import spacetime_stages
 from .static import mvs_stages
 
-__all__ = ["default_stages", "has_stage_output", "read_item_seconds", "run_stages", "stage_names"]
+__all__ = ["default_stages", "has_stage_output", "read_item_count", "read_item_seconds",
+           "run_stages", "stage_names"]
 
 
 def default_stages(paths: MotionPathsConfig | None = None,
@@ -99,11 +100,20 @@ def has_stage_output(run, stage: str) -> bool:
     return (Path(run) / stage).is_dir()
 
 
-def read_item_seconds(run, stage: str) -> float:
-    """Compute seconds summed over the items of one stage of a run (from its manifest: the
-    time the items took when computed, even when this run found them cached)."""
+def _manifest_items(run, stage: str) -> dict:
     manifest = Path(run) / stage / MANIFEST_NAME
     if not manifest.is_file():
         raise FileNotFoundError(f"{manifest}: stage {stage!r} has not run in {run}")
-    items = json.loads(manifest.read_text())["items"]
+    return json.loads(manifest.read_text())["items"]
+
+
+def read_item_seconds(run, stage: str) -> float:
+    """Compute seconds summed over the items of one stage of a run (from its manifest: the
+    time the items took when computed, even when this run found them cached)."""
+    items = _manifest_items(run, stage)
     return float(sum((it.get("timing") or {}).get("seconds", 0.0) for it in items.values()))
+
+
+def read_item_count(run, stage: str) -> int:
+    """Number of items (view·frame, frame, …) one stage of a run has (from its manifest)."""
+    return len(_manifest_items(run, stage))

@@ -121,7 +121,7 @@ def evaluate_run_ribbons(capture, run_dir, frames=None) -> list[dict]:
 
 
 def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = None,
-                           view: str | None = None) -> str:
+                           view: str | None = None, figures: str = "") -> str:
     """Markdown section for the demo report: a Fig. 3-style picture and, with GT, the scores.
 
     Parameters
@@ -129,9 +129,10 @@ def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = Non
     capture : Capture (or its path).
     run_dir : run folder with ``ribbons/``.
     report_dir : folder the report is written to; the picture goes to
-        ``report_dir/ribbons_<view>_f<frame>.png``.
+        ``report_dir/figures/ribbons_<view>_f<frame>.png`` and is linked relative to it.
     frame : frame to show (default: the first frame with ribbons).
     view : view to draw over (default: the middle view).
+    figures : subfolder of ``report_dir`` for the picture ("" = ``report_dir`` itself).
 
     Returns
     -------
@@ -147,10 +148,11 @@ def ribbons_report_section(capture, run_dir, report_dir, frame: int | None = Non
         return ""
     frame = frames[0] if frame is None else int(frame)
     view = cap.view_names[len(cap.view_names) // 2] if view is None else view
-    png = Path(report_dir) / f"ribbons_{view}_f{frame:04d}.png"
+    link = f"{figures}/" if figures else ""
+    png = Path(report_dir) / f"{link}ribbons_{view}_f{frame:04d}.png"
     ribbon_figure(cap, load_frame_ribbons(run_dir, frame), frame, view, out=png)
     lines = ["## Directed hair ribbons (§3)", "",
-             f"![ribbons of frame {frame} over {view}]({png.name})", "",
+             f"![ribbons of frame {frame} over {view}]({link}{png.name})", "",
              "Isocurves coloured root (red) → tip (yellow), as in the paper's Fig. 3.", ""]
     if cap.ground_truth is not None:
         rows = evaluate_run_ribbons(cap, run_dir, frames=[frame])

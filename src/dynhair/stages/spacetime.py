@@ -207,10 +207,21 @@ def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = Non
     return stages
 
 
-__all__ += ["spacetime_inputs", "EMParams", "GrowParams", "STRAND_STORES", "read_strands"]
+__all__ += ["spacetime_inputs", "EMParams", "GrowParams", "STRAND_STORES", "read_strands",
+            "read_spacetime_summary"]
 
 
 STRAND_STORES = ("strands.zarr", "strands_per_frame.zarr")   # final, per-frame baseline
+
+
+def read_spacetime_summary(run) -> dict:
+    """What the ``spacetime`` stage wrote about its run (``seconds_per_frame`` of each §5 step,
+    ``em`` energies and changes per iteration, ``warp`` counts, ``peak_rss_mb``, ``config``)."""
+    path = Path(run) / "spacetime" / "capture" / "summary.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the spacetime stage has not finished in {run} "
+                                "(`dynhair run CAPTURE -o RUN --ribbons real|gt`)")
+    return json.loads(path.read_text())
 
 
 def read_strands(run) -> dict:
@@ -230,7 +241,7 @@ def read_strands(run) -> dict:
 
 
 def strands_report_section(capture, run_dir, report_dir, view: str | None = None,
-                           score_frames: int = 3) -> str:
+                           score_frames: int = 3, figures: str = "") -> str:
     """Markdown section for the report: the §5 strands over an input view, overlay videos of
     every view, and, with GT, the final result against the per-frame baseline.
 
@@ -238,11 +249,13 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
     ----------
     capture : Capture (or its path).
     run_dir : run folder with ``strands.zarr`` (and ``strands_per_frame.zarr``).
-    report_dir : folder the report is written to; pictures and videos go there
-        (``strands_<view>.png``, ``strands_<view>.mp4``).
+    report_dir : folder the report is written to; pictures and videos go to
+        ``report_dir/figures`` (``strands_<view>.png``, ``strands_<view>.mp4``), linked
+        relative to it.
     view : view of the picture (default: the middle view).
     score_frames : frames scored for F1 (spread over the sequence; jitter, identity and
         motion use every frame).
+    figures : subfolder of ``report_dir`` for pictures and videos ("" = ``report_dir``).
 
     Returns
     -------
@@ -257,29 +270,30 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
     final = stores.get(STRAND_STORES[0])
     if final is None:
         return ""
-    report_dir = Path(report_dir)
+    link = f"{figures}/" if figures else ""
+    out_dir = Path(report_dir) / figures
     T, N = final.positions.shape[:2]
     view = cap.view_names[len(cap.view_names) // 2] if view is None else view
     frames = sorted({0, T // 2, T - 1})
     v = cap.view(view)
     tiles = [draw_strands(v.source.read(t), v.camera, np.asarray(final.positions[t]),
                           np.asarray(final.valid[t])) for t in frames]
-    png = report_dir / f"strands_{view}.png"
+    png = out_dir / f"strands_{view}.png"
     png.parent.mkdir(parents=True, exist_ok=True)
     import cv2
 
     cv2.imwrite(str(png), cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR))
-    videos = [strands_overlay_video(cap, final, name, report_dir / f"strands_{name}.mp4")
+    videos = [strands_overlay_video(cap, final, name, out_dir / f"strands_{name}.mp4")
               for name in cap.view_names]
     lines = ["## Strands (§5)", "",
              f"{N} strands × {T} frames, each grown from a fixed scalp root, warped and "
              "averaged over its neighbouring frames (EM of §5.3). "
              f"Output: `{Path(run_dir) / STRAND_STORES[0]}` (`dynhair export` writes USD, "
              "`.hair`, …).", "",
-             f"![strands over {view}]({png.name})", "",
+             f"![strands over {view}]({link}{png.name})", "",
              f"View {view}, frames {', '.join(map(str, frames))}: one colour per strand id, so "
              "the same hair keeps its colour from frame to frame. Videos of every view: "
-             + ", ".join(f"[{p.stem.removeprefix('strands_')}]({p.name})" for p in videos) + ".",
+             + ", ".join(f"[{p.stem.removeprefix('strands_')}]({link}{p.name})" for p in videos) + ".",
              ""]
     if cap.ground_truth is not None and T >= 3:
         from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
