@@ -215,3 +215,85 @@ def mask_iou(pred, gt) -> float:
         raise ValueError(f"mask shapes differ: {p.shape} vs {g.shape}")
     union = np.logical_or(p, g).sum()
     return 1.0 if union == 0 else float(np.logical_and(p, g).sum() / union)
+
+
+# ----------------------------------------------------------------------------- on disk (no pickles)
+CLASSIFIER_FORMAT = "dynhair-hair-classifier/1"
+_GMM_ARRAYS = ("weights", "means", "covariances", "precisions_cholesky")
+
+
+def save_classifier(clf: HairClassifier, path) -> None:
+    """Write ``clf`` to ``path`` (``.npz``): each GMM's weights, means, covariances and Cholesky
+    precisions as plain arrays and the settings as a JSON string, so that a run folder on a
+    shared disk is read with ``np.load(allow_pickle=False)`` and trusts nothing it holds.
+    Read with :func:`load_classifier`; predictions are identical (the same float64 arrays)."""
+    import json
+
+    for name, gmm in (("hair", clf.hair), ("background", clf.background)):
+        if gmm.covariance_type != "full":
+            raise ValueError(f"the {name} GMM has covariance_type {gmm.covariance_type!r}; "
+                             "only 'full' is saved")
+    arrays = {f"{name}_{a}": np.asarray(getattr(gmm, a + "_"), np.float64)
+              for name, gmm in (("hair", clf.hair), ("background", clf.background))
+              for a in _GMM_ARRAYS}
+    meta = {"format": CLASSIFIER_FORMAT, "prior_hair": float(clf.prior_hair),
+            "texture": bool(clf.texture), "texture_sigma": float(clf.texture_sigma)}
+    with open(path, "wb") as fh:  # a file object: np.savez adds no second suffix
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+
+
+def _gmm_from_arrays(z, name: str, path) -> GaussianMixture:
+    try:
+        w, mu, cov, pc = (np.asarray(z[f"{name}_{a}"], np.float64) for a in _GMM_ARRAYS)
+    except KeyError as e:
+        raise ValueError(f"{path}: not a hair classifier (no array {e}); rerun the "
+                         "hair_classifier stage (dynhair run --force --stages hair_classifier)")
+    k = w.shape[0] if w.ndim == 1 else -1
+    d = mu.shape[1] if mu.ndim == 2 else -1
+    if (k < 1 or d not in (3, 4) or mu.shape != (k, d) or cov.shape != (k, d, d)
+            or pc.shape != (k, d, d)):
+        raise ValueError(f"{path}: the {name} GMM's arrays have inconsistent shapes (weights "
+                         f"{w.shape}, means {mu.shape}, covariances {cov.shape}, precisions "
+                         f"{pc.shape}); rerun the hair_classifier stage")
+    if not all(np.isfinite(a).all() for a in (w, mu, cov, pc)) or (w < 0).any():
+        raise ValueError(f"{path}: the {name} GMM holds non-finite or negative weights; rerun "
+                         "the hair_classifier stage")
+    gmm = GaussianMixture(k, covariance_type="full")
+    gmm.weights_, gmm.means_, gmm.covariances_, gmm.precisions_cholesky_ = w, mu, cov, pc
+    gmm.precisions_ = pc @ np.swapaxes(pc, 1, 2)
+    gmm.converged_, gmm.n_iter_, gmm.lower_bound_ = True, 0, -np.inf
+    gmm.n_features_in_ = d
+    return gmm
+
+
+def load_classifier(path) -> HairClassifier:
+    """The classifier :func:`save_classifier` wrote to ``path``; ValueError naming the file and
+    the fix when it is not one (never unpickles)."""
+    import json
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"][()]))
+            if not isinstance(meta, dict) or meta.get("format") != CLASSIFIER_FORMAT:
+                raise ValueError(f"{path}: format {meta.get('format') if isinstance(meta, dict) else meta!r}, "
+                                 f"expected {CLASSIFIER_FORMAT!r}; rerun the hair_classifier stage")
+            hair = _gmm_from_arrays(z, "hair", path)
+            background = _gmm_from_arrays(z, "background", path)
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError,
+            TypeError) as e:
+        raise ValueError(f"{path}: not a readable hair classifier ({type(e).__name__}: {e}); "
+                         "rerun the hair_classifier stage") from None
+    if hair.n_features_in_ != background.n_features_in_:
+        raise ValueError(f"{path}: the two GMMs have {hair.n_features_in_} and "
+                         f"{background.n_features_in_} features; rerun the hair_classifier stage")
+    prior = float(meta.get("prior_hair", float("nan")))
+    if not 0.0 < prior < 1.0:
+        raise ValueError(f"{path}: prior_hair {prior} is not in (0, 1); rerun the "
+                         "hair_classifier stage")
+    texture = bool(meta.get("texture", True))
+    if hair.n_features_in_ != (4 if texture else 3):
+        raise ValueError(f"{path}: texture={texture} but the GMMs have {hair.n_features_in_} "
+                         "features; rerun the hair_classifier stage")
+    return HairClassifier(hair, background, prior, texture,
+                          float(meta.get("texture_sigma", 1.5)))

@@ -9,7 +9,7 @@ Outputs under ``RUN/``::
 
     chessboard/<view>_f<frame>/corners.npy     (M, 2) float32 px, NaN when not found
     head_tracking/capture/head_track.npz       R (T,3,3), t (T,3) head→world, rms_px, num_views, ok
-    hair_classifier/capture/classifier.pkl     the trained GMM pair (pickle)
+    hair_classifier/capture/classifier.npz     the trained GMM pair as arrays (no pickle)
     hair_classifier/capture/trained_on.json    [[view, frame], ...] painted masks it learnt from
     hair_masks/<view>_f<frame>/mask.png        8-bit hair mask (255 = hair)
     scalp_roots/capture/roots.npz              roots (N,3), normals (N,3) head coords, face_index (N,)
@@ -23,7 +23,6 @@ Readers: :func:`read_corners`, :func:`read_head_track` (→ :class:`HeadTrack`),
 from __future__ import annotations
 
 import json
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,7 +144,11 @@ def track_head_stage(item: Item, config: HeadTrackingConfig, ctx, out: Path) -> 
 
 
 def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: Path) -> None:
-    from dynhair.preprocess.background import check_painted_masks, train_hair_classifier
+    from dynhair.preprocess.background import (
+        check_painted_masks,
+        save_classifier,
+        train_hair_classifier,
+    )
 
     cap = ctx.capture()
     masks = {v: m for v, m in cap.masks.items() if v not in config.holdout_views}
@@ -154,18 +157,16 @@ def train_classifier_stage(item: Item, config: HairClassifierConfig, ctx, out: P
     masks = [cap.load_mask(v, f) for v, f, _ in painted]
     clf = train_hair_classifier(images, masks, n_components=config.n_components,
                                 seed=config.seed, texture=config.texture)
-    with open(out / "classifier.pkl", "wb") as fh:
-        pickle.dump(clf, fh)
+    save_classifier(clf, out / "classifier.npz")
     (out / "trained_on.json").write_text(json.dumps([[v, f] for v, f, _ in painted]))
 
 
 def segment_stage(item: Item, config: HairMaskConfig, ctx, out: Path) -> None:
     import cv2
 
-    from dynhair.preprocess.background import segment_hair
+    from dynhair.preprocess.background import load_classifier, segment_hair
 
-    with open(ctx.input(HAIR_CLASSIFIER) / "classifier.pkl", "rb") as fh:
-        clf = pickle.load(fh)
+    clf = load_classifier(ctx.input(HAIR_CLASSIFIER) / "classifier.npz")
     image = ctx.capture().view(item.view).source.read(item.frame)
     mask = segment_hair(image, clf, threshold=config.threshold, cleanup=config.cleanup)
     cv2.imwrite(str(out / "mask.png"), mask.astype(np.uint8) * 255)
@@ -188,7 +189,7 @@ def preprocess_stages(hair_classifier: HairClassifierConfig = HairClassifierConf
         Stage(HEAD_TRACKING, track_head_stage, HeadTrackingConfig(), inputs=(CHESSBOARD,),
               outputs=("head_track.npz",), granularity="capture"),
         Stage(HAIR_CLASSIFIER, train_classifier_stage, hair_classifier,
-              outputs=("classifier.pkl",), granularity="capture"),
+              outputs=("classifier.npz",), granularity="capture", version=2),
         Stage(HAIR_MASKS, segment_stage, HairMaskConfig(), inputs=(HAIR_CLASSIFIER,),
               outputs=("mask.png",), granularity="view_frame"),
         Stage(SCALP_ROOTS, scalp_roots_stage, ScalpRootsConfig(), outputs=("roots.npz",),
@@ -260,9 +261,11 @@ def has_head_track(run) -> bool:
 
 
 def read_classifier(run):
-    """The trained hair/background classifier (unpickled; trusted run folders only)."""
-    with open(_item_file(run, HAIR_CLASSIFIER, Item(), "classifier.pkl"), "rb") as fh:
-        return pickle.load(fh)
+    """The trained hair/background classifier (:class:`~dynhair.preprocess.background.HairClassifier`,
+    read from plain arrays: no pickles, so an untrusted run folder is safe to read)."""
+    from dynhair.preprocess.background import load_classifier
+
+    return load_classifier(_item_file(run, HAIR_CLASSIFIER, Item(), "classifier.npz"))
 
 
 def read_trained_on(run) -> list[tuple[str, int]]:
