@@ -264,8 +264,41 @@ def export(
     typer.echo(describe_export(written, fmt, strands, kind, width_um * 1e-6))
 
 
-if __name__ == "__main__":
-    app()
+@app.command()
+def view(
+    src: Path = typer.Argument(..., help="A run folder (its strands.zarr), or strands: a .zarr "
+                               "store, an .npz, a .usd/.usda/.usdc, a .hair/.data/.ply sequence "
+                               "(a file, a folder of them or DIR/%04d.hair), a capture folder (GT)."),
+    capture: Path | None = typer.Option(None, "--capture", "-c", help="Capture folder: adds the "
+                                        "head, cameras and GT strands (a run's own by default)."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="The page to write "
+                                       "(default: SRC's folder / viewer.html)."),
+    store: str = typer.Option("strands.zarr", help="Which strands of a run folder: strands.zarr "
+                              "(§5) or strands_per_frame.zarr (the per-frame baseline)."),
+    fps: float | None = typer.Option(None, min=0.001, help="Playback frames per second "
+                                     "(default: the source's)."),
+):
+    """Write an interactive 3D viewer (one HTML file, works offline) of a run's or a file's
+    strands, and print the path to open."""
+    from dynhair.figures.viewer import write_viewer
+    from dynhair.stages.viewer import viewer_scene
+
+    if output is None:
+        base = src if src.is_dir() and src.suffix.lower() != ".zarr" else src.parent
+        output = base / "viewer.html"
+    if output.suffix.lower() not in (".html", ".htm"):
+        raise _fail(f"-o {output}: the viewer is an HTML page; give a path ending in .html")
+    if not output.parent.is_dir():
+        raise _fail(f"-o {output}: folder {output.parent} does not exist; create it first")
+    try:
+        scene = viewer_scene(src, capture, store=store, fps=fps)
+        path = write_viewer(scene, output)
+    except (ValueError, OSError, RuntimeError, KeyError) as exc:
+        raise _fail(str(exc)) from None
+    pf = scene.strands
+    typer.echo(f"{int(pf.curves_per_frame.max(initial=0))} of {pf.total_curves} strands × "
+               f"{pf.num_frames} frames, {path.stat().st_size / 1e6:.1f} MB; open in a browser:")
+    typer.echo(path.resolve().as_uri())
 
 
 @app.command()
@@ -509,3 +542,7 @@ def bench(
     except (ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    app()

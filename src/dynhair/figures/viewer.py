@@ -50,8 +50,8 @@ import numpy as np
 from ..strands import StrandSet
 
 __all__ = ["MAX_PAGE_BYTES", "THREE_VERSION", "PolylineFrames", "ViewerScene", "camera_frusta",
-           "polyline_frames", "strand_file_scene", "three_module_source", "viewer_html",
-           "write_viewer"]
+           "layer_budget", "polyline_frames", "read_strand_frames", "strand_file_scene",
+           "three_module_source", "viewer_html", "write_viewer"]
 
 #: the npm package ``three`` vendored in ``dynhair/data/three`` (scripts/fetch_three.sh)
 THREE_VERSION = "0.170.0"
@@ -120,7 +120,7 @@ class ViewerScene:
     notes: list = field(default_factory=list)
 
 
-def _budget(layer: str, present: set[str]) -> int:
+def layer_budget(layer: str, present: set[str]) -> int:
     """Raw bytes layer ``layer`` may take, sharing the page with the ``present`` layers."""
     raw = (MAX_PAGE_BYTES - _THREE_BYTES) * 3 // 4 - 1_000_000   # head mesh, frusta, JSON
     share = _LAYER_SHARE[layer] / sum(_LAYER_SHARE[k] for k in present | {layer})
@@ -246,14 +246,16 @@ def _sequence_files(src: Path) -> list[Path]:
     return [src] if src.suffix.lower() in exts else []
 
 
-def strand_file_scene(src, fps: float | None = None) -> ViewerScene:
-    """A viewer scene of one strand source: a dynamic-strands store or ``.npz``, a capture
-    folder or its ``gt/strands.npz`` (ground truth), ``.usd``/``.usda``/``.usdc``
-    BasisCurves, or a ``.hair``, ``.data`` or ``.ply`` sequence (one file, a folder of them,
-    or a ``%04d`` pattern).
+def read_strand_frames(src, fps: float | None = None) -> tuple[list[StrandSet], dict]:
+    """The strand frames of one source: a dynamic-strands store or ``.npz``, a capture folder
+    or its ``gt/strands.npz`` (ground truth), ``.usd``/``.usda``/``.usdc`` BasisCurves, or a
+    ``.hair``, ``.data`` or ``.ply`` sequence (one file, a folder of them, or a ``%04d``
+    pattern).
 
-    fps : playback rate; default the source's own (30 where it has none).
-    Raises FileNotFoundError / ValueError naming the file and what to give instead.
+    Returns ``(frames, info)``: one StrandSet per frame, and ``fps`` (``fps`` if given, else
+    the source's own, 30 where it has none), ``up`` (``"Z"`` or ``"Y"``), ``kind`` and
+    ``notes`` (list of str). Raises FileNotFoundError / ValueError naming the file and what
+    to give instead.
     """
     from ..export.sources import open_strands
 
@@ -268,12 +270,12 @@ def strand_file_scene(src, fps: float | None = None) -> ViewerScene:
         frames, info = read_usd_curves(src)
         rate = fps or float(info.get("fps") or 30.0)
         up = str(info.get("up_axis") or "Z").upper()
-        kind = f"USD BasisCurves ({info.get('prim_path')})"
+        kind = f"USD BasisCurves {info.get('prim_path')}"
     elif (files := _sequence_files(src)) and not (src / "capture.json").is_file():
         frames, ext = _read_sequence(files)
         rate, up, kind = fps or 30.0, "Z", f"{len(files)} {ext} file(s)"
         if fps is None:
-            notes.append(f"{ext} files store no frame rate: playing at 30 fps (--fps to change)")
+            notes.append(f"{ext} files store no frame rate: playing at 30 fps")
     elif "%" in src.name or (src.is_dir() and not (src / "capture.json").is_file()
                              and suffix != ".zarr" and not (src / "zarr.json").is_file()):
         raise FileNotFoundError(f"{src}: no .hair, .data or .ply files there, and not a strands "
@@ -282,9 +284,15 @@ def strand_file_scene(src, fps: float | None = None) -> ViewerScene:
         ds, kind = open_strands(src, fps=fps)
         frames = [ds.frame(t) for t in range(ds.num_frames)]
         rate, up = float(ds.fps), "Z"
-    pf = polyline_frames(frames, _budget("strands", {"strands"}))
-    notes.insert(0, f"{kind} from {src}")
-    return ViewerScene(strands=pf, fps=rate, title=src.name, up=up, notes=notes)
+    return frames, {"fps": rate, "up": up, "kind": kind, "notes": [f"{kind} from {src}", *notes]}
+
+
+def strand_file_scene(src, fps: float | None = None) -> ViewerScene:
+    """A viewer scene of the strands of one source (:func:`read_strand_frames`), alone."""
+    frames, info = read_strand_frames(src, fps)
+    return ViewerScene(strands=polyline_frames(frames, layer_budget("strands", {"strands"})),
+                       fps=info["fps"], title=Path(src).name, up=info["up"],
+                       notes=info["notes"])
 
 
 # ----------------------------------------------------------------------------- the page

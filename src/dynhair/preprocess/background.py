@@ -247,7 +247,7 @@ def _gmm_from_arrays(z, name: str, path) -> GaussianMixture:
         w, mu, cov, pc = (np.asarray(z[f"{name}_{a}"], np.float64) for a in _GMM_ARRAYS)
     except KeyError as e:
         raise ValueError(f"{path}: not a hair classifier (no array {e}); rerun the "
-                         "hair_classifier stage (dynhair run --force --stages hair_classifier)")
+                         "hair_classifier stage (dynhair run --force --stages hair_classifier)") from None
     k = w.shape[0] if w.ndim == 1 else -1
     d = mu.shape[1] if mu.ndim == 2 else -1
     if (k < 1 or d not in (3, 4) or mu.shape != (k, d) or cov.shape != (k, d, d)
