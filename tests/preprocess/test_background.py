@@ -8,8 +8,10 @@ import pytest
 from dynhair.preprocess.background import (
     check_painted_masks,
     clean_mask,
+    load_classifier,
     mask_iou,
     pixel_features,
+    save_classifier,
     segment_hair,
     train_hair_classifier,
 )
@@ -77,6 +79,38 @@ def test_inputs_not_modified_and_deterministic():
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(img, img0)
     np.testing.assert_array_equal(gt, gt0)
+
+
+@pytest.mark.parametrize("texture", [True, False])
+def test_classifier_saved_as_arrays_predicts_identically(tmp_path, texture):
+    img, gt = synthetic_hair_image(seed=4, shape=(80, 100), centre=(40, 50), axes=(25, 30))
+    clf = train_hair_classifier([img], [gt], n_components=2, seed=1, texture=texture)
+    save_classifier(clf, tmp_path / "classifier.npz")
+    with np.load(tmp_path / "classifier.npz", allow_pickle=False) as z:   # plain arrays only
+        assert all(z[k].dtype != object for k in z.files)
+    back = load_classifier(tmp_path / "classifier.npz")
+    img2, _ = synthetic_hair_image(seed=5, shape=(80, 100), centre=(45, 55), axes=(20, 30))
+    np.testing.assert_array_equal(back.predict_proba(img2), clf.predict_proba(img2))
+    assert (back.prior_hair, back.texture, back.texture_sigma) == (
+        clf.prior_hair, clf.texture, clf.texture_sigma)
+
+
+def test_classifier_file_that_is_not_one_is_refused(tmp_path):
+    path = tmp_path / "classifier.npz"
+    path.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match="not a readable hair classifier"):
+        load_classifier(path)
+    np.savez(path, meta=np.array('{"format": "other/1"}'))
+    with pytest.raises(ValueError, match="expected 'dynhair-hair-classifier/1'"):
+        load_classifier(path)
+    img, gt = synthetic_hair_image(seed=4, shape=(60, 60), centre=(30, 30), axes=(15, 15))
+    save_classifier(train_hair_classifier([img], [gt], n_components=2), path)
+    with np.load(path) as z:
+        arrays = dict(z)
+    arrays["hair_means"] = arrays["hair_means"][:, :2]
+    np.savez(path, **arrays)
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        load_classifier(path)
 
 
 def test_features_shape():
