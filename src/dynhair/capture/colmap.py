@@ -90,9 +90,14 @@ def _data_lines(path: Path):
     if not path.is_file():
         raise ColmapError(f"{path}: missing (export the model with "
                           "`colmap model_converter --output_type TXT`)")
-    with open(path, encoding="utf-8") as f:
-        return [(i + 1, line.rstrip("\r\n")) for i, line in enumerate(f)
-                if not line.startswith("#")]
+    try:
+        with open(path, encoding="utf-8") as f:
+            return [(i + 1, line.rstrip("\r\n")) for i, line in enumerate(f)
+                    if not line.startswith("#")]
+    except UnicodeDecodeError as exc:
+        raise ColmapError(f"{path}: not a COLMAP text file (not UTF-8 text at byte {exc.start}; "
+                          "export the model with `colmap model_converter --output_type TXT`)"
+                          ) from None
 
 
 def _read_intrinsics(path: Path) -> dict[int, tuple[str, int, int, np.ndarray]]:

@@ -141,6 +141,8 @@ def _jpeg_header(f, size: int, tail: bytes) -> FrameHeader:
         if len(marker) < 4 or marker[0] != 0xFF:
             raise ValueError("truncated or corrupt JPEG (no frame header)")
         kind, length = marker[1], int.from_bytes(marker[2:4], "big")
+        if length < 2:  # a segment's length counts its own two bytes
+            raise ValueError("corrupt JPEG (a marker segment shorter than its length field)")
         if 0xC0 <= kind <= 0xCF and kind not in (0xC4, 0xC8, 0xCC):
             sof = f.read(5)
             if len(sof) < 5:
@@ -169,6 +171,8 @@ def _exr_header(f, size: int) -> FrameHeader:
         while (c := f.read(1)) not in (b"\0", b""):
             kind += c
         n = int.from_bytes(f.read(4), "little")
+        if n > size - f.tell():  # before reading: f.read(n) would allocate n bytes
+            raise ValueError("truncated or corrupt EXR (an attribute runs past the end)")
         value = f.read(n)
         if len(value) < n:
             raise ValueError("truncated EXR (header cut off)")
@@ -182,6 +186,8 @@ def _exr_header(f, size: int) -> FrameHeader:
     if flags & 0x1A00 or compression not in _EXR_LINES_PER_CHUNK:  # tiled, deep, multi-part
         return FrameHeader(w, h, "EXR", False)
     chunks = -(-h // _EXR_LINES_PER_CHUNK[compression])
+    if w < 1 or h < 1 or 8 * chunks > size - f.tell():
+        raise ValueError(f"truncated or corrupt EXR (dataWindow {w}×{h} does not fit the file)")
     table = f.read(8 * chunks)
     if len(table) < 8 * chunks:
         raise ValueError("truncated EXR (offset table cut off)")

@@ -71,23 +71,34 @@ def _parse_header(path, data: bytes):
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise ValueError(f"{path}: not a PLY file (no 'ply' magic or 'end_header')")
-    body = data.index(b"\n", end) + 1
+    newline = data.find(b"\n", end)
+    if newline < 0:
+        raise ValueError(f"{path}: truncated PLY file (nothing after 'end_header')")
+    body = newline + 1
     fmt, elements = None, []
-    for raw in data[:end].decode("ascii", "replace").splitlines()[1:]:
+    for lineno, raw in enumerate(data[:end].decode("ascii", "replace").splitlines()[1:], 2):
         words = raw.split()
         if not words or words[0] in ("comment", "obj_info"):
             continue
-        if words[0] == "format":
-            fmt = words[1]
-        elif words[0] == "element":
-            elements.append({"name": words[1], "count": int(words[2]), "props": []})
-        elif words[0] == "property" and elements:
-            if words[1] == "list":
-                elements[-1]["props"].append((words[-1], None))
-            elif words[1] in _PLY_TYPES:
-                elements[-1]["props"].append((words[-1], _PLY_TYPES[words[1]]))
-            else:
-                raise ValueError(f"{path}: unknown PLY property type {words[1]!r}")
+        try:
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                count = int(words[2])
+                if count < 0:
+                    raise ValueError
+                elements.append({"name": words[1], "count": count, "props": []})
+            elif words[0] == "property" and elements:
+                if words[1] == "list":
+                    elements[-1]["props"].append((words[-1], None))
+                elif words[1] in _PLY_TYPES:
+                    elements[-1]["props"].append((words[-1], _PLY_TYPES[words[1]]))
+                else:
+                    raise ValueError(f"{path}: unknown PLY property type {words[1]!r}")
+        except (IndexError, ValueError) as exc:
+            if str(exc).startswith(str(path)):
+                raise
+            raise ValueError(f"{path}: corrupt PLY header, line {lineno}: {raw.strip()!r}") from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise ValueError(f"{path}: unsupported PLY format {fmt!r}")
     return fmt, elements, body

@@ -87,6 +87,9 @@ def read_usc_data(path, return_slots: bool = False, min_points: int = 2,
     words = np.frombuffer(data, "<i4").astype(np.int32)
     if words[0] < 0:
         raise ValueError(f"{path}: corrupt USC .data file: negative strand count {words[0]}")
+    if words[0] > words.size - 1:  # every strand takes a word at least: no huge allocation
+        raise ValueError(f"{path}: truncated or corrupt USC .data file: {words[0]} strands "
+                         f"claimed, but its {len(data)} bytes hold at most {words.size - 1}")
     starts, counts, status = _scan_headers(words)
     if status:
         i = len(starts)
