@@ -365,9 +365,10 @@ def evaluate(
         cap = load_capture(capture)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
-    if cap.ground_truth is None:
+    if cap.ground_truth is None and (paths or prediction or ribbons or strands or report is None):
         raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or "
-                    "GT-annotated captures can be scored")
+                    "GT-annotated captures can be scored (--report DIR writes the report of "
+                    "any capture, saying where a figure needs GT)")
     if (paths or prediction) and not has_paths(run_dir):
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:

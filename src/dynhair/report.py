@@ -21,11 +21,15 @@ from pathlib import Path
 import numpy as np
 
 from .capture import has_gt_visibility, load_capture, read_gt_mask, read_gt_visibility
+from .stages import read_stage_timings
 from .stages.evaluation import evaluation_figure, read_evaluation
 from .stages.motion import has_paths, read_path_stats, read_paths_seconds
 from .stages.preprocess import has_head_track, read_corners, read_head_track, read_mask
 from .stages.ribbons import ribbons_report_section
 from .stages.spacetime import strands_report_section
+from .stages.viewer import viewer_report_section
+
+NEEDS_GT = "needs GT"   # what the report says where a figure or score needs ground truth
 
 
 def _fmt(x, nd=2) -> str:
@@ -126,7 +130,9 @@ def _motion_section(cap, run_dir: Path, figs: Path, ev: dict) -> list[str]:
                   "slice, the detector's direction (hue, see the wheel), its confidence and the "
                   "traced paths.", ""]
     res = ev.get("motion")
-    if res is not None:
+    if res is None:
+        lines += [f"Error against GT motion (and OpenCV DIS, no motion): *{NEEDS_GT}*.", ""]
+    else:
         lines += ["Against ground truth (Δ = 1 frame, point-to-curve error in px; *common*: "
                   "on the points every method predicts):", "",
                   "| method | coverage | median | p90 | common median | common p90 |",
@@ -175,6 +181,72 @@ def _prediction_section(run_dir: Path, figs: Path, ev: dict) -> list[str]:
                   f"(mean error {_fmt(fig['paths_mm'])} mm; {_fmt(fig['zero_mm'])} mm had they "
                   "not moved).", ""]
     return lines
+
+
+def _bar_chart_svg(labels, values, unit: str = "s", note: str = "") -> str:
+    """A horizontal bar chart as a standalone SVG (no plotting library): one bar per label,
+    its value written beside it."""
+    bar_h, gap, left, width = 18, 6, 150, 420
+    top = 10
+    vmax = max([float(v) for v in values] + [1e-9])
+    rows = []
+    for i, (lab, v) in enumerate(zip(labels, values)):
+        y = top + i * (bar_h + gap)
+        w = max(1.0, width * float(v) / vmax)
+        rows.append(f'<text x="{left - 6}" y="{y + 13}" text-anchor="end">{html.escape(lab)}</text>'
+                    f'<rect x="{left}" y="{y}" width="{w:.1f}" height="{bar_h}" fill="#4a7ab5"/>'
+                    f'<text x="{left + w + 5:.1f}" y="{y + 13}">{float(v):.1f} {unit}</text>')
+    h = top + len(labels) * (bar_h + gap) + (20 if note else 4)
+    foot = (f'<text x="{left}" y="{h - 6}" fill="#666">{html.escape(note)}</text>' if note else "")
+    return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{left + width + 90}" height="{h}" '
+            'font-family="sans-serif" font-size="12">' + "".join(rows) + foot + "</svg>\n")
+
+
+def _timings_section(run_dir: Path, figs: Path) -> list[str]:
+    """Where the time went: compute seconds per stage (summed over its items, from the stages'
+    manifests), as a bar chart."""
+    timings = read_stage_timings(run_dir)
+    if not timings:
+        return []
+    order = sorted(timings, key=lambda k: -timings[k]["item_seconds"])
+    secs = [timings[k]["item_seconds"] for k in order]
+    total = sum(secs)
+    (figs / "stage_times.svg").write_text(_bar_chart_svg(
+        order, secs, note=f"{total:.0f} s in all, summed over each stage's items"), encoding="utf-8")
+    top = ", ".join(f"{k} {100 * timings[k]['item_seconds'] / max(total, 1e-9):.0f} %"
+                    for k in order[:3])
+    return ["## Where the time went", "", "![time per stage](figures/stage_times.svg)", "",
+            f"Compute seconds per stage, summed over its items (view·frames, frames, …) as "
+            f"each stage's manifest recorded them when they were computed ({total:.0f} s in "
+            f"all; most in {top}). Items run in parallel, so the wall time is shorter.", ""]
+
+
+def _coverage_section(ev: dict) -> list[str]:
+    """§5 coverage per view, when the evaluation computed it (``evaluation.json``'s
+    ``coverage`` entry, from the §5 evaluation). Shown as a table of each view's numbers; a
+    run evaluated before that entry existed shows nothing here."""
+    cov = ev.get("coverage")
+    if not cov:
+        return []
+    per_view = cov.get("per_view", cov) if isinstance(cov, dict) else None
+    lines = ["## §5 coverage per view", ""]
+    if isinstance(cov, dict) and cov.get("description"):
+        lines += [str(cov["description"]), ""]
+    if isinstance(per_view, dict) and per_view and all(isinstance(v, dict)
+                                                       for v in per_view.values()):
+        cols = sorted({k for v in per_view.values() for k in v})
+        lines += ["| view | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for view, row in per_view.items():
+            lines.append(f"| {view} | " + " | ".join(
+                _fmt(row.get(c), 3) if isinstance(row.get(c), (int, float)) else str(row.get(c, ""))
+                for c in cols) + " |")
+    elif isinstance(per_view, dict) and per_view:
+        lines += ["| view | coverage |", "|---|---|"]
+        lines += [f"| {view} | {_fmt(v, 3) if isinstance(v, (int, float)) else v} |"
+                  for view, v in per_view.items()]
+    else:
+        lines += [f"`{json.dumps(cov)[:400]}`"]
+    return lines + [""]
 
 
 _INLINE = [
@@ -237,6 +309,8 @@ def markdown_to_html(markdown: str, title: str = "dynhair report") -> str:
             body.append("</table>")
         elif all(line.startswith("- ") for line in lines):
             body.append("<ul>" + "".join(f"<li>{_inline(line[2:])}</li>" for line in lines) + "</ul>")
+        elif first.startswith("<iframe") and block.rstrip().endswith("</iframe>"):
+            body.append(block)  # the viewer, written by this module: passed through as is
         elif len(lines) == 1 and re.fullmatch(r"!\[[^\]]*\]\([^)\s]+\)", first):
             body.append(f"<figure>{_inline(first)}</figure>")
         else:
@@ -278,7 +352,7 @@ def write_report(capture_path, run_dir, out_dir, progress: bool = False) -> Path
     -------
     Path of ``report.md``.
     """
-    bar, advance = _progress(progress, 7)
+    bar, advance = _progress(progress, 8)
     with bar:
         return _write_report(capture_path, run_dir, out_dir, advance)
 
@@ -302,8 +376,12 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     advance("motion paths")
     lines = [f"# dynhair report — `{cap.root}`", ""]
     lines += [f"{len(cap.views)} views × {cap.num_frames} frames at {cap.fps:g} fps, "
-              f"{cap.views[0].camera.width}×{cap.views[0].camera.height}; run folder `{run_dir}`.",
-              ""]
+              f"{cap.views[0].camera.width}×{cap.views[0].camera.height}; run folder `{run_dir}`"
+              + ("." if cap.ground_truth is not None else
+                 f"; no ground truth, so the scores against it read *{NEEDS_GT}*."), ""]
+    viewer = viewer_report_section(cap, run_dir, out_dir, figures=figs.name)
+    lines += [viewer] if viewer else []
+    lines += _timings_section(run_dir, figs)
     if (cap.root / "contact_sheet.png").exists():  # copied: the report's pictures travel with it
         shutil.copyfile(cap.root / "contact_sheet.png", figs / "contact_sheet.png")
         lines += ["## The capture", "", "![contact sheet](figures/contact_sheet.png)", "",
@@ -328,6 +406,10 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
                   f"{_fmt(ht['translation_mm']['p90'])} | {_fmt(ht['translation_mm']['max'])} |",
                   "", f"Source `{ht['source']}`; {ht['frames_ok']}/{ht['frames']} frames measured "
                   "(the rest interpolated).", ""]
+    else:
+        lines += ["## Head tracking (chessboard + multi-view PnP)", "",
+                  f"Head pose error: *{NEEDS_GT}* (the capture gives no head motion to compare "
+                  "the tracked head with).", ""]
     cb = scores["chessboard"]
     if cb:
         per_view = ", ".join(f"{v} {100 * r:.0f} %" for v, r in cb.get("per_view", {}).items())
@@ -337,12 +419,16 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
               f"View {facing[0]}, frame {mid}. Yellow circles: OpenCV corners; magenta crosses: "
               "the tracked head's board; cyan dots: GT strand points marked visible.", ""]
     hm = scores["hair_masks"]
+    iou = (f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
+           f"{_fmt(hm['iou']['min'], 3)} over {hm['iou']['n']} masks"
+           if hm["iou"].get("n") else
+           f"IoU: *{NEEDS_GT}* (no GT coverage masks, and every painted mask trained the "
+           "classifier; paint one more to score it)")
     lines += ["## Hair masks (GMM background removal)", "",
-              f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
-              f"{_fmt(hm['iou']['min'], 3)} over "
-              f"{hm['iou']['n']} masks (trained on {_frames_list(hm['trained_on'])}).", "",
+              f"{iou} (trained on {_frames_list(hm['trained_on'])}).", "",
               "![hair mask](figures/hair_mask.png)", "",
-              f"View {back}, frame {mid}. Green: predicted hair mask; red: ground truth.", ""]
+              f"View {back}, frame {mid}. Green: predicted hair mask"
+              + ("; red: ground truth." if cap.ground_truth is not None else "."), ""]
     gp = scores["gt_projection"]
     if gp:
         lines += [f"Ground-truth check: {gp['visible_points_on_hair'] * 100:.1f} % of GT points "
@@ -351,6 +437,10 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     advance("strand prediction")
     if ev.get("prediction") is not None:
         lines += _prediction_section(run_dir, figs, ev)
+    else:
+        lines += ["## Strand prediction along motion paths (§4.2)", "",
+                  f"Scores and picture: *{NEEDS_GT}* (they move GT strands along the motion "
+                  "paths and compare them with where GT puts them next).", ""]
     advance("ribbons")
     ribbons = ribbons_report_section(cap, run_dir, out_dir, figures=figs.name)
     lines += [ribbons] if ribbons else [
@@ -362,6 +452,7 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
         "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN "
         "--ribbons real` (or `--ribbons gt` on a synthetic capture) adds the spacetime stage.",
         ""]
+    lines += _coverage_section(ev)
     advance("writing")
     path = out_dir / "report.md"
     text = "\n".join(lines)

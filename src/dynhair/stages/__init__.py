@@ -31,7 +31,7 @@ from .spacetime import spacetime_stages
 from .static import mvs_stages
 
 __all__ = ["default_stages", "has_stage_output", "read_item_count", "read_item_seconds",
-           "run_stages", "stage_names"]
+           "read_stage_timings", "run_stages", "stage_names"]
 
 
 def default_stages(paths: MotionPathsConfig | None = None,
@@ -117,3 +117,29 @@ def read_item_seconds(run, stage: str) -> float:
 def read_item_count(run, stage: str) -> int:
     """Number of items (view·frame, frame, …) one stage of a run has (from its manifest)."""
     return len(_manifest_items(run, stage))
+
+
+def read_stage_timings(run) -> dict[str, dict]:
+    """Seconds of every stage that has run in ``run``, from the manifests: ``{stage:
+    {"item_seconds": compute seconds summed over its items (when they were computed, even if
+    this run found them cached), "wall_seconds": the last run's wall time of the stage,
+    "items": item count}}``, in the order ``run.json`` lists the stages (others after)."""
+    run = Path(run)
+    try:
+        order = [s["name"] for s in json.loads((run / "run.json").read_text())["stages"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        order = []
+    names = order + sorted(p.parent.name for p in run.glob(f"*/{MANIFEST_NAME}")
+                           if p.parent.name not in order)
+    out = {}
+    for name in names:
+        path = run / name / MANIFEST_NAME
+        if not path.is_file():
+            continue
+        doc = json.loads(path.read_text())
+        items = doc.get("items", {})
+        out[name] = {"item_seconds": float(sum((it.get("timing") or {}).get("seconds") or 0.0
+                                               for it in items.values())),
+                     "wall_seconds": float((doc.get("timing") or {}).get("wall_seconds") or 0.0),
+                     "items": len(items)}
+    return out
