@@ -161,8 +161,9 @@ def viewer_report_section(capture, run_dir, report_dir, figures: str = "figures"
              "cameras, §3 ribbons and GT strands can be switched on and off.", ""]
     exe = find_chromium() if screenshot else None
     if exe is None:
-        lines += ["(No screenshot: this machine has no Chromium — `apt-get install chromium` "
-                  "and rewrite the report to get one.)", ""]
+        lines += ["(No screenshot: " + ("this machine has no Chromium — `apt-get install "
+                  "chromium` and rewrite the report to get one.)" if screenshot else
+                  "not asked for.)"), ""]
         return "\n".join(lines)
     try:
         take_screenshot(figs / "viewer.html", figs / "viewer.png", chromium=exe)
