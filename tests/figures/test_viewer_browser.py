@@ -80,3 +80,14 @@ def test_viewer_draws_strands_and_the_slider_changes_the_picture(tmp_path):
     assert changed > 0.005, f"the slider changed only {100 * changed:.3f} % of the picture"
     head = (np.abs(full - first).max(-1) > 40).mean()
     assert head > 0.01, "the head toggle shows no head"
+
+
+def test_a_broken_page_is_caught(tmp_path):
+    """The checks can fail: a page whose module throws is not ready and reports the error."""
+    _need_chromium()
+    page = write_viewer(_scene(T=2, N=20, K=4), tmp_path / "viewer.html")
+    text = page.read_text()
+    page.write_text(text.replace("const S = JSON.parse(", "const S = JSON.parse('{' + ", 1))
+    state = page_state(page, chromium=CHROMIUM)
+    assert not state.ready and state.errors, state
+    assert any("JSON" in e for e in state.errors), state.errors
