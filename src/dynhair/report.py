@@ -417,15 +417,16 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
                   f"the views facing it ({per_view or 'none'}).", ""]
     lines += ["![board and GT](figures/board_and_gt.png)", "",
               f"View {facing[0]}, frame {mid}. Yellow circles: OpenCV corners; magenta crosses: "
-              "the tracked head's board; cyan dots: GT strand points marked visible.", ""]
+              "the tracked head's board" + ("; cyan dots: GT strand points marked visible."
+                                            if has_gt_visibility(cap) else "."), ""]
     hm = scores["hair_masks"]
     iou = (f"IoU against {hm['against']}: median {_fmt(hm['iou']['median'], 3)}, worst "
            f"{_fmt(hm['iou']['min'], 3)} over {hm['iou']['n']} masks"
            if hm["iou"].get("n") else
-           f"IoU: *{NEEDS_GT}* (no GT coverage masks, and every painted mask trained the "
-           "classifier; paint one more to score it)")
+           f"IoU: *{NEEDS_GT}*: no GT coverage masks, and every painted mask trained the "
+           "classifier (paint one more to score it)")
     lines += ["## Hair masks (GMM background removal)", "",
-              f"{iou} (trained on {_frames_list(hm['trained_on'])}).", "",
+              f"{iou}; trained on {_frames_list(hm['trained_on'])}.", "",
               "![hair mask](figures/hair_mask.png)", "",
               f"View {back}, frame {mid}. Green: predicted hair mask"
               + ("; red: ground truth." if cap.ground_truth is not None else "."), ""]
