@@ -118,6 +118,9 @@ def viewer_scene(src, capture=None, store: str = "strands.zarr", fps: float | No
         scene.gt = polyline_frames(gt_frames, layer_budget("gt", present))
     if "ribbons" in present:
         scene.ribbons = _ribbon_layer(run, T, present)
+        if scene.ribbons.total_curves == 0:
+            scene.ribbons = None
+            scene.notes.append("§3 ribbons: none (the run's ribbons stage found no curves)")
     if len(cap.head.faces) <= _MAX_HEAD_FACES:
         scene.head_vertices, scene.head_faces = cap.head.vertices, cap.head.faces
         scene.head_R, scene.head_t = _head_pose(cap, run, T)
@@ -156,7 +159,10 @@ def viewer_report_section(capture, run_dir, report_dir, figures: str = "figures"
              f"[Open the viewer on its own]({figures}/viewer.html): drag to orbit, scroll to "
              "zoom, right-drag to pan; the slider and play button go through the frames. It "
              f"shows {int(pf.curves_per_frame.max())} of the {pf.total_curves} §5 strands of "
-             f"each of {pf.num_frames} frames (subsampled so the page stays under 20 MB), "
+             f"each of {pf.num_frames} frames ("
+             + ("subsampled so that the page stays under 20 MB" if pf.point_step > 1
+                or pf.curves_per_frame.max() < pf.total_curves else "all of them: the page "
+                "stays under 20 MB; larger runs are subsampled") + "), "
              "coloured by strand id (the same hair keeps its colour) or root → tip; the head, "
              "cameras, §3 ribbons and GT strands can be switched on and off.", ""]
     exe = find_chromium() if screenshot else None
