@@ -444,12 +444,15 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
                   "paths and compare them with where GT puts them next).", ""]
     advance("ribbons")
     ribbons = ribbons_report_section(cap, run_dir, out_dir, figures=figs.name)
-    lines += [ribbons] if ribbons else [
+    no_gt = cap.ground_truth is None
+    lines += [ribbons] + ([f"Precision, recall and direction against the GT hair: *{NEEDS_GT}*.",
+                           ""] if no_gt else []) if ribbons else [
         "## Directed hair ribbons (§3)", "", "This run has no ribbons (the `ribbons` stage did "
         "not run, or the line stereo found no hair points that two views agree on).", ""]
     advance("strands")
     strands = strands_report_section(cap, run_dir, out_dir, figures=figs.name)
-    lines += [strands] if strands else [
+    lines += [strands] + ([f"F1, jitter, identity and motion against the GT strands: "
+                           f"*{NEEDS_GT}*.", ""] if no_gt else []) if strands else [
         "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN "
         "--ribbons real` (or `--ribbons gt` on a synthetic capture) adds the spacetime stage.",
         ""]

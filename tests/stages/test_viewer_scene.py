@@ -9,8 +9,8 @@ import pytest
 from dynhair.capture import load_capture
 from dynhair.capture.testing import make_tiny_capture
 from dynhair.export.store import write_dynamic_strands
-from dynhair.static.ribbons import Ribbons, write_ribbons
 from dynhair.stages.viewer import run_capture, viewer_report_section, viewer_scene
+from dynhair.static.ribbons import Ribbons, write_ribbons
 from dynhair.strands import DynamicStrands
 
 
