@@ -28,7 +28,8 @@ def _need_chromium():
 
 
 def _scene(T=6, N=400, K=16):
-    """Strands on a sphere swinging from side to side over the frames, a head, a camera."""
+    """Strands on a sphere swinging from side to side over the frames (frame 0 in the
+    middle, frame 2 near one side), a head, a camera."""
     rng = np.random.default_rng(0)
     d = rng.normal(size=(N, 3))
     d[:, 2] = np.abs(d[:, 2])
@@ -65,11 +66,11 @@ def _canvas(png) -> np.ndarray:
 def test_viewer_draws_strands_and_the_slider_changes_the_picture(tmp_path):
     _need_chromium()
     page = write_viewer(_scene(), tmp_path / "viewer.html")
-    state = page_state(page, "slide=3", chromium=CHROMIUM)
+    state = page_state(page, "slide=2", chromium=CHROMIUM)
     assert state.errors == [], state.errors
-    assert state.ready and state.frame == 3, state
+    assert state.ready and state.frame == 2, state
     shots = {}
-    for name, fragment in (("first", "head=0&cameras=0"), ("slid", "head=0&cameras=0&slide=3"),
+    for name, fragment in (("first", "head=0&cameras=0"), ("slid", "head=0&cameras=0&slide=2"),
                            ("all", "")):
         shots[name] = _canvas(screenshot(page, tmp_path / f"{name}.png", fragment,
                                          chromium=CHROMIUM))
