@@ -75,6 +75,9 @@ def test_viewer_draws_strands_and_the_slider_changes_the_picture(tmp_path):
         shots[name] = _canvas(screenshot(page, tmp_path / f"{name}.png", fragment,
                                          chromium=CHROMIUM))
     first, slid, full = shots["first"], shots["slid"], shots["all"]
+    for name, shot in shots.items():     # the background is the page's white, not black
+        corner = shot[:40, :40].reshape(-1, 3)
+        assert (corner > 245).all(), f"{name}: background {corner.mean(0)} is not white"
     drawn = (np.abs(first - 255).max(-1) > 40).mean()
     assert drawn > 0.01, f"only {100 * drawn:.2f} % of the view is not background: no strands?"
     changed = (np.abs(first - slid).max(-1) > 40).mean()
