@@ -262,6 +262,15 @@ class PathIndex:
         return cls(paths, bucket, np.ascontiguousarray(paths.x[order]), order.astype(idx_dtype), sample_path)
 
     @property
+    def arrays(self) -> tuple:
+        """The index's arrays, for numba kernels that walk it themselves
+        (:func:`dynhair.predict.targets.collect_targets`): ``(bucket (T·S + 1,) int64 CSR
+        over (frame, slice), sorted_along (M,) float32, sorted_sample (M,) int, sample_path
+        (M,) int, n_frames, n_slices, horizontal)``; read-only."""
+        return (self._bucket, self._sx, self._ssample, self._sample_path, self._n_frames,
+                self._n_slices, self._horizontal)
+
+    @property
     def nbytes(self) -> int:
         """Bytes held by the index arrays (not counting the paths themselves)."""
         return self._bucket.nbytes + self._sx.nbytes + self._ssample.nbytes + self._sample_path.nbytes

@@ -93,8 +93,12 @@ def _banded_cholesky_solve(ab, bw, b, n):
 
 @numba.njit(cache=True, nogil=True)
 def _best_rotation(rest, X, D, R):
-    """R (D, D) = the rotation best aligning the centred rest shape to the centred X
-    (2D: closed form; 3D: Kabsch via SVD)."""
+    """R (D, D) ← the rotation best aligning the centred rest shape to the centred X.
+
+    2D: closed form. 3D: the rotation maximising ``tr(Rᵀ A)``, ``A = Σ (X − x̄)(ξ − ξ̄)ᵀ``
+    (Kabsch's), by Müller et al.'s iteration (2016, "A robust method to extract the
+    rotational part of deformations") warm-started from the R given — the previous ICP
+    iteration's — instead of an SVD: a few rotation updates, no LAPACK call."""
     K = X.shape[0]
     cr = np.zeros(D)
     cx = np.zeros(D)
@@ -114,38 +118,92 @@ def _best_rotation(rest, X, D, R):
         R[1, 0] = math.sin(th)
         R[1, 1] = math.cos(th)
         return
-    U, S, Vt = np.linalg.svd(H)
-    M = Vt.T @ U.T
-    if np.linalg.det(M) < 0:
-        for c in range(3):
-            Vt[2, c] = -Vt[2, c]
-        M = Vt.T @ U.T
+    scale = 0.0
     for a in range(3):
         for c in range(3):
-            R[a, c] = M[a, c]
+            scale += H[a, c] * H[a, c]
+    if not scale > 0.0:
+        return
+    scale = 1.0 / math.sqrt(scale)
+    for _ in range(30):
+        # ω = Σ_c r_c × a_c / |Σ_c r_c · a_c|, column c of A = Hᵀ is row c of H
+        ox = 0.0
+        oy = 0.0
+        oz = 0.0
+        dot = 0.0
+        for c in range(3):
+            rx, ry, rz = R[0, c], R[1, c], R[2, c]
+            ax, ay, az = H[c, 0] * scale, H[c, 1] * scale, H[c, 2] * scale
+            ox += ry * az - rz * ay
+            oy += rz * ax - rx * az
+            oz += rx * ay - ry * ax
+            dot += rx * ax + ry * ay + rz * az
+        inv = 1.0 / (abs(dot) + 1e-9)
+        ox, oy, oz = ox * inv, oy * inv, oz * inv
+        w = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if w < 1e-9:
+            break
+        # R ← rot(ω) R (Rodrigues)
+        ux, uy, uz = ox / w, oy / w, oz / w
+        cw, sw = math.cos(w), math.sin(w)
+        t = 1.0 - cw
+        m00, m01, m02 = cw + ux * ux * t, ux * uy * t - uz * sw, ux * uz * t + uy * sw
+        m10, m11, m12 = uy * ux * t + uz * sw, cw + uy * uy * t, uy * uz * t - ux * sw
+        m20, m21, m22 = uz * ux * t - uy * sw, uz * uy * t + ux * sw, cw + uz * uz * t
+        for c in range(3):
+            r0, r1, r2 = R[0, c], R[1, c], R[2, c]
+            R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
+            R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
+            R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
+        if w < 1e-7:
+            break
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_d2(q, j, px, py):
+    """(squared distance, parameter a) of (px, py) to segment j of polyline q."""
+    ex = q[j + 1, 0] - q[j, 0]
+    ey = q[j + 1, 1] - q[j, 1]
+    L2 = ex * ex + ey * ey
+    a = 0.0
+    if L2 > 1e-20:
+        a = ((px - q[j, 0]) * ex + (py - q[j, 1]) * ey) / L2
+        a = min(max(a, 0.0), 1.0)
+    dx = q[j, 0] + a * ex - px
+    dy = q[j, 1] + a * ey - py
+    return dx * dx + dy * dy, a
 
 
 @numba.njit(cache=True, nogil=True)
-def _closest_on_polyline(q, K, px, py, out):
-    """Closest point of (px, py) on polyline q (K, 2): out = [segment, a, distance]."""
+def _closest_on_polyline(q, K, px, py, out, near):
+    """Closest point of (px, py) on polyline q (K, 2): out = [segment, a, distance].
+
+    ``near`` < 0: over every segment. Otherwise a local search from segment ``near`` (the
+    previous ICP iteration's): segments ``near ± 2``, then on along the polyline while the
+    distance keeps falling — the estimate moves little between iterations."""
     best = np.inf
     bj = 0
     ba = 0.0
-    for j in range(K - 1):
-        ex = q[j + 1, 0] - q[j, 0]
-        ey = q[j + 1, 1] - q[j, 1]
-        L2 = ex * ex + ey * ey
-        a = 0.0
-        if L2 > 1e-20:
-            a = ((px - q[j, 0]) * ex + (py - q[j, 1]) * ey) / L2
-            a = min(max(a, 0.0), 1.0)
-        dx = q[j, 0] + a * ex - px
-        dy = q[j, 1] + a * ey - py
-        d2 = dx * dx + dy * dy
+    lo, hi = 0, K - 2
+    if near >= 0:
+        lo, hi = max(near - 2, 0), min(near + 2, K - 2)
+    for j in range(lo, hi + 1):
+        d2, a = _segment_d2(q, j, px, py)
         if d2 < best:
-            best = d2
-            bj = j
-            ba = a
+            best, bj, ba = d2, j, a
+    if near >= 0:
+        j = lo - 1
+        while j >= 0 and bj == j + 1:
+            d2, a = _segment_d2(q, j, px, py)
+            if d2 < best:
+                best, bj, ba = d2, j, a
+            j -= 1
+        j = hi + 1
+        while j <= K - 2 and bj == j - 1:
+            d2, a = _segment_d2(q, j, px, py)
+            if d2 < best:
+                best, bj, ba = d2, j, a
+            j += 1
     out[0] = bj
     out[1] = ba
     out[2] = math.sqrt(best)
@@ -206,7 +264,9 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                         q[i, 0] = X[i, 0]
                         q[i, 1] = X[i, 1]
                     cur_view = 0
-                _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp)
+                k = m - m0
+                _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp,
+                                     seg[k] if it > 1 else -1)
                 j = int(cp[0])
                 a = cp[1]
                 # Gauss-Newton of the point-to-curve distance: the residual along the unit
@@ -226,7 +286,6 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                 else:
                     el = math.sqrt(ex * ex + ey * ey)
                     nx, ny = (-ey / el, ex / el) if el > 1e-12 else (1.0, 0.0)
-                k = m - m0
                 seg[k] = j
                 par[k] = a
                 dist[k] = cp[2]

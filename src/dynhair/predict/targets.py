@@ -2,26 +2,28 @@
 
 :func:`collect_targets` answers, for N projected strands of one view at once: which motion
 paths pass within ``radius`` px of the strand's polyline at frame t, and where each of them
-is at t′ (the target ``φ_{t,t'}(x_φ, y_φ, t')`` of eq. 3). Steps, all vectorised / numba:
+is at t′ (the target ``φ_{t,t'}(x_φ, y_φ, t')`` of eq. 3). One numba kernel per index walks
+all strands (``prange``), without a Python loop or an intermediate array per sample:
 
-1. sample every visible segment of each polyline every ``≤ spacing`` px (at the centres of
-   equal sub-intervals);
-2. :meth:`PathIndex.query_all` at the samples with radius ``radius + spacing / 2`` (so no
-   path within ``radius`` of the polyline is missed between two samples) and frame offsets
-   ``(0, t′ − t)``: positions at t (the path's sample, the "intersection" ``(x_φ, y_φ)``) and
-   at t′ (NaN where the path does not reach t′; negative offsets read the path backwards);
-3. keep one match per (strand, path) and only those whose sample at t lies within ``radius``
-   of the polyline (exact point-to-segment distance);
-4. with ``transport`` (default), carry the target by the path's offset from the strand:
+1. each usable segment visits the slices (rows of a horizontal index, columns of a vertical
+   one) that its capsule of radius ``radius`` crosses and, in each, binary-searches the
+   index's samples at frame t whose position along the slice is within ``radius`` of the
+   part of the segment near that slice (a superset of the capsule);
+2. a sample is the path at frame t (one sample per path and frame); it is kept when its exact
+   distance to the polyline is within ``radius`` and the path reaches t′ (negative
+   offsets read the path backwards), counted once per strand (from the first segment
+   within ``radius`` of it), with its closest point ``c`` on the polyline;
+3. with ``transport`` (default), carry the target by the path's offset from the strand:
    ``target = φ(t') + (c − φ(t))`` with ``c`` the closest point of ξ_t^V to ``φ(t)``. A path
    of a horizontal slice sits on an integer row, up to ``radius`` px from the strand, and its
    position carries the detector's sub-pixel bias; transporting keeps both out of the
    prediction (the strand moves *as* the path moves) instead of pulling the strand onto the
    path.
 
-A dense flow (:class:`dynhair.motion.flow.DenseFlow`) in the list of indexes adds, for each
-polyline sample of step 1, the sample itself as anchor and where the flow takes it at t′ as
-target (no radius test, no transport: the sample lies on the strand).
+A dense flow (:class:`dynhair.motion.flow.DenseFlow`) in the list of indexes adds, for
+samples every ``≤ flow_spacing`` px of the visible polyline, the sample itself as anchor
+and where the flow takes it at t′ as target (no radius test, no transport: the sample lies
+on the strand).
 """
 
 from __future__ import annotations
@@ -70,8 +72,7 @@ def sample_polylines(uv, segment_ok, spacing: float):
 
     Returns
     -------
-    x, y : (S,) float64 pixels; strand : (S,) int64 (non-decreasing); steep : (S,) bool,
-    the sample's segment is at least as vertical as horizontal (``|dy| >= |dx|``).
+    x, y : (S,) float64 pixels; strand : (S,) int64 (non-decreasing).
     """
     uv = np.asarray(uv, np.float64)
     p0, p1 = uv[:, :-1], uv[:, 1:]
@@ -84,52 +85,160 @@ def sample_polylines(uv, segment_ok, spacing: float):
     u = (np.arange(total) - start[seg] + 0.5) / n[seg]
     a, b = p0.reshape(-1, 2)[seg], p1.reshape(-1, 2)[seg]
     pts = a + u[:, None] * (b - a)
-    steep = np.abs(b[:, 1] - a[:, 1]) >= np.abs(b[:, 0] - a[:, 0])
-    return pts[:, 0].copy(), pts[:, 1].copy(), seg // (uv.shape[1] - 1), steep
+    return pts[:, 0].copy(), pts[:, 1].copy(), seg // (uv.shape[1] - 1)
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _first_per_path(strand_bounds, path, keep):
-    """keep[m] for the first match of each path within each strand's range of matches."""
-    for s in numba.prange(len(strand_bounds) - 1):
-        a, b = strand_bounds[s], strand_bounds[s + 1]
-        if b - a == 0:
-            continue
-        order = np.argsort(path[a:b], kind="mergesort")
-        prev = -1
-        for k in range(b - a):
-            p = path[a + order[k]]
-            if k == 0 or p != prev:
-                keep[a + order[k]] = True
-            prev = p
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lower_bound(a, lo, hi, value):
+    """First index in the sorted ``a[lo:hi]`` with ``a[i] >= value`` (``hi`` if none)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _closest_on_strands(uv, segment_ok, strand, pts, out_c, out_d):
-    """Closest point of pts[m] on the usable segments of polyline uv[strand[m]]."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_distance2(uv, s, j, px, py, out):
+    """Squared distance of (px, py) to segment j of polyline s; out[:2] = the closest point."""
+    x0, y0 = uv[s, j, 0], uv[s, j, 1]
+    ex, ey = uv[s, j + 1, 0] - x0, uv[s, j + 1, 1] - y0
+    L2 = ex * ex + ey * ey
+    a = 0.0
+    if L2 > 1e-20:
+        a = min(max(((px - x0) * ex + (py - y0) * ey) / L2, 0.0), 1.0)
+    out[0] = x0 + a * ex
+    out[1] = y0 + a * ey
+    return (out[0] - px) ** 2 + (out[1] - py) ** 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _slice_intervals(uv, seg_ok, use_seg, s, r, n_slices, horizontal):
+    """The slices that the capsules (radius r) of the used segments of polyline s cross, and
+    in each the interval along the slice that holds them: ``(first slice, lo, hi)`` with
+    ``lo``/``hi`` (S,) (``lo > hi``: nothing on that slice). Each segment contributes the
+    part of itself within r of the slice, widened by r (a superset of its capsule there)."""
     K = uv.shape[1]
-    for m in numba.prange(len(strand)):
-        s = strand[m]
-        px, py = pts[m, 0], pts[m, 1]
-        best = np.inf
-        bx = np.nan
-        by = np.nan
-        for j in range(K - 1):
-            if not segment_ok[s, j]:
+    first, last = n_slices, -1
+    for j in range(K - 1):
+        if seg_ok[s, j] and use_seg[s, j]:
+            b0, b1 = (uv[s, j, 1], uv[s, j + 1, 1]) if horizontal else (uv[s, j, 0], uv[s, j + 1, 0])
+            first = min(first, max(int(math.ceil(min(b0, b1) - r)), 0))
+            last = max(last, min(int(math.floor(max(b0, b1) + r)), n_slices - 1))
+    n = max(last - first + 1, 0)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    for j in range(K - 1):
+        if not (seg_ok[s, j] and use_seg[s, j]):
+            continue
+        if horizontal:
+            a0, b0, a1, b1 = uv[s, j, 0], uv[s, j, 1], uv[s, j + 1, 0], uv[s, j + 1, 1]
+        else:
+            a0, b0, a1, b1 = uv[s, j, 1], uv[s, j, 0], uv[s, j + 1, 1], uv[s, j + 1, 0]
+        db = b1 - b0
+        sl_lo = max(int(math.ceil(min(b0, b1) - r)), first)
+        sl_hi = min(int(math.floor(max(b0, b1) + r)), last)
+        for sl in range(sl_lo, sl_hi + 1):
+            u0, u1 = 0.0, 1.0
+            if abs(db) > 1e-12:
+                u0 = (sl - r - b0) / db
+                u1 = (sl + r - b0) / db
+                if u0 > u1:
+                    u0, u1 = u1, u0
+                u0 = max(u0, 0.0)
+                u1 = min(u1, 1.0)
+                if u0 > u1:
+                    continue
+            e0 = a0 + u0 * (a1 - a0)
+            e1 = a0 + u1 * (a1 - a0)
+            lo[sl - first] = min(lo[sl - first], min(e0, e1) - r)
+            hi[sl - first] = max(hi[sl - first], max(e0, e1) + r)
+    return first, lo, hi
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _index_paths(uv, seg_ok, use_seg, t, delta, r, bucket, sx, ssample, sample_path,
+                 path_offsets, px, psl, n_frames, n_slices, horizontal):
+    """The paths of one index within ``r`` of the used segments of every polyline at frame t
+    that reach t + delta: ``(keep (C,) bool, strand, path, anchor, target, close)`` over the
+    candidates (CSR by strand; ``keep`` marks the paths found).
+
+    Pass 1 counts the candidates, the samples at t in each strand's slice intervals
+    (:func:`_slice_intervals`; a sample is the path at frame t, one per path and frame, so
+    each is met once per strand); pass 2 keeps those within r of a used segment whose path
+    reaches t + delta, with the closest point ``close`` over all usable segments."""
+    N, K = uv.shape[0], uv.shape[1]
+    counts = np.zeros(N + 1, np.int64)
+    if 0 <= t < n_frames:
+        for s in numba.prange(N):
+            first, lo, hi = _slice_intervals(uv, seg_ok, use_seg, s, r, n_slices, horizontal)
+            c = 0
+            for i in range(len(lo)):
+                if lo[i] <= hi[i]:
+                    key = t * n_slices + first + i
+                    b0, b1 = bucket[key], bucket[key + 1]
+                    c += _lower_bound(sx, b0, b1, np.nextafter(hi[i], np.inf)) - \
+                        _lower_bound(sx, b0, b1, lo[i])
+            counts[s + 1] = c
+    offsets = np.cumsum(counts)
+    M = offsets[-1]
+    keep = np.zeros(M, np.bool_)
+    strand = np.empty(M, np.int64)
+    path = np.empty(M, np.int64)
+    anchor = np.empty((M, 2))
+    target = np.empty((M, 2))
+    close = np.empty((M, 2))
+    r2 = r * r
+    for s in numba.prange(N):
+        if offsets[s + 1] == offsets[s]:
+            continue
+        first, lo, hi = _slice_intervals(uv, seg_ok, use_seg, s, r, n_slices, horizontal)
+        tmp = np.empty(2)
+        m = offsets[s]
+        for i in range(len(lo)):
+            if not lo[i] <= hi[i]:
                 continue
-            x0, y0 = uv[s, j, 0], uv[s, j, 1]
-            ex, ey = uv[s, j + 1, 0] - x0, uv[s, j + 1, 1] - y0
-            L2 = ex * ex + ey * ey
-            a = 0.0
-            if L2 > 1e-20:
-                a = min(max(((px - x0) * ex + (py - y0) * ey) / L2, 0.0), 1.0)
-            cx, cy = x0 + a * ex, y0 + a * ey
-            d2 = (cx - px) ** 2 + (cy - py) ** 2
-            if d2 < best:
-                best, bx, by = d2, cx, cy
-        out_c[m, 0] = bx
-        out_c[m, 1] = by
-        out_d[m] = math.sqrt(best)
+            sl = first + i
+            key = t * n_slices + sl
+            b0, b1 = bucket[key], bucket[key + 1]
+            k = _lower_bound(sx, b0, b1, lo[i])
+            while k < b1 and sx[k] <= hi[i]:
+                qx, qy = (float(sx[k]), float(sl)) if horizontal else (float(sl), float(sx[k]))
+                smp = ssample[k]
+                k += 1
+                m += 1
+                near = False
+                best = np.inf
+                cx = 0.0
+                cy = 0.0
+                for j in range(K - 1):
+                    if not seg_ok[s, j]:
+                        continue
+                    d2 = _segment_distance2(uv, s, j, qx, qy, tmp)
+                    near = near or (d2 <= r2 and use_seg[s, j])
+                    if d2 < best:
+                        best, cx, cy = d2, tmp[0], tmp[1]
+                p = sample_path[smp]
+                s2 = smp + delta
+                if not near or s2 < path_offsets[p] or s2 >= path_offsets[p + 1]:
+                    continue
+                w = m - 1
+                keep[w] = True
+                strand[w] = s
+                path[w] = p
+                anchor[w, 0] = qx
+                anchor[w, 1] = qy
+                if horizontal:
+                    target[w, 0] = px[s2]
+                    target[w, 1] = psl[s2]
+                else:
+                    target[w, 0] = psl[s2]
+                    target[w, 1] = px[s2]
+                close[w, 0] = cx
+                close[w, 1] = cy
+    return keep, strand, path, anchor, target, close
 
 
 def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float = 2.0,
@@ -148,7 +257,9 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
         with its ``advect(points, t, t_prime)``): each polyline sample (every ``≤ spacing``
         px of the visible segments) is then a target, where the flow takes it at t′.
     radius : float, px, how near a path must pass to the polyline (paper: 2).
-    spacing : float, px, sampling step along the polyline.
+    spacing : float, px, step of the dense flows' samples along the polyline when
+        ``flow_spacing`` is None (the paths are found exactly within ``radius``).
+    flow_spacing : float or None, px, that step (None: ``spacing``).
     transport : bool, carry targets by the path's offset from the strand (module docstring).
     select_slices : with both a horizontal and a vertical index, query each only along the
         parts of the strand it crosses best: row slices where the projected segment is
@@ -166,56 +277,47 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     seg_ok = np.ones((N, K - 1), bool) if segment_ok is None else np.asarray(segment_ok, bool)
     if seg_ok.shape != (N, K - 1):
         raise ValueError(f"segment_ok must be (N, K - 1) = {(N, K - 1)}, got {seg_ok.shape}")
+    seg_ok = seg_ok & np.isfinite(np.diff(uv, axis=1)).all(axis=2)
     if spacing <= 0 or radius <= 0 or (flow_spacing is not None and flow_spacing <= 0):
         raise ValueError(f"radius and spacing must be > 0 px, got {radius}, {spacing}")
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
     delta = int(t_prime) - int(t)
-    qx, qy, qs, steep = sample_polylines(uv, seg_ok, spacing)
     flows = [(k, f) for k, f in enumerate(indices) if hasattr(f, "advect")]
     indices = [(k, i) for k, i in enumerate(indices) if not hasattr(i, "advect")]
     directions = {index.paths.direction for _, index in indices}
     by_orientation = select_slices and directions == {"horizontal", "vertical"}
     parts = []
     if flows:
-        fx, fy, fs = (qx, qy, qs) if flow_spacing is None or flow_spacing == spacing else \
-            sample_polylines(uv, seg_ok, flow_spacing)[:3]
+        fx, fy, fs = sample_polylines(uv, seg_ok, flow_spacing or spacing)
     for k, flow in flows:
         # a dense flow: every sample of the visible polyline is its own target, the sample
         # advected to t' (it lies on the strand: nothing to transport)
         moved = flow.advect(np.stack([fx, fy], axis=1), int(t), int(t_prime))
         ok = np.isfinite(moved).all(axis=1)
-        ids = np.flatnonzero(ok)
-        parts.append((fs[ok], ids + (k << 40), np.stack([fx[ok], fy[ok]], axis=1), moved[ok]))
+        anchor = np.stack([fx[ok], fy[ok]], axis=1)
+        parts.append((fs[ok], np.flatnonzero(ok) + (k << 40), anchor, moved[ok], anchor))
+    d = np.diff(uv, axis=1)
+    steep = np.abs(d[..., 1]) >= np.abs(d[..., 0])          # (N, K - 1) segments
     for k, index in indices:
-        use = np.ones(len(qx), bool)
+        use = np.ones((N, K - 1), np.bool_)
         if by_orientation:
             # the slices most across the strand here (paper §6, Fig. 11): rows for steep
             # segments, columns for flat ones
             use = steep if index.paths.direction == "horizontal" else ~steep
         if not use.any():
             continue
-        sx, sy, ss = qx[use], qy[use], qs[use]
-        pm = index.query_all(sx, sy, int(t), deltas=(0, delta), radius=radius + 0.5 * spacing)
-        strand = ss[pm.query_of()]
-        path = pm.path + (k << 40)
-        bounds = np.searchsorted(strand, np.arange(N + 1))
-        keep = np.zeros(len(path), np.bool_)
-        _first_per_path(bounds, path, keep)
-        keep &= np.isfinite(pm.positions[:, 1, 0]) & np.isfinite(pm.positions[:, 0, 0])
-        parts.append((strand[keep], path[keep], pm.positions[keep, 0].astype(np.float64),
-                      pm.positions[keep, 1].astype(np.float64)))
+        bucket, sx, ssample, sample_path, n_frames, n_slices, horizontal = index.arrays
+        p = index.paths
+        keep, *found = _index_paths(
+            uv, seg_ok, np.ascontiguousarray(use), int(t), delta, float(radius), bucket, sx,
+            ssample, sample_path, p.offsets, p.x, p.slice, n_frames, n_slices, horizontal)
+        strand, path, anchor, target, close = (a[keep] for a in found)
+        parts.append((strand, path + (k << 40), anchor, target, close))
     if not parts:
         z = np.zeros((0, 2))
         return PathTargets(np.zeros(N + 1, np.int64), z, z.copy(), np.zeros(0, np.int64))
-    strand = np.concatenate([p[0] for p in parts])
-    path = np.concatenate([p[1] for p in parts])
-    anchor = np.concatenate([p[2] for p in parts])
-    target = np.concatenate([p[3] for p in parts])
-    close = np.empty_like(anchor)
-    dist = np.empty(len(anchor))
-    _closest_on_strands(uv, seg_ok, strand, anchor, close, dist)
-    near = dist <= radius
-    strand, path, anchor, target, close = strand[near], path[near], anchor[near], target[near], close[near]
+    strand, path, anchor, target, close = (np.concatenate([p[i] for p in parts])
+                                           for i in range(5))
     if transport:
         target = target + (close - anchor)
     order = np.argsort(strand, kind="stable")

@@ -1,0 +1,138 @@
+"""§4.2 prediction today against the code of a former commit: speed and accuracy, side by side.
+
+The former code is not kept in the tree: ``src/dynhair/predict/*.py`` of ``--commit``
+(default ``ea95bd9``, before the batched target kernel and the solver changes) is read with
+``git show`` into a temporary package and called on the very same inputs as today's.
+
+    python scripts/prediction_baseline.py speed [--strands 10000] [--views 8]
+        synthetic frame of dynhair.evaluate.prediction.prediction_speed (25 points per
+        strand); CPU seconds of one predict_strands call each, one numba thread.
+    python scripts/prediction_baseline.py accuracy CAPTURE RUN [--strands 1000]
+        evaluate_prediction (paths + DIS flow targets, root on the head, as
+        `dynhair evaluate --prediction`) with each code: point error as % of no motion.
+
+Run from the repository root with NUMBA_NUM_THREADS=1 and PYTHONPATH=src.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+FILES = ("__init__", "predict", "solve", "targets", "coherence")
+
+
+def load_baseline(commit: str):
+    """The ``dynhair.predict.predict`` module of ``commit``, imported as ``baseline_predict``."""
+    root = Path(tempfile.mkdtemp(prefix="baseline_predict_"))
+    pkg = root / "baseline_predict"
+    pkg.mkdir()
+    for name in FILES:
+        text = subprocess.run(["git", "show", f"{commit}:src/dynhair/predict/{name}.py"],
+                              check=True, capture_output=True, text=True).stdout
+        (pkg / f"{name}.py").write_text(text)
+    sys.path.insert(0, str(root))
+    return importlib.import_module("baseline_predict.predict")
+
+
+@contextlib.contextmanager
+def using(module):
+    """Make ``dynhair.predict.predict.predict_strands`` / ``PredictionParams`` those of
+    ``module`` (the evaluation imports them when called)."""
+    import dynhair.predict.predict as today
+
+    saved = today.predict_strands, today.PredictionParams
+    today.predict_strands, today.PredictionParams = module.predict_strands, module.PredictionParams
+    try:
+        yield
+    finally:
+        today.predict_strands, today.PredictionParams = saved
+
+
+def speed(old, strands: int, views: int) -> dict:
+    """CPU seconds of the former and today's predict_strands on one synthetic frame."""
+    import dynhair.predict.predict as today
+    from dynhair.evaluate.prediction import prediction_speed
+
+    new_predict = today.predict_strands
+    timings = {}
+
+    def both(s, t, tp, cams, idx, vis, params, **kw):
+        out = None
+        for name, mod in (("before", old), ("after", today)):
+            fn = new_predict if mod is today else mod.predict_strands
+            fn(s[:50], t, tp, cams, idx, vis[:, :50], mod.PredictionParams(), **kw)   # warm
+            clock = time.process_time()
+            res = fn(s, t, tp, cams, idx, vis, mod.PredictionParams(), **kw)
+            timings[name] = time.process_time() - clock
+            timings[f"{name}_out"] = res[0]
+            out = res
+        return out
+
+    today.predict_strands = both
+    try:
+        r = prediction_speed(n_strands=strands, points=25, views=views)
+    finally:
+        today.predict_strands = new_predict
+    diff = np.abs(timings["after_out"] - timings["before_out"])
+    return {"strands": strands, "views": views, "targets_per_strand": r["targets_per_strand"],
+            "cpu_s_before": timings["before"], "cpu_s_after": timings["after"],
+            "strands_per_s_before": strands / timings["before"],
+            "strands_per_s_after": strands / timings["after"],
+            "error_mm_after": r["error_mm"], "zero_error_mm": r["zero_error_mm"],
+            "max_change_mm": 1000 * float(diff.max()), "mean_change_mm": 1000 * float(diff.mean())}
+
+
+def accuracy(old, capture: Path, run: Path, strands: int) -> dict:
+    """% of the no-motion error (mean point error, root on the head) per Δ, before/after."""
+    from dynhair.capture import load_capture
+    from dynhair.evaluate.prediction import evaluate_prediction, share_of_no_motion, target_sources
+    from dynhair.stages.motion import read_view_paths
+
+    cap = load_capture(capture)
+    paths = target_sources(cap, {v: read_view_paths(run, v) for v in cap.view_names}, "both")
+    out = {}
+    import dynhair.predict.predict as today
+
+    for name, mod in (("before", old), ("after", today)):
+        with using(mod):
+            clock = time.process_time()
+            res = evaluate_prediction(cap, paths, max_strands=strands, methods=("paths", "zero"),
+                                      roots="head")
+            out[f"cpu_s_{name}"] = time.process_time() - clock
+        out[name] = {d: round(100 * share_of_no_motion(res, "paths", d), 2) for d in res["deltas"]}
+        out[f"{name}_mm"] = {d: round(res["methods"]["paths"]["point"][d]["mean"], 3)
+                             for d in res["deltas"]}
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    sp = sub.add_parser("speed")
+    sp.add_argument("--strands", type=int, default=10000)
+    sp.add_argument("--views", type=int, default=8)
+    ac = sub.add_parser("accuracy")
+    ac.add_argument("capture", type=Path)
+    ac.add_argument("run", type=Path)
+    ac.add_argument("--strands", type=int, default=1000)
+    for p in (sp, ac):
+        p.add_argument("--commit", default="ea95bd9")
+    args = ap.parse_args()
+    old = load_baseline(args.commit)
+    if args.what == "speed":
+        print(speed(old, args.strands, args.views))
+    else:
+        print(accuracy(old, args.capture, args.run, args.strands))
+
+
+if __name__ == "__main__":
+    main()
