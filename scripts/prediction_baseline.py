@@ -91,8 +91,10 @@ def speed(old, strands: int, views: int) -> dict:
             "max_change_mm": 1000 * float(diff.max()), "mean_change_mm": 1000 * float(diff.mean())}
 
 
-def accuracy(old, capture: Path, run: Path, strands: int) -> dict:
-    """% of the no-motion error (mean point error, root on the head) per Δ, before/after."""
+def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before: bool = True,
+             frames=None) -> dict:
+    """% of the no-motion error (mean point error, root on the head) per Δ, before/after
+    (``changes``: PredictionParams fields set for today's code)."""
     from dynhair.capture import load_capture
     from dynhair.evaluate.prediction import evaluate_prediction, share_of_no_motion, target_sources
     from dynhair.stages.motion import read_view_paths
@@ -102,11 +104,12 @@ def accuracy(old, capture: Path, run: Path, strands: int) -> dict:
     out = {}
     import dynhair.predict.predict as today
 
-    for name, mod in (("before", old), ("after", today)):
+    for name, mod in (("before", old), ("after", today))[0 if before else 1:]:
+        params = mod.PredictionParams(**(changes if mod is today else {}))
         with using(mod):
             clock = time.process_time()
             res = evaluate_prediction(cap, paths, max_strands=strands, methods=("paths", "zero"),
-                                      roots="head")
+                                      roots="head", params=params, frames=frames)
             out[f"cpu_s_{name}"] = time.process_time() - clock
         out[name] = {d: round(100 * share_of_no_motion(res, "paths", d), 2) for d in res["deltas"]}
         out[f"{name}_mm"] = {d: round(res["methods"]["paths"]["point"][d]["mean"], 3)
@@ -124,6 +127,10 @@ def main():
     ac.add_argument("capture", type=Path)
     ac.add_argument("run", type=Path)
     ac.add_argument("--strands", type=int, default=1000)
+    ac.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a PredictionParams field for today's code (repeatable)")
+    ac.add_argument("--frames", type=lambda s: [int(x) for x in s.split(",")], default=None)
+    ac.add_argument("--no-before", action="store_true", help="score today's code only")
     for p in (sp, ac):
         p.add_argument("--commit", default="ea95bd9")
     args = ap.parse_args()
@@ -131,7 +138,10 @@ def main():
     if args.what == "speed":
         print(speed(old, args.strands, args.views))
     else:
-        print(accuracy(old, args.capture, args.run, args.strands))
+        changes = {k: type(getattr(old.PredictionParams(), k))(v)
+                   for k, v in (x.split("=", 1) for x in args.set)}
+        print(accuracy(old, args.capture, args.run, args.strands, changes, not args.no_before,
+                       args.frames))
 
 
 if __name__ == "__main__":

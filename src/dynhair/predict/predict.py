@@ -104,7 +104,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+
+from dynhair.geometry.projection import project_packed
 
 from .coherence import restore_lengths, smooth_strand_motion
 from .solve import pack_cameras, solve_strands
@@ -333,13 +336,30 @@ def _collect_view_targets(strands, t, t_prime, cameras, path_indices, visibility
     return offsets, view, target, names, seen
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _project_seen(strands, cam, width, height, uv, ok):
+    """uv (N, K, 2) ← the particles projected by the packed camera ``cam`` (1, 22);
+    ok (N, K) ← in front of it (z > 1e-6) and inside the image."""
+    N, K = strands.shape[:2]
+    c = cam[0]
+    for s in numba.prange(N):
+        jac = np.empty((2, 3))
+        for i in range(K):
+            X = strands[s, i]
+            project_packed(X, cam, 0, uv[s, i], jac, False)
+            z = c[11] * X[0] + c[12] * X[1] + c[13] * X[2] + c[16]
+            u, v = uv[s, i, 0], uv[s, i, 1]
+            ok[s, i] = (z > 1e-6) and -0.5 <= u < width - 0.5 and -0.5 <= v < height - 0.5
+
+
 def _seen_in_view(cam, strands, visible=None):
     """Projected particles (N, K, 2) px and which of them the view sees (N, K) bool: in
     front of the camera, inside the image and, if given, ``visible``."""
     N, K = strands.shape[:2]
-    uv, z = cam.project(strands.reshape(-1, 3))
-    uv, z = uv.reshape(N, K, 2), z.reshape(N, K)
-    ok = (z > 1e-6) & cam.in_image(uv.reshape(-1, 2)).reshape(N, K)
+    uv = np.empty((N, K, 2))
+    ok = np.empty((N, K), np.bool_)
+    _project_seen(np.ascontiguousarray(strands, np.float64), pack_cameras([cam]),
+                  float(cam.width), float(cam.height), uv, ok)
     return uv, ok if visible is None else ok & visible
 
 

@@ -125,7 +125,7 @@ def _best_rotation(rest, X, D, R):
     if not scale > 0.0:
         return
     scale = 1.0 / math.sqrt(scale)
-    for _ in range(30):
+    for _ in range(8):
         # ω = Σ_c r_c × a_c / |Σ_c r_c · a_c|, column c of A = Hᵀ is row c of H
         ox = 0.0
         oy = 0.0
@@ -141,7 +141,7 @@ def _best_rotation(rest, X, D, R):
         inv = 1.0 / (abs(dot) + 1e-9)
         ox, oy, oz = ox * inv, oy * inv, oz * inv
         w = math.sqrt(ox * ox + oy * oy + oz * oz)
-        if w < 1e-9:
+        if w < 1e-6:
             break
         # R ← rot(ω) R (Rodrigues)
         ux, uy, uz = ox / w, oy / w, oz / w
@@ -155,8 +155,6 @@ def _best_rotation(rest, X, D, R):
             R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
             R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
             R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
-        if w < 1e-7:
-            break
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -209,6 +207,46 @@ def _closest_on_polyline(q, K, px, py, out, near):
     out[2] = math.sqrt(best)
 
 
+@numba.njit(cache=True, nogil=True)
+def _select(a, k):
+    """The k-th smallest of a (n,), reordering ``a`` in place (Hoare's selection)."""
+    lo, hi = 0, len(a) - 1
+    while lo < hi:
+        pivot = a[(lo + hi) >> 1]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _median(x, work):
+    """np.median of x (n ≥ 1,) without sorting a copy: two selections in ``work`` (n,)."""
+    n = len(x)
+    for i in range(n):
+        work[i] = x[i]
+    hi = _select(work, n // 2)
+    if n % 2:
+        return hi
+    lo = work[0]
+    for i in range(1, n // 2):
+        lo = max(lo, work[i])
+    return 0.5 * (lo + hi)
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
 def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_weight, alpha_len,
            alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, edge_length, max_iter,
@@ -239,10 +277,12 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
         e0 = np.empty(D)
         rot = np.empty(D)
         g = np.empty(D)
+        G = np.empty(2 * D)
         Rb = np.eye(D)
         seg = np.empty(m1 - m0, np.int64)
         par = np.empty(m1 - m0)
         dist = np.empty(m1 - m0)
+        work = np.empty(m1 - m0)
         nrm = np.empty((m1 - m0, 2))
         it = 0
         while it < max_iter:
@@ -295,7 +335,7 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
             # iteration (annealed: large while the whole strand is far from its targets)
             cscale = 0.0
             if robust > 0.0:
-                cscale = max(robust, robust_factor * np.median(dist))
+                cscale = max(robust, robust_factor * _median(dist, work))
             # -- data term, pass 2: assemble
             for m in range(m0, m1):
                 k = m - m0
@@ -322,20 +362,17 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                     for c in range(3):
                         g[c] = nx * jac[0, c] + ny * jac[1, c]
                         rho += g[c] * Y[c]
-                # residual  g . ((1 - a) X_j + a X_j+1) - rho
+                # residual  G . (X_j, X_j+1) - rho with G = ((1 - a) g, a g): the unknowns
+                # of particles j and j + 1 are the 2D consecutive ones from j D
                 for c in range(D):
-                    b[j * D + c] += w * beta0 * g[c] * rho
-                    b[(j + 1) * D + c] += w * beta1 * g[c] * rho
-                    for c2 in range(D):
-                        h = w * g[c] * g[c2]
-                        for pi in range(2):
-                            bp = beta0 if pi == 0 else beta1
-                            for qi in range(2):
-                                bq = beta0 if qi == 0 else beta1
-                                ru = (j + pi) * D + c
-                                cu = (j + qi) * D + c2
-                                if ru >= cu:
-                                    ab[ru - cu, cu] += h * bp * bq
+                    G[c] = beta0 * g[c]
+                    G[D + c] = beta1 * g[c]
+                u0 = j * D
+                for p_ in range(2 * D):
+                    wg = w * G[p_]
+                    b[u0 + p_] += wg * rho
+                    for q_ in range(p_ + 1):
+                        ab[p_ - q_, u0 + q_] += wg * G[q_]
             # -- length (edge vectors) term, rest shape rotated by the best rigid rotation
             if rotate:
                 _best_rotation(rest[s_i], X, D, Rb)
