@@ -48,6 +48,7 @@ from ..strands import resample_polylines
 from .grid import VoxelGrid, sample_trilinear
 
 __all__ = ["EMParams", "EMResult", "gaussian_weights", "resample_uniform", "e_step_average",
+           "e_step_spread",
            "m_step", "m_step_energy", "make_warp", "optimize_sequence"]
 
 
@@ -98,6 +99,10 @@ class EMResult:
     ----------
     energies : list of float, the total eq.-7 energy (m²) after each iteration.
     changes : list of float, mean point displacement (m) of each iteration.
+    terms : list of dict per iteration, m² summed over frames: ``direction`` and ``data``
+        (eq. 7's two terms after the M-step, ``energies`` = direction + data), ``spread``
+        (the E-step's ``Σ_Δ w_Δ ‖ξ_{t+Δ,t} − ξ*_t‖²``: how far the warped neighbours lie
+        from their average), ``start`` (eq. 7 at ξ*, before the M-step).
     iterations : int, iterations run.
     seconds : dict, ``{"e_step", "m_step", "io"}`` seconds in total.
     valid : (T, N) bool, strands that exist in the output.
@@ -105,6 +110,7 @@ class EMResult:
 
     energies: list = field(default_factory=list)
     changes: list = field(default_factory=list)
+    terms: list = field(default_factory=list)
     iterations: int = 0
     seconds: dict = field(default_factory=lambda: {"e_step": 0.0, "m_step": 0.0, "io": 0.0})
     valid: np.ndarray | None = None
@@ -190,6 +196,17 @@ def e_step_average(warped, weights, present=None):
     avg = np.einsum("dn,dnkc->nkc", wp, x) / np.where(ok, total, 1.0)[:, None, None]
     avg[~ok] = np.nan
     return avg, ok
+
+
+def e_step_spread(warped, weights, present, average) -> np.ndarray:
+    """(N,) ``Σ_Δ w_Δ ‖ξ_{t+Δ,t} − ξ*‖²`` over points 1..K−1 (weights renormalised per
+    strand as in :func:`e_step_average`), m²; 0 where no Δ is present."""
+    x = np.asarray(warped, np.float64)
+    w = np.asarray(weights, np.float64).reshape(-1)[:, None] * np.asarray(present, bool)
+    total = w.sum(0)
+    d2 = ((np.where(np.asarray(present, bool)[..., None, None], x, 0.0) - average[None]) ** 2)
+    d2 = np.nan_to_num(d2[:, :, 1:].sum((2, 3)))
+    return (w * d2).sum(0) / np.where(total > 0, total, 1.0)
 
 
 def _unit_field(grid: VoxelGrid, field, points) -> np.ndarray:
@@ -395,6 +412,7 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
     for it in range(params.max_iterations):
         dst = out if (it % 2 == 0) else scratch
         total, moved, new_valid = 0.0, 0.0, valid.copy()
+        terms = {"direction": 0.0, "data": 0.0, "spread": 0.0, "start": 0.0}
         window: dict[int, np.ndarray] = {}
         for t in range(T):
             clock = time.perf_counter()
@@ -421,6 +439,7 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
                     stack[j, ok] = warp(window[f][ok], f, t, r[ok])
                 present[j] = ok
             avg, filled = e_step_average(stack, [w for _, w in use], present)
+            spread = e_step_spread(stack, [w for _, w in use], present, avg)[filled]
             res.seconds["e_step"] += time.perf_counter() - clock
             clock = time.perf_counter()
             grid, fld = field_at(t)
@@ -429,6 +448,12 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
             if filled.any():
                 x[filled], energy = m_step(avg[filled], grid, fld, r[filled],
                                            params.alpha_direction, params.m_iterations)
+                start = m_step_energy(avg[filled], avg[filled], grid, fld, params.alpha_direction)
+                data = ((x[filled][:, 1:] - avg[filled][:, 1:]) ** 2).sum()
+                terms["data"] += float(data)
+                terms["direction"] += float(energy.sum() - data)
+                terms["spread"] += float(spread.sum())
+                terms["start"] += float(start.sum())
             res.seconds["m_step"] += time.perf_counter() - clock
             clock = time.perf_counter()
             both = filled & valid[t]
@@ -440,10 +465,13 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
             res.seconds["io"] += time.perf_counter() - clock
         valid = new_valid
         res.energies.append(total)
+        res.terms.append(terms)
         res.changes.append(moved / max(int(valid.sum()), 1))
         res.iterations = it + 1
         if log is not None:
-            log(f"EM iteration {it + 1}: energy {total:.6g} m², mean change "
+            log(f"EM iteration {it + 1}: energy {total:.6g} m² (direction "
+                f"{terms['direction']:.6g}, data {terms['data']:.6g}; at the E-step average "
+                f"{terms['start']:.6g}), E-step spread {terms['spread']:.6g} m², mean change "
                 f"{1000 * res.changes[-1]:.3f} mm")
         src = dst
         stalled = (prev_energy is not None
