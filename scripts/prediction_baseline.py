@@ -10,6 +10,8 @@ The former code is not kept in the tree: ``src/dynhair/predict/*.py`` of ``--com
     python scripts/prediction_baseline.py accuracy CAPTURE RUN [--strands 1000]
         evaluate_prediction (paths + DIS flow targets, root on the head, as
         `dynhair evaluate --prediction`) with each code: point error as % of no motion.
+    python scripts/prediction_baseline.py report BENCHMARKS.md CAPTURE:RUN ...
+        both, written as the section HEADING of BENCHMARKS.md (replaced if there).
 
 Run from the repository root with NUMBA_NUM_THREADS=1 and PYTHONPATH=src.
 """
@@ -117,6 +119,51 @@ def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before:
     return out
 
 
+HEADING = "## §4.2 prediction against the former code (speed and accuracy)"
+
+
+def report(old, path: Path, pairs, commit: str, strands: int = 10000) -> None:
+    """Write :data:`HEADING` into the Markdown file ``path``: speed on the synthetic frame,
+    accuracy on each ``(capture, run)``, before and after."""
+    sp = speed(old, strands, 8)
+    lines = [HEADING, "",
+             f"`python scripts/prediction_baseline.py report ...` ({time.strftime('%Y-%m-%d')}, "
+             f"NUMBA_NUM_THREADS=1, CPU seconds; the machine was shared): `predict_strands` of "
+             f"commit {commit} (read with `git show` into a temporary package) and of today, on "
+             "the same inputs.", "",
+             f"Speed: the synthetic frame of `prediction_speed`, {sp['strands']} strands × 25 "
+             f"points × {sp['views']} views, {sp['targets_per_strand']:.0f} targets per strand "
+             "(paths from the strands' own crossings):", "",
+             "| code | CPU s | strands/s per core |", "|---|---|---|",
+             f"| {commit} | {sp['cpu_s_before']:.2f} | {sp['strands_per_s_before']:.0f} |",
+             f"| today | {sp['cpu_s_after']:.2f} | {sp['strands_per_s_after']:.0f} |", "",
+             f"Results moved by {sp['mean_change_mm']:.3f} mm on average (at most "
+             f"{sp['max_change_mm']:.2f} mm; error to the frame's truth today "
+             f"{sp['error_mm_after']:.2f} mm, no motion {sp['zero_error_mm']:.2f} mm).", "",
+             "Accuracy: `evaluate_prediction` as `dynhair evaluate --prediction` runs it (paths "
+             "+ DIS flow, root on the head), 1000 GT strands, mean point error as % of no "
+             "motion per Δ:", "",
+             "| capture | code | Δ = −3 | −2 | −1 | 1 | 2 | 3 | mean |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for cap, run in pairs:
+        acc = accuracy(old, cap, run, 1000, {})
+        for name, label in (("before", commit), ("after", "today")):
+            v = acc[name]
+            lines.append(f"| {cap.name} | {label} | " + " | ".join(f"{v[d]:.1f} %" for d in v)
+                         + f" | {np.mean(list(v.values())):.1f} % |")
+    text = path.read_text() if path.exists() else ""
+    block = "\n".join(lines) + "\n"
+    if HEADING in text:
+        start = text.index(HEADING)
+        nxt = text.find("\n## ", start + len(HEADING))
+        text = text[:start] + block + ("\n" + text[nxt + 1:] if nxt >= 0 else "")
+    else:
+        marker = "\n## Directed hair ribbons"
+        at = text.find(marker)
+        text = text + "\n" + block if at < 0 else text[:at + 1] + block + "\n" + text[at + 1:]
+    path.write_text(text)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -131,12 +178,18 @@ def main():
                     help="a PredictionParams field for today's code (repeatable)")
     ac.add_argument("--frames", type=lambda s: [int(x) for x in s.split(",")], default=None)
     ac.add_argument("--no-before", action="store_true", help="score today's code only")
-    for p in (sp, ac):
+    rp = sub.add_parser("report")
+    rp.add_argument("out", type=Path)
+    rp.add_argument("pairs", nargs="+", metavar="CAPTURE:RUN")
+    for p in (sp, ac, rp):
         p.add_argument("--commit", default="ea95bd9")
     args = ap.parse_args()
     old = load_baseline(args.commit)
     if args.what == "speed":
         print(speed(old, args.strands, args.views))
+    elif args.what == "report":
+        report(old, args.out, [tuple(Path(x) for x in p.split(":", 1)) for p in args.pairs],
+               args.commit)
     else:
         changes = {k: type(getattr(old.PredictionParams(), k))(v)
                    for k, v in (x.split("=", 1) for x in args.set)}

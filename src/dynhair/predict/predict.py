@@ -133,8 +133,9 @@ class PredictionParams:
     alpha_stay : weight of the no-motion prior ``s² ‖X − ξ_t‖²`` (0.1; 0 = none, the paper);
         ξ_t moved with the head when the head's motion is given.
     radius : px, a path "crosses" the strand when it passes within this distance (2).
-    spacing : px, step of the polyline samples queried in the path index (1; the query
-        radius is ``radius + spacing / 2``, so nothing within ``radius`` is missed).
+    spacing : px, step of a dense flow's samples along the strand when ``flow_spacing`` is
+        None (1; paths are found exactly within ``radius`` of the polyline,
+        :func:`dynhair.predict.targets.collect_targets`).
     flow_spacing : px, step of the targets a dense flow gives along each visible projected
         strand (:class:`dynhair.motion.flow.DenseFlow` among the path indexes; None: every
         ``spacing`` px).
