@@ -9,6 +9,7 @@ from dynhair.predict.predict import PredictionParams
 from dynhair.spacetime.em import (
     EMParams,
     e_step_average,
+    e_step_spread,
     gaussian_weights,
     m_step,
     m_step_energy,
@@ -32,6 +33,22 @@ def test_e_step_average_of_identical_strands_returns_them():
     present[:, 3] = False
     avg, ok = e_step_average(stack, np.ones(7), present)
     assert not ok[3] and np.isnan(avg[3]).all() and ok[[0, 1, 2, 4]].all()
+
+
+def test_e_step_spread_is_zero_for_agreeing_warps_and_weighted_otherwise():
+    x = np.random.default_rng(2).normal(size=(3, 6, 3))
+    stack = np.repeat(x[None], 3, 0)
+    w = np.array([0.25, 0.5, 0.25])
+    present = np.ones((3, 3), bool)
+    avg, _ = e_step_average(stack, w, present)
+    assert np.allclose(e_step_spread(stack, w, present, avg), 0.0)
+    stack[0, 1, 1:] += 0.01                      # one warp off by 1 cm on points 1..5
+    present[2, 1] = False                         # and one missing: weights 1/3, 2/3
+    avg, _ = e_step_average(stack, w, present)
+    # avg is 1/3 cm off the agreeing warp, 2/3 off the other: (1/3 (2/3)² + 2/3 (1/3)²) 3·5 cm²
+    expect = (1 / 3 * (2 / 3) ** 2 + 2 / 3 * (1 / 3) ** 2) * 15 * 1e-4
+    spread = e_step_spread(stack, w, present, avg)
+    assert np.isclose(spread[1], expect) and np.allclose(spread[[0, 2]], 0.0)
 
 
 def test_gaussian_weights_are_normalised_and_symmetric():
@@ -76,6 +93,9 @@ def test_em_on_jittered_sequence_lowers_jitter_toward_gt():
                             EMParams(max_iterations=4, min_iterations=2), log=messages.append)
     assert res.iterations >= 2 and len(messages) == res.iterations
     assert res.energies[-1] < res.energies[0]
+    for e, terms in zip(res.energies, res.terms):
+        assert np.isclose(e, terms["direction"] + terms["data"])
+        assert terms["spread"] > 0 and terms["start"] > 0
     assert np.allclose(out[:, :, 0], gt[:, :, 0], atol=1e-6)     # roots held
     j_gt, j_noisy, j_em = jitter(gt), jitter(noisy), jitter(out)
     assert j_em < 0.5 * j_noisy, (j_gt, j_noisy, j_em)
