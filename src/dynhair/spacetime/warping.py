@@ -232,7 +232,7 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
     """
     import time
 
-    from ..predict.predict import PredictionParams, predict_strands
+    from ..predict.predict import PredictionParams, collect_view_targets, predict_strands
 
     if t not in ribbons:
         raise KeyError(f"warp_ribbons: no ribbons for frame {t} (frames given: "
@@ -255,16 +255,21 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
         conf = np.repeat(src.curve_confidence()[:, None], points_per_curve, 1)
         vis = None if visibility is None else visibility(curves, t + int(d))
         head = None if head_motion is None else head_motion(t + int(d), t)
-        warped, support = predict_strands(curves, t + int(d), t, cameras, path_indices, vis,
-                                          params, head_motion=head)
-        good = support >= min_paths
+        # which isocurves have min_paths intersecting paths (cheap: the targets alone), so
+        # that only the ribbons that are kept are solved for (a third of them are not)
+        offsets = collect_view_targets(curves, t + int(d), t, cameras, path_indices, vis,
+                                       params)[0]
+        good = np.diff(offsets) >= max(min_paths, params.min_support)
         if whole_ribbon:
             _, rib = np.unique(src.ribbon, return_inverse=True)
             bad_ribbon = np.bincount(rib, ~good, rib.max() + 1 if len(rib) else 0) > 0
             good = ~bad_ribbon[rib]
         tried[int(d)], kept[int(d)] = int(len(good)), int(good.sum())
         if good.any():
-            out.append(RibbonSet.from_curves(warped[good], src.ribbon[good], conf[good],
+            warped, _ = predict_strands(curves[good], t + int(d), t, cameras, path_indices,
+                                        None if vis is None else vis[:, good], params,
+                                        head_motion=head)
+            out.append(RibbonSet.from_curves(warped, src.ribbon[good], conf[good],
                                              np.full(int(good.sum()), d, np.int8)))
     result = RibbonSet.concatenate(out) if len(out) > 1 else out[0]
     if return_stats:
