@@ -33,6 +33,26 @@ keeps only the 7 frames of the E-step window in memory, asks for one direction f
 time, and writes the new strands to a second array-like. It logs the total eq.-7 energy
 per iteration and stops when it stalls (relative decrease below ``tolerance``) or after
 ``max_iterations`` (paper: "10~25 EM iterations are sufficient").
+
+**What the iterations decrease.** The alternation is block-coordinate descent on, per
+frame, ``J_t(x) = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² + α Σ_i ‖x(i+1) − x(i) − ε V_t‖²`` for the
+current warps: with Σ w = 1, ``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² = ‖x − ξ*‖² + spread`` with
+``spread = Σ_Δ w_Δ ‖ξ_{t+Δ,t} − ξ*‖²`` (:func:`e_step_spread`), so the E-step's average ξ*
+minimises the temporal part and the M-step minimises eq. 7 *for that ξ**. Eq. 7 itself is
+not the objective of the whole iteration: the next E-step replaces ξ* by the average of
+the neighbours warped to t, chosen to agree over time, not with frame t's direction field
+(re-estimated per frame, with its own noise). Where the frames' fields disagree, each
+E-step pulls the strands off their own frame's field and eq. 7 after the M-step can rise
+while the strands become temporally coherent — what the issue saw on an 8-view Cycles
+capture (0.0351 → 0.0450 m² over 6 iterations); the stop test then fires at once and the
+run ends at ``min_iterations``. The log therefore gives each term
+(:attr:`EMResult.terms`): eq. 7's direction and data terms, eq. 7 at ξ* (before the
+M-step: the M-step always lowers it) and the E-step spread, the temporal disagreement the
+iterations remove. Measured (synthetic standard capture, 8 views 320×240 × 8 frames, 300
+strands, GT-made ribbons; ``scripts/em_energy_terms.py``): eq. 7 0.01195 → 0.01123 →
+0.01080 → 0.01057 m², eq. 7 at ξ* 0.0140 → 0.0129 → 0.0123 → 0.0119 (the M-step takes
+~15 % off each), spread 3.67 → 0.50 → 0.25 → 0.14 m², mean change 4.0 → 0.96 → 0.58 →
+0.41 mm.
 """
 
 from __future__ import annotations
