@@ -93,8 +93,12 @@ def _banded_cholesky_solve(ab, bw, b, n):
 
 @numba.njit(cache=True, nogil=True)
 def _best_rotation(rest, X, D, R):
-    """R (D, D) = the rotation best aligning the centred rest shape to the centred X
-    (2D: closed form; 3D: Kabsch via SVD)."""
+    """R (D, D) ← the rotation best aligning the centred rest shape to the centred X.
+
+    2D: closed form. 3D: the rotation maximising ``tr(Rᵀ A)``, ``A = Σ (X − x̄)(ξ − ξ̄)ᵀ``
+    (Kabsch's), by Müller et al.'s iteration (2016, "A robust method to extract the
+    rotational part of deformations") warm-started from the R given — the previous ICP
+    iteration's — instead of an SVD: a few rotation updates, no LAPACK call."""
     K = X.shape[0]
     cr = np.zeros(D)
     cx = np.zeros(D)
@@ -114,41 +118,133 @@ def _best_rotation(rest, X, D, R):
         R[1, 0] = math.sin(th)
         R[1, 1] = math.cos(th)
         return
-    U, S, Vt = np.linalg.svd(H)
-    M = Vt.T @ U.T
-    if np.linalg.det(M) < 0:
-        for c in range(3):
-            Vt[2, c] = -Vt[2, c]
-        M = Vt.T @ U.T
+    scale = 0.0
     for a in range(3):
         for c in range(3):
-            R[a, c] = M[a, c]
+            scale += H[a, c] * H[a, c]
+    if not scale > 0.0:
+        return
+    scale = 1.0 / math.sqrt(scale)
+    for _ in range(8):
+        # ω = Σ_c r_c × a_c / |Σ_c r_c · a_c|, column c of A = Hᵀ is row c of H
+        ox = 0.0
+        oy = 0.0
+        oz = 0.0
+        dot = 0.0
+        for c in range(3):
+            rx, ry, rz = R[0, c], R[1, c], R[2, c]
+            ax, ay, az = H[c, 0] * scale, H[c, 1] * scale, H[c, 2] * scale
+            ox += ry * az - rz * ay
+            oy += rz * ax - rx * az
+            oz += rx * ay - ry * ax
+            dot += rx * ax + ry * ay + rz * az
+        inv = 1.0 / (abs(dot) + 1e-9)
+        ox, oy, oz = ox * inv, oy * inv, oz * inv
+        w = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if w < 1e-6:
+            break
+        # R ← rot(ω) R (Rodrigues)
+        ux, uy, uz = ox / w, oy / w, oz / w
+        cw, sw = math.cos(w), math.sin(w)
+        t = 1.0 - cw
+        m00, m01, m02 = cw + ux * ux * t, ux * uy * t - uz * sw, ux * uz * t + uy * sw
+        m10, m11, m12 = uy * ux * t + uz * sw, cw + uy * uy * t, uy * uz * t - ux * sw
+        m20, m21, m22 = uz * ux * t - uy * sw, uz * uy * t + ux * sw, cw + uz * uz * t
+        for c in range(3):
+            r0, r1, r2 = R[0, c], R[1, c], R[2, c]
+            R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
+            R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
+            R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_d2(q, j, px, py):
+    """(squared distance, parameter a) of (px, py) to segment j of polyline q."""
+    ex = q[j + 1, 0] - q[j, 0]
+    ey = q[j + 1, 1] - q[j, 1]
+    L2 = ex * ex + ey * ey
+    a = 0.0
+    if L2 > 1e-20:
+        a = ((px - q[j, 0]) * ex + (py - q[j, 1]) * ey) / L2
+        a = min(max(a, 0.0), 1.0)
+    dx = q[j, 0] + a * ex - px
+    dy = q[j, 1] + a * ey - py
+    return dx * dx + dy * dy, a
 
 
 @numba.njit(cache=True, nogil=True)
-def _closest_on_polyline(q, K, px, py, out):
-    """Closest point of (px, py) on polyline q (K, 2): out = [segment, a, distance]."""
+def _closest_on_polyline(q, K, px, py, out, near):
+    """Closest point of (px, py) on polyline q (K, 2): out = [segment, a, distance].
+
+    ``near`` < 0: over every segment. Otherwise a local search from segment ``near`` (the
+    previous ICP iteration's): segments ``near ± 2``, then on along the polyline while the
+    distance keeps falling — the estimate moves little between iterations."""
     best = np.inf
     bj = 0
     ba = 0.0
-    for j in range(K - 1):
-        ex = q[j + 1, 0] - q[j, 0]
-        ey = q[j + 1, 1] - q[j, 1]
-        L2 = ex * ex + ey * ey
-        a = 0.0
-        if L2 > 1e-20:
-            a = ((px - q[j, 0]) * ex + (py - q[j, 1]) * ey) / L2
-            a = min(max(a, 0.0), 1.0)
-        dx = q[j, 0] + a * ex - px
-        dy = q[j, 1] + a * ey - py
-        d2 = dx * dx + dy * dy
+    lo, hi = 0, K - 2
+    if near >= 0:
+        lo, hi = max(near - 2, 0), min(near + 2, K - 2)
+    for j in range(lo, hi + 1):
+        d2, a = _segment_d2(q, j, px, py)
         if d2 < best:
-            best = d2
-            bj = j
-            ba = a
+            best, bj, ba = d2, j, a
+    if near >= 0:
+        j = lo - 1
+        while j >= 0 and bj == j + 1:
+            d2, a = _segment_d2(q, j, px, py)
+            if d2 < best:
+                best, bj, ba = d2, j, a
+            j -= 1
+        j = hi + 1
+        while j <= K - 2 and bj == j - 1:
+            d2, a = _segment_d2(q, j, px, py)
+            if d2 < best:
+                best, bj, ba = d2, j, a
+            j += 1
     out[0] = bj
     out[1] = ba
     out[2] = math.sqrt(best)
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(a, k):
+    """The k-th smallest of a (n,), reordering ``a`` in place (Hoare's selection)."""
+    lo, hi = 0, len(a) - 1
+    while lo < hi:
+        pivot = a[(lo + hi) >> 1]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _median(x, work):
+    """np.median of x (n ≥ 1,) without sorting a copy: two selections in ``work`` (n,)."""
+    n = len(x)
+    for i in range(n):
+        work[i] = x[i]
+    hi = _select(work, n // 2)
+    if n % 2:
+        return hi
+    lo = work[0]
+    for i in range(1, n // 2):
+        lo = max(lo, work[i])
+    return 0.5 * (lo + hi)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -181,10 +277,12 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
         e0 = np.empty(D)
         rot = np.empty(D)
         g = np.empty(D)
+        G = np.empty(2 * D)
         Rb = np.eye(D)
         seg = np.empty(m1 - m0, np.int64)
         par = np.empty(m1 - m0)
         dist = np.empty(m1 - m0)
+        work = np.empty(m1 - m0)
         nrm = np.empty((m1 - m0, 2))
         it = 0
         while it < max_iter:
@@ -206,7 +304,9 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                         q[i, 0] = X[i, 0]
                         q[i, 1] = X[i, 1]
                     cur_view = 0
-                _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp)
+                k = m - m0
+                _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp,
+                                     seg[k] if it > 1 else -1)
                 j = int(cp[0])
                 a = cp[1]
                 # Gauss-Newton of the point-to-curve distance: the residual along the unit
@@ -226,7 +326,6 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                 else:
                     el = math.sqrt(ex * ex + ey * ey)
                     nx, ny = (-ey / el, ex / el) if el > 1e-12 else (1.0, 0.0)
-                k = m - m0
                 seg[k] = j
                 par[k] = a
                 dist[k] = cp[2]
@@ -236,7 +335,7 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
             # iteration (annealed: large while the whole strand is far from its targets)
             cscale = 0.0
             if robust > 0.0:
-                cscale = max(robust, robust_factor * np.median(dist))
+                cscale = max(robust, robust_factor * _median(dist, work))
             # -- data term, pass 2: assemble
             for m in range(m0, m1):
                 k = m - m0
@@ -263,20 +362,17 @@ def _solve(rest, prior, offsets, view, target, cam, scale, roots, fixed, path_we
                     for c in range(3):
                         g[c] = nx * jac[0, c] + ny * jac[1, c]
                         rho += g[c] * Y[c]
-                # residual  g . ((1 - a) X_j + a X_j+1) - rho
+                # residual  G . (X_j, X_j+1) - rho with G = ((1 - a) g, a g): the unknowns
+                # of particles j and j + 1 are the 2D consecutive ones from j D
                 for c in range(D):
-                    b[j * D + c] += w * beta0 * g[c] * rho
-                    b[(j + 1) * D + c] += w * beta1 * g[c] * rho
-                    for c2 in range(D):
-                        h = w * g[c] * g[c2]
-                        for pi in range(2):
-                            bp = beta0 if pi == 0 else beta1
-                            for qi in range(2):
-                                bq = beta0 if qi == 0 else beta1
-                                ru = (j + pi) * D + c
-                                cu = (j + qi) * D + c2
-                                if ru >= cu:
-                                    ab[ru - cu, cu] += h * bp * bq
+                    G[c] = beta0 * g[c]
+                    G[D + c] = beta1 * g[c]
+                u0 = j * D
+                for p_ in range(2 * D):
+                    wg = w * G[p_]
+                    b[u0 + p_] += wg * rho
+                    for q_ in range(p_ + 1):
+                        ab[p_ - q_, u0 + q_] += wg * G[q_]
             # -- length (edge vectors) term, rest shape rotated by the best rigid rotation
             if rotate:
                 _best_rotation(rest[s_i], X, D, Rb)
