@@ -21,14 +21,17 @@ a depth map per view; measured:
   see;
 * CPU seconds per view of the design's depth step (one thread).
 
-Designs: ``a`` today's line PatchMatch (:func:`dynhair.static.mvs.depth_map`); ``b`` the front
+Designs: ``a`` today's line PatchMatch (:func:`dynhair.static.mvs.depth_map`), ``a_lift`` its
+depths with lifted directions; ``b`` the front
 of the visual hull (first depth inside every other view's mask, the head's z-buffer bounding it)
 with directions lifted from the views' orientations (:func:`dynhair.static.lift.lift_directions`);
 ``c`` photometric PatchMatch of slanted square patches
 (:func:`dynhair.static.patch_stereo.patch_depth_map`, the mean over the best 2 of 6 views that
 see the point), directions from its line hypothesis; ``c_mean`` the same averaged over all the
 views that see the point (the issue's literal rung c); ``c_lift`` c's depths with lifted
-directions. Also per capture: the 2D orientation error
+directions; ``d`` c's cost (fronto-parallel window, tilt 0) over a depth volume of 1 mm labels
+bounded by the hull, aggregated by four-path semi-global matching
+(:func:`dynhair.static.patch_stereo.sgm_depth_map`), directions lifted. Also per capture: the 2D orientation error
 (median angle between ``orientation_field`` and the projected GT tangents of the visible GT
 points, all views).
 """
@@ -64,9 +67,14 @@ from dynhair.static.mvs import (  # noqa: E402
     select_neighbors,
     stack_views,
 )
-from dynhair.static.patch_stereo import PatchStereoParams, bandpass, patch_depth_map  # noqa: E402
+from dynhair.static.patch_stereo import (  # noqa: E402
+    PatchStereoParams,
+    bandpass,
+    patch_depth_map,
+    sgm_depth_map,
+)
 
-MAX_COST = {"a": 0.5, "b": 1.0, "c_mean": 0.4, "c": 0.4, "c_lift": 0.4}
+MAX_COST = {"a": 0.5, "a_lift": 0.5, "b": 1.0, "c_mean": 0.4, "c": 0.4, "c_lift": 0.4, "d": 0.4}
 
 
 def hull_front_map(stack, cams, ref, center, head_z, p: MVSParams) -> DepthMap:
@@ -180,13 +188,18 @@ def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
            "orientation_err_deg": o_err, "orientation_err_deg_conf": o_err_conf, "designs": {}}
     pp = PatchStereoParams()
     bp = bandpass(stack.gray, pp.bandpass_sigmas_px)
-    maps_c = None
+    maps_a = maps_c = None
     for name in designs:
         t0 = time.process_time()
-        if name == "a":
-            maps = [depth_map(stack, cams, r, center, hz[r], base) for r in refs]
+        if name in ("a", "a_lift"):
+            if maps_a is None:
+                maps_a = [depth_map(stack, cams, r, center, hz[r], base) for r in refs]
+            maps = maps_a if name == "a" else [with_lifted_directions(m, stack) for m in maps_a]
         elif name == "b":
             maps = [hull_front_map(stack, cams, r, center, hz[r], base) for r in refs]
+        elif name == "d":
+            maps = [with_lifted_directions(sgm_depth_map(stack, cams, r, center, hz[r], pp, bp),
+                                           stack) for r in refs]
         elif name == "c_mean":
             maps = [patch_depth_map(stack, cams, r, center, hz[r], replace(pp, best_k=0), bp)
                     for r in refs]
@@ -195,7 +208,7 @@ def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
                 maps_c = [patch_depth_map(stack, cams, r, center, hz[r], pp, bp) for r in refs]
             maps = maps_c if name == "c" else [with_lifted_directions(m, stack) for m in maps_c]
         else:
-            raise SystemExit(f"unknown design {name!r}: use a, b, c_mean, c, c_lift")
+            raise SystemExit(f"unknown design {name!r}: use a, a_lift, b, c_mean, c, c_lift, d")
         sec = (time.process_time() - t0) / len(refs)
         views = {int(r): per_view_depth(m, *gts[r]) for r, m in zip(refs, maps)}
         p = replace(base, max_cost=MAX_COST[name])

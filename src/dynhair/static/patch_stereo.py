@@ -55,7 +55,7 @@ from .mvs import (
     select_neighbors,
 )
 
-__all__ = ["PatchStereoParams", "bandpass", "patch_cost", "patch_depth_map"]
+__all__ = ["PatchStereoParams", "bandpass", "patch_cost", "patch_depth_map", "sgm_depth_map"]
 
 
 @dataclass(frozen=True)
@@ -350,12 +350,91 @@ def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ws, wr, wsum, var, radius, st
     return depth, tilt, cost
 
 
+@numba.njit(cache=True)
+def _cost_volume(z0, step, K, lo, hi, tilts, out_cost, xn, e1, e2, ws, wr, wsum, var, radius,
+                 step_px, fx, fy, ref, nb, R, t, K_, dist, size, img, mask, head_z, margin,
+                 best_k):
+    """(P, K) cost of every pixel at the depth labels ``z0 + k step`` inside its hull interval
+    (the lowest over ``tilts``, whose index is the second result), ``out_cost`` outside it."""
+    P = lo.shape[0]
+    vol = np.full((P, K), out_cost, np.float32)
+    arg = np.zeros((P, K), np.int8)
+    buf = np.empty(nb.shape[0])
+    for p in range(P):
+        k0 = max(int(math.ceil((lo[p] - z0) / step)), 0)
+        k1 = min(int(math.floor((hi[p] - z0) / step)), K - 1)
+        if k1 < k0:                    # an interval shorter than a label: its nearest label
+            k0 = min(max(int(round((0.5 * (lo[p] + hi[p]) - z0) / step)), 0), K - 1)
+            k1 = k0
+        for k in range(k0, k1 + 1):
+            z = z0 + k * step
+            best = 1e9
+            for ti in range(tilts.shape[0]):
+                c = _patch_cost(p, z, tilts[ti], xn, e1, e2, ws, wr, wsum, var, radius, step_px,
+                                fx, fy, ref, nb, R, t, K_, dist, size, img, mask, head_z,
+                                margin, best_k, buf)
+                if c < best:
+                    best = c
+                    arg[p, k] = ti
+            vol[p, k] = best
+    return vol, arg
+
+
 # --------------------------------------------------------------------------- public
 def _windows(stack: ViewStack, reference: int, xs, ys, image, params: PatchStereoParams):
     w, h = stack.size[reference]
     return _reference_windows(xs.astype(np.int64), ys.astype(np.int64), image, reference,
                               params.window_radius, params.window_step, params.sigma_spatial_px,
                               params.sigma_color, int(w), int(h))
+
+
+def _empty(reference, h, w) -> DepthMap:
+    nan1 = np.full((h, w), np.nan, np.float32)
+    nan3 = np.full((h, w, 3), np.nan, np.float32)
+    return DepthMap(reference, nan1, nan3, nan3.copy(), nan1.copy(), nan1.copy())
+
+
+def _hull_pixels(stack, cameras, reference, center, head_z, params):
+    """Neighbours, and the confident hair pixels inside the visual hull with their intervals."""
+    cams = list(cameras)
+    if len(cams) != stack.num_views:
+        raise ValueError(f"{len(cams)} cameras for a stack of {stack.num_views} views")
+    if not 0 <= reference < len(cams):
+        raise ValueError(f"reference view {reference} outside [0, {len(cams)})")
+    cam = cams[reference]
+    h, w = cam.height, cam.width
+    nb = select_neighbors(cams, center, reference, params.neighbors, params.min_angle_deg,
+                          params.max_angle_deg)
+    sel = (stack.mask[reference, :h, :w] > 0) & (stack.conf[reference, :h, :w]
+                                                 >= max(params.min_confidence, 1e-6))
+    none = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+    if len(nb) == 0 or not sel.any():
+        return (nb, *none)
+    ys, xs = np.nonzero(sel)
+    lo, hi = hull_depth_range(cam, stack, reference, xs, ys, center, params.hull_radius_m,
+                              params.hull_samples, params.hull_head_occludes)
+    if head_z is not None:
+        hz = np.asarray(head_z, np.float32)
+        if hz.shape != (h, w):
+            raise ValueError(f"head_z must be the reference view's (H, W) = ({h}, {w}), got "
+                             f"{hz.shape}")
+        hi = np.minimum(hi, hz[ys, xs] - np.float32(params.head_margin_m))
+    ok = np.isfinite(lo) & np.isfinite(hi) & (hi >= lo)
+    return (nb, xs[ok].astype(np.int64), ys[ok].astype(np.int64), lo[ok].astype(np.float64),
+            hi[ok].astype(np.float64))
+
+
+def _depth_map(reference, cam, xs, ys, xn, e1, e2, z, tilt, cost, directions=None) -> DepthMap:
+    """A DepthMap of the given pixels' hypotheses (directions: the line's unless given)."""
+    d_cam = np.cos(tilt)[:, None] * e1 + np.sin(tilt)[:, None] * e2
+    x_cam = np.concatenate([xn, np.ones((len(xn), 1))], 1) * z[:, None]
+    out = _empty(reference, cam.height, cam.width)
+    out.depth[ys, xs] = z
+    out.points[ys, xs] = (x_cam - cam.t) @ cam.R
+    out.direction[ys, xs] = d_cam @ cam.R if directions is None else directions
+    out.cost[ys, xs] = cost
+    out.tilt[ys, xs] = tilt
+    return out
 
 
 def patch_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, tilt,
@@ -411,39 +490,14 @@ def patch_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=No
     DepthMap over the confident hair pixels inside the visual hull; ``cost`` in [0, 1] is the
     mean ``(1 - NCC) / 2`` (not thresholded), ``direction`` the line hypothesis.
     """
-    cams = list(cameras)
-    if len(cams) != stack.num_views:
-        raise ValueError(f"{len(cams)} cameras for a stack of {stack.num_views} views")
-    if not 0 <= reference < len(cams):
-        raise ValueError(f"reference view {reference} outside [0, {len(cams)})")
-    cam = cams[reference]
-    h, w = cam.height, cam.width
-    nb = select_neighbors(cams, center, reference, params.neighbors, params.min_angle_deg,
-                          params.max_angle_deg)
-    depth = np.full((h, w), np.nan, np.float32)
-    empty = DepthMap(reference, depth, np.full((h, w, 3), np.nan, np.float32),
-                     np.full((h, w, 3), np.nan, np.float32), depth.copy(), depth.copy())
-    sel = (stack.mask[reference, :h, :w] > 0) & (stack.conf[reference, :h, :w]
-                                                 >= max(params.min_confidence, 1e-6))
-    if len(nb) == 0 or not sel.any():
-        return empty
-    ys, xs = np.nonzero(sel)
-    lo, hi = hull_depth_range(cam, stack, reference, xs, ys, center, params.hull_radius_m,
-                              params.hull_samples, params.hull_head_occludes)
-    if head_z is not None:
-        hz = np.asarray(head_z, np.float32)
-        if hz.shape != (h, w):
-            raise ValueError(f"head_z must be the reference view's (H, W) = ({h}, {w}), got "
-                             f"{hz.shape}")
-        hi = np.minimum(hi, hz[ys, xs] - np.float32(params.head_margin_m))
-    ok = np.isfinite(lo) & np.isfinite(hi) & (hi >= lo)
-    xs, ys, lo, hi = xs[ok], ys[ok], lo[ok].astype(np.float64), hi[ok].astype(np.float64)
+    cam = list(cameras)[reference] if 0 <= reference < len(cameras) else None
+    nb, xs, ys, lo, hi = _hull_pixels(stack, cameras, reference, center, head_z, params)
     if len(xs) == 0:
-        return empty
+        return _empty(reference, cam.height, cam.width)
     img = bandpass(stack.gray, params.bandpass_sigmas_px) if image is None else image
     xn, e1, e2 = _ray_frames(cam, xs, ys, stack.theta[reference, ys, xs].astype(np.float64))
     ws, wr, wsum, var = _windows(stack, reference, xs, ys, img, params)
-    index = np.full((h, w), -1, np.int64)
+    index = np.full((cam.height, cam.width), -1, np.int64)
     index[ys, xs] = np.arange(len(xs))
     z, tilt, cost = _patchmatch(
         xs.astype(np.int64), ys.astype(np.int64), index, xn, e1, e2, lo, hi, ws, wr, wsum, var,
@@ -451,15 +505,54 @@ def patch_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=No
         reference, nb, stack.R, stack.t, stack.K, stack.dist, stack.size, img, stack.mask,
         stack.head_z, params.head_margin_m, math.radians(params.max_tilt_deg),
         params.iterations, params.refine_steps, params.seed + 7919 * reference, params.best_k)
-    d_cam = np.cos(tilt)[:, None] * e1 + np.sin(tilt)[:, None] * e2
-    x_cam = np.concatenate([xn, np.ones((len(xn), 1))], 1) * z[:, None]
-    out_p = np.full((h, w, 3), np.nan, np.float32)
-    out_d = np.full((h, w, 3), np.nan, np.float32)
-    out_c = np.full((h, w), np.nan, np.float32)
-    out_t = np.full((h, w), np.nan, np.float32)
-    depth[ys, xs] = z
-    out_p[ys, xs] = (x_cam - cam.t) @ cam.R
-    out_d[ys, xs] = d_cam @ cam.R
-    out_c[ys, xs] = cost
-    out_t[ys, xs] = tilt
-    return DepthMap(reference, depth, out_p, out_d, out_c, out_t)
+    return _depth_map(reference, cam, xs, ys, xn, e1, e2, z, tilt, cost)
+
+
+def sgm_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
+                  params: PatchStereoParams = PatchStereoParams(), image=None,
+                  label_step_m: float = 0.001, tilts_deg=(0.0,), p1: float = 0.02,
+                  p2: float = 0.1) -> DepthMap:
+    """The slanted-patch cost over a hull-bounded depth volume, aggregated semi-globally.
+
+    Every confident hair pixel inside the visual hull is scored at depth labels
+    ``label_step_m`` apart shared by the whole view (lowest cost over ``tilts_deg``); labels
+    outside a pixel's hull interval cost 2. :func:`dynhair.static.sgm.sgm_aggregate` sums four
+    scanline paths with penalties ``p1`` (one label) and ``p2`` (more); the depth is the
+    minimising label, parabola-refined. Directions are the best tilt's line at that label.
+
+    Parameters
+    ----------
+    As :func:`patch_depth_map`; label_step_m : metres; tilts_deg : tilts tried per label,
+    degrees; p1, p2 : SGM penalties in cost units (the cost is in [0, 1]).
+
+    Returns
+    -------
+    DepthMap; ``cost`` is the unaggregated cost at the chosen label.
+    """
+    from .sgm import sgm_aggregate, sgm_depths
+
+    cam = list(cameras)[reference] if 0 <= reference < len(cameras) else None
+    nb, xs, ys, lo, hi = _hull_pixels(stack, cameras, reference, center, head_z, params)
+    if len(xs) == 0:
+        return _empty(reference, cam.height, cam.width)
+    img = bandpass(stack.gray, params.bandpass_sigmas_px) if image is None else image
+    xn, e1, e2 = _ray_frames(cam, xs, ys, stack.theta[reference, ys, xs].astype(np.float64))
+    ws, wr, wsum, var = _windows(stack, reference, xs, ys, img, params)
+    z0 = float(lo.min())
+    n_labels = int(math.floor((hi.max() - z0) / label_step_m)) + 1
+    tilts = np.radians(np.asarray(tilts_deg, np.float64))
+    args = (xn, e1, e2, ws, wr, wsum, var, params.window_radius, params.window_step,
+            float(cam.K[0, 0]), float(cam.K[1, 1]), reference, nb, stack.R, stack.t, stack.K,
+            stack.dist, stack.size, img, stack.mask, stack.head_z, params.head_margin_m,
+            params.best_k)
+    if len(tilts) > 127:
+        raise ValueError(f"at most 127 tilts per label, got {len(tilts)}")
+    vol, arg = _cost_volume(z0, label_step_m, n_labels, lo, hi, tilts, 2.0, *args)
+    index = np.full((cam.height, cam.width), -1, np.int64)
+    index[ys, xs] = np.arange(len(xs))
+    z, k = sgm_depths(sgm_aggregate(vol, index, p1, p2), z0, label_step_m)
+    z = np.clip(z, lo, hi)
+    rows = np.arange(len(k))
+    cost = vol[rows, k].astype(np.float64)
+    tilt = tilts[arg[rows, k]]
+    return _depth_map(reference, cam, xs, ys, xn, e1, e2, z, tilt, cost)
