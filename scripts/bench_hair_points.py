@@ -1,7 +1,11 @@
 """Measure §3's line-stereo hair points on a capture: precision / recall, ablations, speed.
 
     PYTHONPATH=src NUMBA_NUM_THREADS=1 python scripts/bench_hair_points.py CAPTURE \
-        --frames 0 --masks gt --out /tmp/lpmvs/bench.json [--variants full,orient,photo]
+        --frames 0 --masks gt --out /tmp/lpmvs/bench.json [--variants full,orient,photo,line]
+
+``line``: the hypothesis' directions instead of the lifted ones (``MVSParams.directions``); with
+``--variants line,full`` the ``full`` maps are the ``line`` maps with their directions lifted
+(the same search; the depth-map seconds of ``full`` are then the lift's alone).
 
 ``--masks gt`` reads a synthetic capture's GT coverage masks (``gt/masks/<view>/%04d.png``,
 any coverage); ``--masks run:RUN`` the ``hair_masks`` stage of a ``dynhair run`` folder; ``--masks gtproj``
@@ -33,7 +37,8 @@ from dynhair.static.fusion import fuse_depth_maps
 from dynhair.static.mvs import MVSParams, _gray, depth_map, head_depth, stack_views
 
 THR = ((0.003, 30.0),)  # --all-thresholds: the HairGS three
-VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0}}
+VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0},
+            "line": {"directions": "line"}}
 
 
 def _projected_masks(cams, gt, vis, dilate=2):
@@ -51,6 +56,18 @@ def _projected_masks(cams, gt, vis, dilate=2):
         m[iv, iu] = 1
         out.append(cv2.dilate(m, np.ones((2 * dilate + 1,) * 2, np.uint8)) > 0)
     return out
+
+
+def _lifted(dm, stack):
+    """A line-direction map with the directions lifted (what ``directions="lift"`` gives)."""
+    from dynhair.static.lift import lift_directions
+    from dynhair.static.mvs import DepthMap
+
+    ok = dm.valid
+    d, _ = lift_directions(dm.points[ok], stack, fallback=dm.direction[ok])
+    dirs = dm.direction.copy()
+    dirs[ok] = d
+    return DepthMap(dm.view, dm.depth, dm.points, dirs, dm.cost, dm.tilt)
 
 
 def _masks(cap, frame, spec, cams=None, gt=None, vis=None):
@@ -119,10 +136,18 @@ def main():
         fr = {"orientation_s_per_view": round(t_orient, 3), "head_zbuffer_s_per_view":
               round(t_head, 3), "hair_pixels_per_view": int(np.mean([m.sum() for m in masks])),
               "variants": {}}
+        line_maps = None
         for name in a.variants.split(","):
             p = replace(base, **VARIANTS[name])
             t0 = time.process_time()
-            maps = [depth_map(stack, cams, r, verts.mean(0), hz[r], p) for r in range(len(cams))]
+            if name == "full" and line_maps is not None and base.directions == "lift":
+                # the same search as "line": lift its maps' directions instead of searching again
+                maps = [_lifted(m, stack) for m in line_maps]
+            else:
+                maps = [depth_map(stack, cams, r, verts.mean(0), hz[r], p)
+                        for r in range(len(cams))]
+            if name == "line":
+                line_maps = maps
             t_pm = (time.process_time() - t0) / len(cams)
             t0 = time.process_time()
             pts = fuse_depth_maps(maps, cams, p)
@@ -139,7 +164,7 @@ def main():
                 "depth_map_s_per_view": round(t_pm, 3), "fusion_s_per_view": round(t_fuse, 3),
                 "hypotheses_per_view": int(np.mean([m.valid.sum() for m in maps])),
                 "fused": score, "raw_3mm_30deg": raw["3mm_30deg"]}
-            if name == "full" and a.ribbons:
+            if name in ("full", "line") and a.ribbons:
                 from dynhair.evaluate.ribbons import score_ribbons
                 from dynhair.static.direction import RibbonsConfig, build_ribbons
 

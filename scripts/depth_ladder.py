@@ -21,8 +21,9 @@ a depth map per view; measured:
   see;
 * CPU seconds per view of the design's depth step (one thread).
 
-Designs: ``a`` today's line PatchMatch (:func:`dynhair.static.mvs.depth_map`), ``a_lift`` its
-depths with lifted directions; ``b`` the front
+Designs: ``a`` the line PatchMatch (:func:`dynhair.static.mvs.depth_map`) with its hypothesis'
+directions (the stereo before issue 23), ``a_lift`` its depths with lifted directions (the
+default since); ``b`` the front
 of the visual hull (first depth inside every other view's mask, the head's z-buffer bounding it)
 with directions lifted from the views' orientations (:func:`dynhair.static.lift.lift_directions`);
 ``c`` photometric PatchMatch of slanted square patches
@@ -193,7 +194,8 @@ def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
         t0 = time.process_time()
         if name in ("a", "a_lift"):
             if maps_a is None:
-                maps_a = [depth_map(stack, cams, r, center, hz[r], base) for r in refs]
+                line = replace(base, directions="line")
+                maps_a = [depth_map(stack, cams, r, center, hz[r], line) for r in refs]
             maps = maps_a if name == "a" else [with_lifted_directions(m, stack) for m in maps_a]
         elif name == "b":
             maps = [hull_front_map(stack, cams, r, center, hz[r], base) for r in refs]

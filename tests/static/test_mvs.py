@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,15 @@ def test_depth_map_recovers_depth_and_direction(scene):
     dot = np.abs(np.sum(dm.direction[ok] * gdir[2][ok], -1))
     assert np.median(err) < 0.002                        # 2 mm at 0.6 m, 0.5 mm pixels
     assert (err < 0.003).mean() > 0.7
+    # directions lifted from the views' orientations (default); on this scene of few crossing
+    # curves a point's projection often lands on another curve, so a little below the line's
+    assert (dot > np.cos(np.radians(20))).mean() > 0.5
+    line = depth_map(stack, cams, 2, [0, 0, 0], None, replace(PARAMS, directions="line"))
+    assert np.allclose(line.depth[ok], dm.depth[ok])            # the search is the same
+    dot = np.abs(np.sum(line.direction[ok] * gdir[2][ok], -1))
     assert (dot > np.cos(np.radians(20))).mean() > 0.6
+    with pytest.raises(ValueError, match="directions"):
+        MVSParams(directions="up")
     # the line projects onto the pixel's own ray: unproject the depth, get the point
     ys, xs = np.nonzero(ok)
     uv, z = cams[2].project(dm.points[ys, xs])
@@ -52,11 +61,17 @@ def test_depth_map_recovers_depth_and_direction(scene):
 
 def test_fused_points_are_precise(scene):
     cams, images, masks, curves, *_ = scene
-    pts = reconstruct_hair_points(images, masks, cams, params=PARAMS)
     tg = np.gradient(curves, axis=1)
     tg /= np.linalg.norm(tg, axis=-1, keepdims=True)
-    r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
+    line = reconstruct_hair_points(images, masks, cams, params=replace(PARAMS, directions="line"))
+    r = precision_recall(line.points, line.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
     assert r.precision > 0.85 and r.recall > 0.5
+    # lifted directions (default): at a wrong depth two views' points get the same lifted
+    # direction and pass the angle check together, so on these few crossing curves
+    # precision falls (0.93 -> 0.78); on the captures recall rises more (docs/hair_points.md)
+    pts = reconstruct_hair_points(images, masks, cams, params=PARAMS)
+    r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
+    assert r.precision > 0.7 and r.recall > 0.5
     assert pts.confidence.min() >= 0 and pts.confidence.max() <= 1
     assert set(np.unique(pts.view)) <= set(range(len(cams)))
 

@@ -50,7 +50,7 @@ def test_stages_write_points_and_resume(capture, tmp_path):
     tg = np.gradient(curves, axis=1)
     tg /= np.linalg.norm(tg, axis=-1, keepdims=True)
     r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
-    assert len(pts) > 500 and r.precision > 0.8
+    assert len(pts) > 500 and r.precision > 0.7      # lifted directions: see test_mvs.py
     stats = json.loads((run / "hair_depth" / "cam02_f000000" / "stats.json").read_text())
     assert stats["hypotheses"] > 0
     again = run_pipeline(root, run, _stages(), progress=False)

@@ -30,7 +30,12 @@ The cost of a hypothesis in one neighbour view ``j`` (:func:`line_cost` document
 and a view whose projection falls outside its hair mask costs 1. The hypothesis' cost is the
 mean of its ``best_k`` lowest view costs among ``neighbors`` views chosen by baseline angle
 (:func:`select_neighbors`), so views that do not see the point (occluded) drop out.
-Per-view maps are fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
+The direction a map reports is, by default (``directions="lift"``), not the hypothesis' line
+but the least-squares intersection of the 2D orientation planes of every view that sees the
+point (Wei et al. 2005, :func:`dynhair.static.lift.lift_directions`); the search keeps its tilt
+for the cost only. On the standard capture this lifts the fused recall of 2-view-seen hair from
+0.22 to 0.33 at 3 mm / 30° (four reference views, ``scripts/depth_ladder.py``). Per-view maps
+are fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
 
 References
 ----------
@@ -103,6 +108,9 @@ class MVSParams:
         from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
+    directions : the direction each pixel's map reports: ``"lift"`` (default) the Wei 2005 lift
+        of the 2D orientations of the views that see the point (the hypothesis' line where
+        fewer than 2 do), ``"line"`` the hypothesis' line (an ablation; docs/hair_points.md).
     seed : random seed of the PatchMatch initialisation and refinement.
     """
 
@@ -132,6 +140,7 @@ class MVSParams:
     min_views: int = 3
     match_radius_px: int = 2
     voxel_m: float = 0.0005
+    directions: str = "lift"
     seed: int = 0
 
     def __post_init__(self):
@@ -155,6 +164,8 @@ class MVSParams:
                 or self.match_radius_px < 0:
             problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0, "
                             "match_radius_px >= 0")
+        if self.directions not in ("lift", "line"):
+            problems.append(f"directions={self.directions!r}: use 'lift' or 'line'")
         if problems:
             raise ValueError("invalid MVSParams: " + "; ".join(problems))
 
@@ -820,7 +831,8 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     Returns
     -------
     DepthMap (every hair pixel with orientation confidence >= ``min_confidence`` that lies in
-    the visual hull, with its best hypothesis, cost not thresholded).
+    the visual hull, with its best hypothesis, cost not thresholded; ``direction`` as
+    ``params.directions`` says, ``tilt`` the hypothesis').
 
     References
     ----------
@@ -871,6 +883,10 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     x_cam = np.concatenate([xn, np.ones((len(xn), 1))], 1) * z[:, None]
     pts = (x_cam - cam.t) @ cam.R
     dirs = d_cam @ cam.R
+    if params.directions == "lift":
+        from .lift import lift_directions
+
+        dirs, _ = lift_directions(pts, stack, fallback=dirs)
     out_p = np.full((h, w, 3), np.nan, np.float32)
     out_d = np.full((h, w, 3), np.nan, np.float32)
     out_c = np.full((h, w), np.nan, np.float32)
