@@ -194,7 +194,7 @@ def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
         t0 = time.process_time()
         if name in ("a", "a_lift"):
             if maps_a is None:
-                line = replace(base, directions="line")
+                line = replace(base, directions="line", stereo="line")
                 maps_a = [depth_map(stack, cams, r, center, hz[r], line) for r in refs]
             maps = maps_a if name == "a" else [with_lifted_directions(m, stack) for m in maps_a]
         elif name == "b":
@@ -247,15 +247,38 @@ def markdown(results) -> str:
     return "\n".join(lines) + "\n"
 
 
+def merge(paths, order) -> list:
+    """One result per capture with the designs of every file, in ``order``."""
+    by_capture = {}
+    for path in paths:
+        for r in json.loads(Path(path).read_text()):
+            key = (r["capture"], tuple(r["reference_views"]))
+            by_capture.setdefault(key, {**r, "designs": {}})["designs"].update(r["designs"])
+    out = []
+    for r in by_capture.values():
+        r["designs"] = {k: r["designs"][k] for k in order if k in r["designs"]}
+        out.append(r)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("captures", nargs="+", help="CAPTURE[:gt|:gtproj|:run:RUN]")
-    ap.add_argument("--designs", default="a,b,c_mean,c,c_lift")
+    ap.add_argument("captures", nargs="*", help="CAPTURE[:gt|:gtproj|:run:RUN]")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="instead of measuring: merge the designs of earlier runs' --out files "
+                    "(same captures and reference views) into one --markdown table")
+    ap.add_argument("--designs", default="a,a_lift,b,c_mean,c,c_lift,d")
     ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--frame", type=int, default=0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--markdown", default=None)
     a = ap.parse_args()
+    if a.merge:
+        text = markdown(merge(a.merge, a.designs.split(",")))
+        if a.markdown:
+            Path(a.markdown).write_text(text)
+        print(text)
+        return
     results = []
     for spec in a.captures:
         results.append(ladder(spec, a.designs.split(","), a.views, a.frame))

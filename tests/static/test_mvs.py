@@ -25,7 +25,8 @@ from dynhair.static.mvs import (  # noqa: E402
     stack_views,
 )
 
-PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4)  # a tiny scene: 4 sweeps
+# a tiny scene: 4 sweeps; its views are 20° apart, where "auto" would take the patch stereo
+PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4, stereo="line")
 
 
 @pytest.fixture(scope="module")

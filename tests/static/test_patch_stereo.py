@@ -94,3 +94,19 @@ def test_bad_parameters_are_refused():
     with pytest.raises(ValueError, match="min_views"):
         lift_directions(np.zeros((1, 3)), None, min_views=1)
     assert bandpass(np.ones((8, 8)), (0, 0)).dtype == np.float32
+
+
+def test_auto_takes_the_patch_stereo_on_a_dense_rig(scene):
+    from dynhair.static.mvs import baseline_deg, depth_map
+
+    cams, _, _, _, gd, _, stack = scene
+    assert 19 < baseline_deg(cams, [0, 0, 0], 2, 1) < 21        # the scene's views: 20° apart
+    auto = depth_map(stack, cams, 2, [0, 0, 0], None, MVSParams(iterations=1))
+    patch = depth_map(stack, cams, 2, [0, 0, 0], None, MVSParams(stereo="patch", iterations=1))
+    np.testing.assert_array_equal(auto.depth, patch.depth)
+    assert np.nanmax(auto.cost) <= MVSParams().patch_max_cost
+    line = depth_map(stack, cams, 2, [0, 0, 0], None,
+                     MVSParams(iterations=1, patch_max_baseline_deg=10))
+    assert not np.array_equal(np.isfinite(line.depth), np.isfinite(auto.depth))
+    with pytest.raises(ValueError, match="stereo"):
+        MVSParams(stereo="sgm")

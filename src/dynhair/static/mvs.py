@@ -56,8 +56,8 @@ from scipy import ndimage
 from dynhair.capture.camera import distort_normalized, normalized_to_pixel
 from dynhair.geometry.raster import NEAR, rasterize_triangles
 
-__all__ = ["DepthMap", "MVSParams", "ViewStack", "depth_map", "head_depth", "hull_depth_range",
-           "line_cost", "select_neighbors", "stack_views"]
+__all__ = ["DepthMap", "MVSParams", "ViewStack", "baseline_deg", "depth_map", "head_depth",
+           "hull_depth_range", "line_cost", "select_neighbors", "stack_views"]
 
 
 
@@ -108,6 +108,18 @@ class MVSParams:
         from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
+    stereo : which cost and search give the depth: ``"line"`` this module's line PatchMatch,
+        ``"patch"`` the photometric PatchMatch of slanted square patches
+        (:func:`dynhair.static.patch_stereo.patch_depth_map`, default parameters, hypotheses
+        above ``patch_max_cost`` dropped), ``"auto"`` (default) the patch stereo where the
+        reference view's nearest neighbour is at most ``patch_max_baseline_deg`` away, the line
+        stereo elsewhere. The depth ladder (docs/hair_points.md): on the 21-view rig (20-27°
+        apart) the patch stereo's fused recall is 0.42 against the line's 0.28 (directions
+        lifted, four reference views); on every capture with neighbours 37° or more apart the
+        line stereo's is higher.
+    patch_max_baseline_deg : see ``stereo`` (30).
+    patch_max_cost : the patch stereo's hypotheses above this cost are dropped (0.4: NCC
+        below 0.2).
     directions : the direction each pixel's map reports: ``"lift"`` (default) the Wei 2005 lift
         of the 2D orientations of the views that see the point (the hypothesis' line where
         fewer than 2 do), ``"line"`` the hypothesis' line (an ablation; docs/hair_points.md).
@@ -140,6 +152,9 @@ class MVSParams:
     min_views: int = 3
     match_radius_px: int = 2
     voxel_m: float = 0.0005
+    stereo: str = "auto"
+    patch_max_baseline_deg: float = 30.0
+    patch_max_cost: float = 0.4
     directions: str = "lift"
     seed: int = 0
 
@@ -164,6 +179,8 @@ class MVSParams:
                 or self.match_radius_px < 0:
             problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0, "
                             "match_radius_px >= 0")
+        if self.stereo not in ("auto", "line", "patch"):
+            problems.append(f"stereo={self.stereo!r}: use 'auto', 'line' or 'patch'")
         if self.directions not in ("lift", "line"):
             problems.append(f"directions={self.directions!r}: use 'lift' or 'line'")
         if problems:
@@ -813,9 +830,40 @@ def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, 
     return out
 
 
+def baseline_deg(cameras, center, a: int, b: int) -> float:
+    """Angle between the rays from views ``a`` and ``b``'s camera centres to ``center``, degrees."""
+    c = np.asarray(center, np.float64).reshape(3)
+    ra, rb = cameras[a].center - c, cameras[b].center - c
+    cos = ra @ rb / max(np.linalg.norm(ra) * np.linalg.norm(rb), 1e-12)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def _patch_map(stack, cams, reference, center, head_z, params: MVSParams) -> DepthMap:
+    """The slanted-patch stereo's map, costs above ``patch_max_cost`` dropped, directions as
+    ``params.directions``."""
+    from .patch_stereo import PatchStereoParams, patch_depth_map
+
+    pp = PatchStereoParams(min_confidence=params.min_confidence,
+                           min_angle_deg=params.min_angle_deg, max_angle_deg=params.max_angle_deg,
+                           hull_samples=params.hull_samples, hull_radius_m=params.hull_radius_m,
+                           hull_head_occludes=params.hull_head_occludes,
+                           head_margin_m=params.head_margin_m, seed=params.seed)
+    dm = patch_depth_map(stack, cams, reference, center, head_z, pp)
+    drop = ~(dm.cost <= params.patch_max_cost)
+    for a in (dm.depth, dm.points, dm.direction, dm.cost, dm.tilt):
+        a[drop] = np.nan
+    if params.directions == "lift" and dm.valid.any():
+        from .lift import lift_directions
+
+        ok = dm.valid
+        dm.direction[ok], _ = lift_directions(dm.points[ok], stack, fallback=dm.direction[ok])
+    return dm
+
+
 def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
               params: MVSParams = MVSParams()) -> DepthMap:
-    """Line-aware PatchMatch stereo of one reference view.
+    """Hair depth map of one reference view: line-aware PatchMatch stereo, or on a dense rig
+    the slanted-patch photometric stereo (``params.stereo``), directions lifted.
 
     Parameters
     ----------
@@ -847,6 +895,9 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     h, w = cam.height, cam.width
     nb = select_neighbors(cams, center, reference, params.neighbors, params.min_angle_deg,
                           params.max_angle_deg)
+    if params.stereo == "patch" or (params.stereo == "auto" and len(nb) and baseline_deg(
+            cams, center, reference, nb[0]) <= params.patch_max_baseline_deg):
+        return _patch_map(stack, cams, reference, center, head_z, params)
     depth = np.full((h, w), np.nan, np.float32)
     empty = DepthMap(reference, depth, np.full((h, w, 3), np.nan, np.float32),
                      np.full((h, w, 3), np.nan, np.float32), depth.copy(), depth.copy())
