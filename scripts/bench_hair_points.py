@@ -33,8 +33,9 @@ from dynhair.capture import load_capture
 from dynhair.evaluate.hair_points import score_hair_points
 from dynhair.geometry.visibility import strand_visibility
 from dynhair.orient import orientation_field
+from dynhair.static.depth import hair_depth_map
 from dynhair.static.fusion import fuse_depth_maps
-from dynhair.static.mvs import MVSParams, _gray, depth_map, head_depth, stack_views
+from dynhair.static.mvs import MVSParams, _gray, head_depth, stack_views
 
 THR = ((0.003, 30.0),)  # --all-thresholds: the HairGS three
 VARIANTS = {"full": {}, "orient": {"alpha": 1.0}, "photo": {"alpha": 0.0},
@@ -144,7 +145,7 @@ def main():
                 # the same search as "line": lift its maps' directions instead of searching again
                 maps = [_lifted(m, stack) for m in line_maps]
             else:
-                maps = [depth_map(stack, cams, r, verts.mean(0), hz[r], p)
+                maps = [hair_depth_map(stack, cams, r, verts.mean(0), hz[r], p)
                         for r in range(len(cams))]
             if name == "line":
                 line_maps = maps

@@ -14,6 +14,7 @@ from line_scene import make_scene  # noqa: E402
 
 from dynhair.capture.camera import Camera  # noqa: E402
 from dynhair.evaluate.geometry import precision_recall  # noqa: E402
+from dynhair.static.depth import hair_depth_map  # noqa: E402
 from dynhair.static.fusion import consistency_counts, fuse_depth_maps, reconstruct_hair_points  # noqa: E402
 from dynhair.static.mvs import (  # noqa: E402
     DepthMap,
@@ -44,13 +45,14 @@ def test_depth_map_recovers_depth_and_direction(scene):
     dot = np.abs(np.sum(dm.direction[ok] * gdir[2][ok], -1))
     assert np.median(err) < 0.002                        # 2 mm at 0.6 m, 0.5 mm pixels
     assert (err < 0.003).mean() > 0.7
-    # directions lifted from the views' orientations (default); on this scene of few crossing
-    # curves a point's projection often lands on another curve, so a little below the line's
-    assert (dot > np.cos(np.radians(20))).mean() > 0.5
-    line = depth_map(stack, cams, 2, [0, 0, 0], None, replace(PARAMS, directions="line"))
-    assert np.allclose(line.depth[ok], dm.depth[ok])            # the search is the same
-    dot = np.abs(np.sum(line.direction[ok] * gdir[2][ok], -1))
     assert (dot > np.cos(np.radians(20))).mean() > 0.6
+    # the hair_depth step: the same search (PARAMS.stereo is "line"), directions lifted from
+    # the views' orientations; on this scene of few crossing curves a point's projection often
+    # lands on another curve, so a little below the line's
+    lifted = hair_depth_map(stack, cams, 2, [0, 0, 0], None, PARAMS)
+    assert np.allclose(lifted.depth[ok], dm.depth[ok])
+    dot = np.abs(np.sum(lifted.direction[ok] * gdir[2][ok], -1))
+    assert (dot > np.cos(np.radians(20))).mean() > 0.5
     with pytest.raises(ValueError, match="directions"):
         MVSParams(directions="up")
     # the line projects onto the pixel's own ray: unproject the depth, get the point

@@ -97,7 +97,8 @@ def test_bad_parameters_are_refused():
 
 
 def test_auto_takes_the_patch_stereo_on_a_dense_rig(scene):
-    from dynhair.static.mvs import baseline_deg, depth_map
+    from dynhair.static.depth import hair_depth_map as depth_map
+    from dynhair.static.mvs import baseline_deg
 
     cams, _, _, _, gd, _, stack = scene
     assert 19 < baseline_deg(cams, [0, 0, 0], 2, 1) < 21        # the scene's views: 20° apart

@@ -1,11 +1,11 @@
-"""Pipeline stages of §3's oriented hair points: orientation maps, line-stereo depth maps, fusion.
+"""Pipeline stages of §3's oriented hair points: orientation maps, depth maps, fusion.
 
-Thin adapters over :mod:`dynhair.static.mvs` and :mod:`dynhair.static.fusion`. Outputs
+Thin adapters over :mod:`dynhair.static.depth` and :mod:`dynhair.static.fusion`. Outputs
 under ``RUN/`` (item folder names are the pipeline's, :attr:`dynhair.pipeline.stage.Item.name`)::
 
     hair_orientation/<view>_f<frame>/orientation.npz   theta (H, W) float16 radians [0, pi),
                                                        confidence (H, W) float16 [0, 1]
-    hair_depth/<view>_f<frame>/depth.npz               sparse line-stereo map of the view:
+    hair_depth/<view>_f<frame>/depth.npz               sparse depth map of the view:
         width, height, view (int), pixels (P,) int32 flat index y * W + x, depth (P,) float32
         camera z metres, points (P, 3) float32 world metres, direction (P, 3) float32 unit
         world, cost (P,) float32 [0, 1], tilt (P,) float32 radians; plus stats.json
@@ -110,8 +110,9 @@ def _frame_stack(ctx, frame, params, head_vertices, head_faces):
 
 
 def depth_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
-    """``hair_depth`` (per view·frame): the line-stereo map of one reference view."""
-    from dynhair.static.mvs import depth_map
+    """``hair_depth`` (per view·frame): one reference view's depth and direction map
+    (:func:`dynhair.static.depth.hair_depth_map`)."""
+    from dynhair.static.depth import hair_depth_map
 
     start = time.perf_counter()
     cap = ctx.capture()
@@ -119,7 +120,7 @@ def depth_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
     cams, stack, hz = _frame_stack(ctx, item.frame, config, verts, faces)
     ref = cap.view_names.index(item.view)
     loaded = time.perf_counter()
-    dm = depth_map(stack, cams, ref, verts.mean(0), hz[ref], config)
+    dm = hair_depth_map(stack, cams, ref, verts.mean(0), hz[ref], config)
     save_depth_map(out / "depth.npz", dm)
     kept = dm.valid & (dm.cost <= config.max_cost)
     (out / "stats.json").write_text(json.dumps({

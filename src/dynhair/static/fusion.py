@@ -212,7 +212,8 @@ def reconstruct_hair_points(images, masks, cameras, head_vertices=None, head_fac
     ----------
     Xu et al. 2014 §3; Nam et al. 2019 §4.
     """
-    from .mvs import depth_map, head_depth, stack_views
+    from .depth import hair_depth_map
+    from .mvs import head_depth, stack_views
 
     cams = list(cameras)
     has_head = head_vertices is not None and head_faces is not None and len(head_vertices)
@@ -222,7 +223,7 @@ def reconstruct_hair_points(images, masks, cameras, head_vertices=None, head_fac
         center = np.asarray(head_vertices, np.float64).reshape(-1, 3).mean(0)
     else:
         center = _hull_center(stack, cams)
-    maps = [depth_map(stack, cams, r, center, hz[r] if has_head else None, params)
+    maps = [hair_depth_map(stack, cams, r, center, hz[r] if has_head else None, params)
             for r in range(len(cams))]
     pts = fuse_depth_maps(maps, cams, params)
     return (pts, maps) if return_maps else pts

@@ -30,12 +30,9 @@ The cost of a hypothesis in one neighbour view ``j`` (:func:`line_cost` document
 and a view whose projection falls outside its hair mask costs 1. The hypothesis' cost is the
 mean of its ``best_k`` lowest view costs among ``neighbors`` views chosen by baseline angle
 (:func:`select_neighbors`), so views that do not see the point (occluded) drop out.
-The direction a map reports is, by default (``directions="lift"``), not the hypothesis' line
-but the least-squares intersection of the 2D orientation planes of every view that sees the
-point (Wei et al. 2005, :func:`dynhair.static.lift.lift_directions`); the search keeps its tilt
-for the cost only. On the standard capture this lifts the fused recall of 2-view-seen hair from
-0.22 to 0.33 at 3 mm / 30° (four reference views, ``scripts/depth_ladder.py``). Per-view maps
-are fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
+The hair_depth step (:func:`dynhair.static.depth.hair_depth_map`) runs this stereo on sparse
+rigs and replaces its directions by the lift of the views' 2D orientations. Per-view maps are
+fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
 
 References
 ----------
@@ -838,32 +835,10 @@ def baseline_deg(cameras, center, a: int, b: int) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
-def _patch_map(stack, cams, reference, center, head_z, params: MVSParams) -> DepthMap:
-    """The slanted-patch stereo's map, costs above ``patch_max_cost`` dropped, directions as
-    ``params.directions``."""
-    from .patch_stereo import PatchStereoParams, patch_depth_map
-
-    pp = PatchStereoParams(min_confidence=params.min_confidence,
-                           min_angle_deg=params.min_angle_deg, max_angle_deg=params.max_angle_deg,
-                           hull_samples=params.hull_samples, hull_radius_m=params.hull_radius_m,
-                           hull_head_occludes=params.hull_head_occludes,
-                           head_margin_m=params.head_margin_m, seed=params.seed)
-    dm = patch_depth_map(stack, cams, reference, center, head_z, pp)
-    drop = ~(dm.cost <= params.patch_max_cost)
-    for a in (dm.depth, dm.points, dm.direction, dm.cost, dm.tilt):
-        a[drop] = np.nan
-    if params.directions == "lift" and dm.valid.any():
-        from .lift import lift_directions
-
-        ok = dm.valid
-        dm.direction[ok], _ = lift_directions(dm.points[ok], stack, fallback=dm.direction[ok])
-    return dm
-
-
 def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
               params: MVSParams = MVSParams()) -> DepthMap:
-    """Hair depth map of one reference view: line-aware PatchMatch stereo, or on a dense rig
-    the slanted-patch photometric stereo (``params.stereo``), directions lifted.
+    """Line-aware PatchMatch stereo of one reference view (directions: the hypothesis' line;
+    :func:`dynhair.static.depth.hair_depth_map` chooses the stereo and lifts them).
 
     Parameters
     ----------
@@ -879,8 +854,7 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     Returns
     -------
     DepthMap (every hair pixel with orientation confidence >= ``min_confidence`` that lies in
-    the visual hull, with its best hypothesis, cost not thresholded; ``direction`` as
-    ``params.directions`` says, ``tilt`` the hypothesis').
+    the visual hull, with its best hypothesis, cost not thresholded).
 
     References
     ----------
@@ -895,9 +869,6 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     h, w = cam.height, cam.width
     nb = select_neighbors(cams, center, reference, params.neighbors, params.min_angle_deg,
                           params.max_angle_deg)
-    if params.stereo == "patch" or (params.stereo == "auto" and len(nb) and baseline_deg(
-            cams, center, reference, nb[0]) <= params.patch_max_baseline_deg):
-        return _patch_map(stack, cams, reference, center, head_z, params)
     depth = np.full((h, w), np.nan, np.float32)
     empty = DepthMap(reference, depth, np.full((h, w, 3), np.nan, np.float32),
                      np.full((h, w, 3), np.nan, np.float32), depth.copy(), depth.copy())
@@ -934,10 +905,6 @@ def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
     x_cam = np.concatenate([xn, np.ones((len(xn), 1))], 1) * z[:, None]
     pts = (x_cam - cam.t) @ cam.R
     dirs = d_cam @ cam.R
-    if params.directions == "lift":
-        from .lift import lift_directions
-
-        dirs, _ = lift_directions(pts, stack, fallback=dirs)
     out_p = np.full((h, w, 3), np.nan, np.float32)
     out_d = np.full((h, w, 3), np.nan, np.float32)
     out_c = np.full((h, w), np.nan, np.float32)
