@@ -533,15 +533,17 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
                           f"{100 * r['ribbons']['direction_right']:.1f} %",
                           f"{r['seconds']:.1f}") for r in ceiling]
     return ["## Directed hair ribbons (§3) against ground truth", "",
-            "`dynhair run` up to the `ribbons` stage (line-stereo depth maps per view, fused "
+            "`dynhair run` up to the `ribbons` stage (depth maps per view: line stereo, or "
+            "the slanted-patch stereo where views are 30° apart or closer, directions lifted; "
+            "fused "
             "oriented points, linked isocurves, direction of growth by minimum cut), scored at "
             "3 mm / 30° (HairGS protocol, tangents unsigned unless *signed*) on up to four "
             "frames: precision, recall of the GT hair that two or more views see (*located*), "
             "recall of all GT hair; signed precision and the share of matched ribbon length "
             "whose direction of growth is right; *orientation / photometric term only*: the "
             "two ablations of the stereo cost. Synthetic captures: the issue's 12 views × "
-            "640×480, one frame; `blender_shake` has no painted masks to train the hair "
-            "classifier on. Bar (issue 16): precision ≥ 0.85, located recall ≥ 0.5, "
+            "640×480, one frame; a capture without painted masks to train the hair classifier "
+            "on is reported as such. Bar (issue 16): precision ≥ 0.85, located recall ≥ 0.5, "
             "direction right ≥ 90 %.", "",
             "| capture | what | frames | precision | located recall | recall (all) | signed "
             "precision | direction right | precision 2 mm / 4 mm |",
