@@ -105,7 +105,8 @@ class MVSParams:
         from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
-    stereo : which cost and search give the depth: ``"line"`` this module's line PatchMatch,
+    stereo : which cost and search give the hair_depth step's depth
+        (:func:`dynhair.static.depth.hair_depth_map`): ``"line"`` this module's line PatchMatch,
         ``"patch"`` the photometric PatchMatch of slanted square patches
         (:func:`dynhair.static.patch_stereo.patch_depth_map`, default parameters, hypotheses
         above ``patch_max_cost`` dropped), ``"auto"`` (default) the patch stereo where the
