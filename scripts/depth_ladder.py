@@ -145,7 +145,7 @@ def per_view_depth(dm, sz, sd, sel):
             if len(cosang) else None}
 
 
-def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
+def ladder(spec: str, designs, n_views: int, frame: int, smooth_sigma: float = 1.5) -> dict:
     if ":run:" in spec:
         path, masks_spec = spec.split(":run:")[0], "run:" + spec.split(":run:")[1]
     elif spec.rsplit(":", 1)[-1] in ("gt", "gtproj"):
@@ -164,7 +164,8 @@ def ladder(spec: str, designs, n_views: int, frame: int) -> dict:
     base = MVSParams()
     t0 = time.process_time()
     th, cf = zip(*[orientation_field(_gray(im), n_orientations=base.n_orientations,
-                                     refine_passes=base.refine_passes, mask=m)
+                                     refine_passes=base.refine_passes, mask=m,
+                                     smooth_sigma=smooth_sigma)
                    for im, m in zip(images, masks)])
     t_orient = (time.process_time() - t0) / len(cams)
     hz = [head_depth(c, verts, faces) for c in cams]
@@ -270,6 +271,8 @@ def main():
     ap.add_argument("--designs", default="a,a_lift,b,c_mean,c,c_lift,d")
     ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--frame", type=int, default=0)
+    ap.add_argument("--smooth-sigma", type=float, default=1.5,
+                    help="the orientation refinement's final smoothing, pixels (default 1.5)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--markdown", default=None)
     a = ap.parse_args()
@@ -281,7 +284,7 @@ def main():
         return
     results = []
     for spec in a.captures:
-        results.append(ladder(spec, a.designs.split(","), a.views, a.frame))
+        results.append(ladder(spec, a.designs.split(","), a.views, a.frame, a.smooth_sigma))
         if a.out:
             Path(a.out).write_text(json.dumps(results, indent=1))
         if a.markdown:
