@@ -127,7 +127,8 @@ def main():
         masks = _masks(cap, frame, a.masks, cams, gt, vis)
         t0 = time.process_time()
         th, cf = zip(*[orientation_field(_gray(im), n_orientations=base.n_orientations,
-                                         refine_passes=base.refine_passes, mask=m)
+                                         refine_passes=base.refine_passes, mask=m,
+                                         smooth_sigma=base.orientation_smooth_px)
                        for im, m in zip(images, masks)])
         t_orient = (time.process_time() - t0) / len(cams)
         t0 = time.process_time()

@@ -145,7 +145,7 @@ def per_view_depth(dm, sz, sd, sel):
             if len(cosang) else None}
 
 
-def ladder(spec: str, designs, n_views: int, frame: int, smooth_sigma: float = 1.5) -> dict:
+def ladder(spec: str, designs, n_views: int, frame: int, smooth_sigma: float = 5.0) -> dict:
     if ":run:" in spec:
         path, masks_spec = spec.split(":run:")[0], "run:" + spec.split(":run:")[1]
     elif spec.rsplit(":", 1)[-1] in ("gt", "gtproj"):
@@ -271,8 +271,9 @@ def main():
     ap.add_argument("--designs", default="a,a_lift,b,c_mean,c,c_lift,d")
     ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--frame", type=int, default=0)
-    ap.add_argument("--smooth-sigma", type=float, default=1.5,
-                    help="the orientation refinement's final smoothing, pixels (default 1.5)")
+    ap.add_argument("--smooth-sigma", type=float, default=MVSParams().orientation_smooth_px,
+                    help="the orientation refinement's final smoothing, pixels (default: "
+                    "MVSParams'; the ladder tables used 1.5, the default before)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--markdown", default=None)
     a = ap.parse_args()

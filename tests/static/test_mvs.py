@@ -26,8 +26,11 @@ from dynhair.static.mvs import (  # noqa: E402
     stack_views,
 )
 
-# a tiny scene: 4 sweeps; its views are 20° apart, where "auto" would take the patch stereo
-PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4, stereo="line")
+# a tiny scene: 4 sweeps; its views are 20° apart, where "auto" would take the patch stereo;
+# its curves are isolated 1-2 px lines, which the captures' 5 px orientation smoothing would
+# blur into the background, so the field's own 1.5 px
+PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4, stereo="line",
+                   orientation_smooth_px=1.5)
 
 
 @pytest.fixture(scope="module")

@@ -38,7 +38,8 @@ def _stages():
                   outputs=("mask.png",)),
             Stage("head_tracking", track_head_stage, HeadTrackingConfig(source="given"),
                   inputs=("chessboard",), outputs=("head_track.npz",), granularity="capture"),
-            *mvs_stages(HairOrientationConfig(), MVSParams(min_confidence=0.1))]
+            # the drawn scene's isolated curves: the field's own 1.5 px smoothing (test_mvs.py)
+            *mvs_stages(HairOrientationConfig(smooth_sigma=1.5), MVSParams(min_confidence=0.1))]
 
 
 def test_stages_write_points_and_resume(capture, tmp_path):

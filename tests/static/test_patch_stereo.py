@@ -29,8 +29,9 @@ PARAMS = PatchStereoParams(iterations=4, window_radius=3, window_step=1, neighbo
 @pytest.fixture(scope="module")
 def scene():
     cams, images, masks, curves, gd, gdir = make_scene()
-    return cams, images, masks, curves, gd, gdir, stack_views(cams, images, masks,
-                                                              params=MVSParams())
+    # isolated 1-2 px curves: the field's own 1.5 px smoothing (see test_mvs.py)
+    return cams, images, masks, curves, gd, gdir, stack_views(
+        cams, images, masks, params=MVSParams(orientation_smooth_px=1.5))
 
 
 def test_patch_depth_map_recovers_depth(scene):

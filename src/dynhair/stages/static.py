@@ -34,11 +34,15 @@ __all__ = ["HairOrientationConfig", "load_depth_map", "mvs_stages", "read_hair_p
 
 @dataclass(frozen=True)
 class HairOrientationConfig:
-    """Orientation fields for the stereo: bank size and Chai refinement passes
-    (:func:`dynhair.orient.orientation_field`; the Gabor sigma, lambda are the paper's 2, 4 px)."""
+    """Orientation fields for the stereo: bank size, Chai refinement passes and the
+    refinement's final smoothing in pixels (:func:`dynhair.orient.orientation_field`; the Gabor
+    sigma, lambda are the paper's 2, 4 px). Smoothing 5 px rather than the field's 1.5 halves
+    the median 2D orientation error on blender_dev (18.3° -> 7.9°) and cuts it on the rig
+    (31.5° -> 22.2°) and standard (24.3° -> 21.9°); downstream see docs/hair_points.md."""
 
     n_orientations: int = 36
     refine_passes: int = 1
+    smooth_sigma: float = 5.0
 
 
 def save_depth_map(path, dm: DepthMap) -> Path:
@@ -85,7 +89,8 @@ def orientation_stage(item: Item, config: HairOrientationConfig, ctx, out: Path)
     image = ctx.capture().view(item.view).source.read(item.frame)
     mask = _mask(ctx, item.view, item.frame)
     theta, conf = orientation_field(_gray(image), n_orientations=config.n_orientations,
-                                    refine_passes=config.refine_passes, mask=mask)
+                                    refine_passes=config.refine_passes, mask=mask,
+                                    smooth_sigma=config.smooth_sigma)
     np.savez_compressed(out / "orientation.npz", theta=theta.astype(np.float16),
                         confidence=conf.astype(np.float16))
     (out / "stats.json").write_text(json.dumps(

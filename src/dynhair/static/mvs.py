@@ -69,8 +69,9 @@ class MVSParams:
         (12 views, 640x480, 10k strands), fused points at 3 mm / 30° with these defaults:
         precision 0.857, recall of the 2-view-seen hair 0.401, 2.3 CPU s per view
         (docs/hair_points.md has all four captures).
-    n_orientations, refine_passes : the orientation field's bank size and Chai refinement
-        passes (36, 1) when the maps are computed here.
+    n_orientations, refine_passes, orientation_smooth_px : the orientation field's bank size,
+        Chai refinement passes and final smoothing in pixels (36, 1, 5.0) when the maps are
+        computed here (the ``hair_orientation`` stage's defaults).
     neighbors : neighbour views per reference view, chosen by baseline angle (4).
     best_k : the cost is the mean of this many lowest view costs (2).
     min_angle_deg, max_angle_deg : baseline angles (between the rays from the two camera
@@ -127,6 +128,7 @@ class MVSParams:
     min_confidence: float = 0.1
     n_orientations: int = 36
     refine_passes: int = 1
+    orientation_smooth_px: float = 5.0
     neighbors: int = 4
     best_k: int = 2
     min_angle_deg: float = 4.0
@@ -302,7 +304,8 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
             from dynhair.orient import orientation_field
 
             t_i, c_i = orientation_field(g, n_orientations=params.n_orientations,
-                                         refine_passes=params.refine_passes, mask=m)
+                                         refine_passes=params.refine_passes, mask=m,
+                                         smooth_sigma=params.orientation_smooth_px)
         else:
             t_i, c_i = np.asarray(theta[i], np.float32), np.asarray(conf[i], np.float32)
             if t_i.shape != m.shape or c_i.shape != m.shape:
