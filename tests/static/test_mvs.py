@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from line_scene import make_scene  # noqa: E402
 
 from dynhair.capture.camera import Camera  # noqa: E402
 from dynhair.evaluate.geometry import precision_recall  # noqa: E402
+from dynhair.static.depth import hair_depth_map  # noqa: E402
 from dynhair.static.fusion import consistency_counts, fuse_depth_maps, reconstruct_hair_points  # noqa: E402
 from dynhair.static.mvs import (  # noqa: E402
     DepthMap,
@@ -24,7 +26,11 @@ from dynhair.static.mvs import (  # noqa: E402
     stack_views,
 )
 
-PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4)  # a tiny scene: 4 sweeps
+# a tiny scene: 4 sweeps; its views are 20° apart, where "auto" would take the patch stereo;
+# its curves are isolated 1-2 px lines, which the captures' 5 px orientation smoothing would
+# blur into the background, so the field's own 1.5 px
+PARAMS = MVSParams(min_confidence=0.1, n_orientations=36, iterations=4, stereo="line",
+                   orientation_smooth_px=1.5)
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +49,15 @@ def test_depth_map_recovers_depth_and_direction(scene):
     assert np.median(err) < 0.002                        # 2 mm at 0.6 m, 0.5 mm pixels
     assert (err < 0.003).mean() > 0.7
     assert (dot > np.cos(np.radians(20))).mean() > 0.6
+    # the hair_depth step: the same search (PARAMS.stereo is "line"), directions lifted from
+    # the views' orientations; on this scene of few crossing curves a point's projection often
+    # lands on another curve, so a little below the line's
+    lifted = hair_depth_map(stack, cams, 2, [0, 0, 0], None, PARAMS)
+    assert np.allclose(lifted.depth[ok], dm.depth[ok])
+    dot = np.abs(np.sum(lifted.direction[ok] * gdir[2][ok], -1))
+    assert (dot > np.cos(np.radians(20))).mean() > 0.5
+    with pytest.raises(ValueError, match="directions"):
+        MVSParams(directions="up")
     # the line projects onto the pixel's own ray: unproject the depth, get the point
     ys, xs = np.nonzero(ok)
     uv, z = cams[2].project(dm.points[ys, xs])
@@ -52,11 +67,17 @@ def test_depth_map_recovers_depth_and_direction(scene):
 
 def test_fused_points_are_precise(scene):
     cams, images, masks, curves, *_ = scene
-    pts = reconstruct_hair_points(images, masks, cams, params=PARAMS)
     tg = np.gradient(curves, axis=1)
     tg /= np.linalg.norm(tg, axis=-1, keepdims=True)
-    r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
+    line = reconstruct_hair_points(images, masks, cams, params=replace(PARAMS, directions="line"))
+    r = precision_recall(line.points, line.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
     assert r.precision > 0.85 and r.recall > 0.5
+    # lifted directions (default): at a wrong depth two views' points get the same lifted
+    # direction and pass the angle check together, so on these few crossing curves
+    # precision falls (0.93 -> 0.78); on the captures recall rises more (docs/hair_points.md)
+    pts = reconstruct_hair_points(images, masks, cams, params=PARAMS)
+    r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
+    assert r.precision > 0.7 and r.recall > 0.5
     assert pts.confidence.min() >= 0 and pts.confidence.max() <= 1
     assert set(np.unique(pts.view)) <= set(range(len(cams)))
 

@@ -38,7 +38,8 @@ def _stages():
                   outputs=("mask.png",)),
             Stage("head_tracking", track_head_stage, HeadTrackingConfig(source="given"),
                   inputs=("chessboard",), outputs=("head_track.npz",), granularity="capture"),
-            *mvs_stages(HairOrientationConfig(), MVSParams(min_confidence=0.1))]
+            # the drawn scene's isolated curves: the field's own 1.5 px smoothing (test_mvs.py)
+            *mvs_stages(HairOrientationConfig(smooth_sigma=1.5), MVSParams(min_confidence=0.1))]
 
 
 def test_stages_write_points_and_resume(capture, tmp_path):
@@ -50,7 +51,7 @@ def test_stages_write_points_and_resume(capture, tmp_path):
     tg = np.gradient(curves, axis=1)
     tg /= np.linalg.norm(tg, axis=-1, keepdims=True)
     r = precision_recall(pts.points, pts.tangents, curves.reshape(-1, 3), tg.reshape(-1, 3))
-    assert len(pts) > 500 and r.precision > 0.8
+    assert len(pts) > 500 and r.precision > 0.7      # lifted directions: see test_mvs.py
     stats = json.loads((run / "hair_depth" / "cam02_f000000" / "stats.json").read_text())
     assert stats["hypotheses"] > 0
     again = run_pipeline(root, run, _stages(), progress=False)

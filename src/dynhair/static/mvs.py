@@ -30,7 +30,9 @@ The cost of a hypothesis in one neighbour view ``j`` (:func:`line_cost` document
 and a view whose projection falls outside its hair mask costs 1. The hypothesis' cost is the
 mean of its ``best_k`` lowest view costs among ``neighbors`` views chosen by baseline angle
 (:func:`select_neighbors`), so views that do not see the point (occluded) drop out.
-Per-view maps are fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
+The hair_depth step (:func:`dynhair.static.depth.hair_depth_map`) runs this stereo on sparse
+rigs and replaces its directions by the lift of the views' 2D orientations. Per-view maps are
+fused by :func:`dynhair.static.fusion.fuse_depth_maps`.
 
 References
 ----------
@@ -51,8 +53,8 @@ from scipy import ndimage
 from dynhair.capture.camera import distort_normalized, normalized_to_pixel
 from dynhair.geometry.raster import NEAR, rasterize_triangles
 
-__all__ = ["DepthMap", "MVSParams", "ViewStack", "depth_map", "head_depth", "hull_depth_range",
-           "line_cost", "select_neighbors", "stack_views"]
+__all__ = ["DepthMap", "MVSParams", "ViewStack", "baseline_deg", "depth_map", "head_depth",
+           "hull_depth_range", "line_cost", "select_neighbors", "stack_views"]
 
 
 
@@ -67,8 +69,9 @@ class MVSParams:
         (12 views, 640x480, 10k strands), fused points at 3 mm / 30° with these defaults:
         precision 0.857, recall of the 2-view-seen hair 0.401, 2.3 CPU s per view
         (docs/hair_points.md has all four captures).
-    n_orientations, refine_passes : the orientation field's bank size and Chai refinement
-        passes (36, 1) when the maps are computed here.
+    n_orientations, refine_passes, orientation_smooth_px : the orientation field's bank size,
+        Chai refinement passes and final smoothing in pixels (36, 1, 5.0) when the maps are
+        computed here (the ``hair_orientation`` stage's defaults).
     neighbors : neighbour views per reference view, chosen by baseline angle (4).
     best_k : the cost is the mean of this many lowest view costs (2).
     min_angle_deg, max_angle_deg : baseline angles (between the rays from the two camera
@@ -103,12 +106,29 @@ class MVSParams:
         from 0.81 to 0.90 (``scripts/ceiling_hair_points.py``).
     voxel_m : fused points are thinned to the most confident one per voxel of this size,
         metres (0.0005; 0 keeps all).
+    stereo : which cost and search give the hair_depth step's depth
+        (:func:`dynhair.static.depth.hair_depth_map`): ``"line"`` this module's line PatchMatch,
+        ``"patch"`` the photometric PatchMatch of slanted square patches
+        (:func:`dynhair.static.patch_stereo.patch_depth_map`, default parameters, hypotheses
+        above ``patch_max_cost`` dropped), ``"auto"`` (default) the patch stereo where the
+        reference view's nearest neighbour is at most ``patch_max_baseline_deg`` away, the line
+        stereo elsewhere. The depth ladder (docs/hair_points.md): on the 21-view rig (20-27°
+        apart) the patch stereo's fused recall is 0.42 against the line's 0.28 (directions
+        lifted, four reference views); on every capture with neighbours 37° or more apart the
+        line stereo's is higher.
+    patch_max_baseline_deg : see ``stereo`` (30).
+    patch_max_cost : the patch stereo's hypotheses above this cost are dropped (0.4: NCC
+        below 0.2).
+    directions : the direction each pixel's map reports: ``"lift"`` (default) the Wei 2005 lift
+        of the 2D orientations of the views that see the point (the hypothesis' line where
+        fewer than 2 do), ``"line"`` the hypothesis' line (an ablation; docs/hair_points.md).
     seed : random seed of the PatchMatch initialisation and refinement.
     """
 
     min_confidence: float = 0.1
     n_orientations: int = 36
     refine_passes: int = 1
+    orientation_smooth_px: float = 5.0
     neighbors: int = 4
     best_k: int = 2
     min_angle_deg: float = 4.0
@@ -132,6 +152,10 @@ class MVSParams:
     min_views: int = 3
     match_radius_px: int = 2
     voxel_m: float = 0.0005
+    stereo: str = "auto"
+    patch_max_baseline_deg: float = 30.0
+    patch_max_cost: float = 0.4
+    directions: str = "lift"
     seed: int = 0
 
     def __post_init__(self):
@@ -155,6 +179,10 @@ class MVSParams:
                 or self.match_radius_px < 0:
             problems.append("need hull_radius_m > 0, voxel_m >= 0, mask_dilate_px >= 0, "
                             "match_radius_px >= 0")
+        if self.stereo not in ("auto", "line", "patch"):
+            problems.append(f"stereo={self.stereo!r}: use 'auto', 'line' or 'patch'")
+        if self.directions not in ("lift", "line"):
+            problems.append(f"directions={self.directions!r}: use 'lift' or 'line'")
         if problems:
             raise ValueError("invalid MVSParams: " + "; ".join(problems))
 
@@ -276,7 +304,8 @@ def stack_views(cameras, images, masks, theta=None, conf=None,
             from dynhair.orient import orientation_field
 
             t_i, c_i = orientation_field(g, n_orientations=params.n_orientations,
-                                         refine_passes=params.refine_passes, mask=m)
+                                         refine_passes=params.refine_passes, mask=m,
+                                         smooth_sigma=params.orientation_smooth_px)
         else:
             t_i, c_i = np.asarray(theta[i], np.float32), np.asarray(conf[i], np.float32)
             if t_i.shape != m.shape or c_i.shape != m.shape:
@@ -802,9 +831,18 @@ def line_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth, 
     return out
 
 
+def baseline_deg(cameras, center, a: int, b: int) -> float:
+    """Angle between the rays from views ``a`` and ``b``'s camera centres to ``center``, degrees."""
+    c = np.asarray(center, np.float64).reshape(3)
+    ra, rb = cameras[a].center - c, cameras[b].center - c
+    cos = ra @ rb / max(np.linalg.norm(ra) * np.linalg.norm(rb), 1e-12)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
 def depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
               params: MVSParams = MVSParams()) -> DepthMap:
-    """Line-aware PatchMatch stereo of one reference view.
+    """Line-aware PatchMatch stereo of one reference view (directions: the hypothesis' line;
+    :func:`dynhair.static.depth.hair_depth_map` chooses the stereo and lifts them).
 
     Parameters
     ----------
