@@ -19,7 +19,9 @@ flag is set only when the writer is closed cleanly with every frame written. A s
 left by an interrupted run therefore never opens as complete: :func:`open_dynamic_strands`
 names the missing frames, and ``DynamicStrandsWriter(path, ..., resume=True)`` writes
 them. Frame flags live in their own chunks (not in one attrs document), so several
-processes may write disjoint frames of one store at once (``partial=True``).
+processes may write disjoint frames of one store at once (``partial=True``). A pipeline
+writes its stores at :func:`partial_store_path` and moves them into place with
+:func:`commit_store` once complete, so the final name only ever holds a finished store.
 
 Examples
 --------
@@ -54,6 +56,8 @@ __all__ = [
     "DynamicStrandsWriter",
     "write_dynamic_strands",
     "open_dynamic_strands",
+    "partial_store_path",
+    "commit_store",
     "save_npz",
     "load_npz",
 ]
@@ -279,6 +283,56 @@ def write_dynamic_strands(path, strands: DynamicStrands, attrs: dict | None = No
                               overwrite=overwrite, **writer_kwargs) as w:
         for f in range(t):
             w.write_frame(f, strands.positions[f], strands.valid[f])
+
+
+def partial_store_path(path) -> Path:
+    """Where a store meant for ``path`` is written until it is complete:
+    ``.<name>.partial`` beside it (see :func:`commit_store`)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.partial")
+
+
+def commit_store(partial, path) -> Path:
+    """Move a complete store written at ``partial`` into place at ``path``.
+
+    The store is written away from its final name (:func:`partial_store_path`) and renamed
+    only once its writer closed it complete, so ``path`` either does not exist or holds a
+    complete store: a run killed at any moment (``SIGKILL``) never leaves one there that
+    looks finished. An older store at ``path`` is moved aside first and removed after the
+    rename.
+
+    Raises
+    ------
+    IncompleteStoreError
+        When ``partial`` is not complete (nothing is moved).
+    """
+    partial, path = Path(partial), Path(path)
+    g = _open_group(partial, mode="r")
+    if not g.attrs.get("complete", False):
+        raise IncompleteStoreError(partial, np.flatnonzero(g["written"][...] == 0))
+    old = path.with_name(f".{path.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    if path.exists():
+        os.replace(path, old)
+    os.replace(partial, path)
+    _fsync_dir(path.parent)
+    if old.exists():
+        shutil.rmtree(old)
+    return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def _open_group(path, mode="r"):

@@ -24,6 +24,7 @@ from .stage import (
     Item,
     UndeclaredInputError,
     depends_on,
+    frame_span,
     item_dependencies,
     window_frames,
 )
@@ -92,7 +93,7 @@ class StageContext:
     views : tuple of str
         View names of the capture, in order.
     frames : int
-        Number of frames T.
+        Number of frames T of the capture.
     upstream : dict of str to UpstreamInfo
         The stages named in the stage's inputs.
     item : Item
@@ -103,6 +104,9 @@ class StageContext:
         The stage's ``all_views``: a view item may read every view of its upstream stages.
     own : UpstreamInfo or None
         The running stage itself (read by :meth:`previous`), for a multi-pass stage.
+    run_frames : range or None
+        The frames this stage runs when a run covers part of the capture
+        (``dynhair run --frames A:B``: ``range(A, B)``); None: all T (:attr:`frame_range`).
     """
 
     stage: str
@@ -116,6 +120,7 @@ class StageContext:
     window: int = 0
     all_views: bool = False
     own: UpstreamInfo | None = None
+    run_frames: range | None = None
 
     def capture(self):
         """The capture, loaded with :func:`dynhair.capture.load_capture` (cached per process)."""
@@ -127,9 +132,15 @@ class StageContext:
         return self.item.pass_index or 1
 
     @property
+    def frame_range(self) -> range:
+        """The frames this stage runs: the whole capture, or the run's ``--frames A:B``
+        (capture frame numbers; a capture or view item covers exactly these)."""
+        return frame_span(self.frames if self.run_frames is None else self.run_frames)
+
+    @property
     def window_frames(self) -> range:
         """Frames t − k … t + k of the current item, clipped (all frames for an item without one)."""
-        return window_frames(self.item, self.window, self.frames)
+        return window_frames(self.item, self.window, self.frame_range)
 
     def _upstream(self, stage: str) -> UpstreamInfo:
         try:
@@ -148,7 +159,8 @@ class StageContext:
         the window's frames for a windowed item.
         """
         info = self._upstream(stage)
-        return item_dependencies(self.item, self.window, info.granularity, self.views, self.frames,
+        return item_dependencies(self.item, self.window, info.granularity, self.views,
+                                 self.frame_range,
                                  self.all_views)
 
     def _check(self, stage: str, info: UpstreamInfo, item: Item) -> None:
@@ -162,13 +174,13 @@ class StageContext:
                 f"stage {self.stage!r} item {self.item}: {stage!r} is a {info.granularity.value} stage, "
                 f"it has no item {item.name!r}"
             )
-        bad_frame = item.frame is not None and not 0 <= item.frame < self.frames
+        bad_frame = item.frame is not None and item.frame not in self.frame_range
         if bad_frame or (item.view is not None and item.view not in self.views):
             raise UndeclaredInputError(f"stage {self.stage!r}: {stage!r} has no item {item.name!r} in this capture")
         if not depends_on(self.item, self.window, item, self.all_views):
             raise UndeclaredInputError(
                 f"stage {self.stage!r} item {self.item.in_pass(None)} reads {stage!r} item {item.name}, "
-                f"outside what it declared: {_window_text(self.item, self.window, self.frames)}; "
+                f"outside what it declared: {_window_text(self.item, self.window, self.frame_range)}; "
                 "widen Stage.window or read within it"
             )
 

@@ -40,6 +40,7 @@ from .stage import (
     Item,
     Stage,
     canonical_config_json,
+    frame_span,
     item_dependencies,
     stage_key,
     topological_order,
@@ -172,28 +173,35 @@ def _item_done(item_dir: Path, key: str, verify: bool) -> dict | None:
     return marker
 
 
-def _prepare_stage_dir(stage_dir: Path, items: list[Item], key: str, verify: bool, force: bool) -> dict[str, dict]:
+def _prepare_stage_dir(stage_dir: Path, items: list[Item], key: str, verify: bool, force: bool,
+                       every: list[Item] | None = None) -> dict[str, dict]:
     """Clean a stage folder; return the markers of items done under ``key`` (inputs not yet checked).
 
     Removes stale ``.tmp-*`` folders, items of another key or without a marker,
-    and items that are no longer part of the stage (e.g. fewer frames or passes).
+    and items that are no longer part of the stage (e.g. fewer frames or passes); items of
+    ``every`` (the stage's items over the whole capture) outside ``items`` (a run over part
+    of the frames) are left as they are.
     Whether a returned item is still valid also depends on its inputs hash, which
     the caller checks once the upstream items are final.
     """
     stage_dir.mkdir(parents=True, exist_ok=True)
     wanted = {it.name for it in items}
+    kept = {it.name for it in every or ()} - wanted
     done: dict[str, dict] = {}
     for entry in sorted(stage_dir.iterdir()):
         name = entry.name
         if name.startswith(TMP_PREFIX):
             remove_tree(entry)
+        elif entry.is_dir() and name in kept:
+            continue
         elif entry.is_dir():
             marker = None if force or name not in wanted else _item_done(entry, key, verify)
             if marker is None:
                 remove_tree(entry)
             else:
                 done[name] = marker
-        elif name.endswith(".error.txt") and name[: -len(".error.txt")] not in wanted:
+        elif (name.endswith(".error.txt") and name[: -len(".error.txt")] not in wanted
+              and name[: -len(".error.txt")] not in kept):
             entry.unlink()
     return done
 
@@ -249,6 +257,7 @@ def run_pipeline(
     force: bool = False,
     progress: bool = True,
     verify: bool = False,
+    frames: range | None = None,
 ) -> RunSummary:
     """Run stages over a capture, resuming from what ``run_dir`` already holds.
 
@@ -273,6 +282,13 @@ def run_pipeline(
         Show a rich progress bar per stage on stderr.
     verify : bool
         Re-hash the files of finished items instead of checking sizes only.
+    frames : range, optional
+        Run only frames ``frames.start`` … ``frames.stop - 1`` of the capture (numbered
+        as in the capture; ``dynhair run --frames A:B``). Frame items keep their capture
+        frame number, so a later run over an overlapping range reuses the ones it shares;
+        frame items outside the range are left as they are. Stages marked
+        ``whole_capture`` run over every frame regardless; capture, sequence and view
+        items of the other stages are keyed by the range (:func:`stage_key`).
 
     Returns
     -------
@@ -292,14 +308,31 @@ def run_pipeline(
     selected = _select(ordered, only)
     forced = {s.name for s in selected} if only is None else set(only)
     index = read_capture_index(capture_path)
+    whole = range(index.frames)
+    if frames is not None:
+        frames = frame_span(frames)
+        if frames.stop > index.frames:
+            raise PipelineError(f"frames {frames.start}:{frames.stop} run past the capture's "
+                                f"{index.frames} frames (0:{index.frames}); use a range inside it")
+    span = whole if frames is None or frames == whole else frames
+    partial = span != whole
+    named = {s.name: s for s in ordered}
+    for s in ordered:
+        bad = [u for u in s.upstream if s.whole_capture and not named[u].whole_capture]
+        if partial and bad:
+            raise PipelineError(f"stage {s.name!r} runs over the whole capture but reads "
+                                f"{bad}, which follow the frame range; mark them whole_capture")
     fingerprint = capture_fingerprint(index.root)
     run_dir = Path(run_dir).expanduser().resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
     summary = RunSummary(run_dir=run_dir, capture=index.root)
 
     keys: dict[str, str] = {}
+    stage_frames = {s.name: whole if s.whole_capture else span for s in ordered}
     for s in ordered:
-        keys[s.name] = stage_key(s, {u: keys[u] for u in s.upstream}, fingerprint)
+        ranged = partial and not s.whole_capture and not s.granularity.has_frame
+        keys[s.name] = stage_key(s, {u: keys[u] for u in s.upstream}, fingerprint,
+                                 frames=span if ranged else None)
     by_name = {s.name: s for s in ordered}
 
     own_executor = executor is None
@@ -312,6 +345,7 @@ def run_pipeline(
                 {
                     "capture": str(index.root),
                     "capture_fingerprint": fingerprint,
+                    "frames": [span.start, span.stop],
                     "stages": [
                         {"name": s.name, "key": keys[s.name], "inputs": list(s.inputs),
                          "granularity": s.granularity.value, "window": s.window, "passes": s.passes}
@@ -322,7 +356,8 @@ def run_pipeline(
             )
             hashes: dict[str, dict[str, str]] = {}  # stage -> item (last pass) -> content hash
             for s in selected:
-                job = _StageJob(s, keys, by_name, index, fingerprint, run_dir, hashes)
+                job = _StageJob(s, keys, by_name, index, fingerprint, run_dir, hashes,
+                                stage_frames[s.name])
                 summary.stages.append(job.run(executor, bars, force=s.name in forced and force, verify=verify))
     finally:
         if own_executor:
@@ -341,10 +376,11 @@ class _StageJob:
     fingerprint: str
     run_dir: Path
     hashes: dict[str, dict[str, str]]
+    frames: range  # the frames this stage runs (the capture's, or a run's range)
 
     def _inputs_hash(self, item: Item, own: dict[str, str]) -> str:
         """Inputs hash of ``item``: upstream items it depends on, and its previous pass."""
-        st, views, frames = self.stage, self.index.views, self.index.frames
+        st, views, frames = self.stage, self.index.views, self.frames
         entries = []
         for u in st.upstream:
             table = self.hashes[u]
@@ -362,8 +398,9 @@ class _StageJob:
         stage, run_dir, index = self.stage, self.run_dir, self.index
         key = self.keys[stage.name]
         stage_dir = run_dir / stage.name
-        items = stage.items(index.views, index.frames)
-        candidates = _prepare_stage_dir(stage_dir, items, key, verify, force)
+        items = stage.items(index.views, self.frames)
+        every = stage.items(index.views, index.frames)   # items of other ranges are kept
+        candidates = _prepare_stage_dir(stage_dir, items, key, verify, force, every)
         result = StageSummary(stage.name, key, stage_dir, len(items))
         upstream = {
             u: UpstreamInfo(u, run_dir / u, self.by_name[u].granularity, self.keys[u], self.by_name[u].passes)
@@ -377,6 +414,7 @@ class _StageJob:
             capture_fingerprint=self.fingerprint,
             views=index.views,
             frames=index.frames,
+            run_frames=None if self.frames == range(index.frames) else self.frames,
             upstream=upstream,
             window=stage.window,
             all_views=stage.all_views,

@@ -109,6 +109,7 @@ __all__ = [
     "stage_key",
     "topological_order",
     "window_frames",
+    "frame_span",
 ]
 
 CAPTURE_INPUT = "capture"
@@ -206,7 +207,7 @@ class Item:
 
 
 def enumerate_items(
-    granularity: Granularity | str, views: Sequence[str], frames: int, passes: int = 1
+    granularity: Granularity | str, views: Sequence[str], frames: int | range, passes: int = 1
 ) -> list[Item]:
     """All items of a stage, in a stable order (passes, then views, then frames).
 
@@ -216,8 +217,9 @@ def enumerate_items(
         What one item covers.
     views : sequence of str
         View names of the capture, in ``capture.json`` order.
-    frames : int
-        Number of frames T of the capture.
+    frames : int or range
+        Number of frames T of the capture, or the frames run (``range(a, b)``: frames
+        a … b − 1, see :func:`frame_span`).
     passes : int
         Passes n of the stage; with n > 1 every item exists once per pass.
 
@@ -240,16 +242,33 @@ def enumerate_items(
     elif g is Granularity.VIEW:
         base = [Item(view=v) for v in views]
     elif g is Granularity.FRAME:
-        base = [Item(frame=t) for t in range(frames)]
+        base = [Item(frame=t) for t in frame_span(frames)]
     else:
-        base = [Item(view=v, frame=t) for v in views for t in range(frames)]
+        base = [Item(view=v, frame=t) for v in views for t in frame_span(frames)]
     if passes == 1:
         return base
     return [it.in_pass(p) for p in range(1, passes + 1) for it in base]
 
 
-def window_frames(item: Item, window: int, frames: int) -> range:
-    """Frames t − k … t + k of a frame item's window, clipped to 0 … T − 1.
+def frame_span(frames: int | range) -> range:
+    """The frames a run covers: ``range(T)`` for a number of frames T, else the range itself
+    (``dynhair run --frames A:B``: frames A … B − 1, numbered as in the capture).
+
+    Examples
+    --------
+    >>> frame_span(3), frame_span(range(2, 5))
+    (range(0, 3), range(2, 5))
+    """
+    if isinstance(frames, range):
+        if frames.step != 1 or len(frames) == 0 or frames.start < 0:
+            raise ValueError(f"frames {frames}: need a non-empty range of step 1 from >= 0")
+        return frames
+    return range(int(frames))
+
+
+def window_frames(item: Item, window: int, frames: int | range) -> range:
+    """Frames t − k … t + k of a frame item's window, clipped to the frames run
+    (0 … T − 1, or the range).
 
     Parameters
     ----------
@@ -257,8 +276,8 @@ def window_frames(item: Item, window: int, frames: int) -> range:
         The reading item; without a frame, its window is the whole sequence.
     window : int
         Half-width k of the window in frames (0: the item's own frame).
-    frames : int
-        Number of frames T.
+    frames : int or range
+        Number of frames T, or the frames run (:func:`frame_span`).
 
     Returns
     -------
@@ -271,9 +290,10 @@ def window_frames(item: Item, window: int, frames: int) -> range:
     >>> window_frames(Item(), 3, 10)
     range(0, 10)
     """
+    span = frame_span(frames)
     if item.frame is None:
-        return range(frames)
-    return range(max(0, item.frame - window), min(frames, item.frame + window + 1))
+        return span
+    return range(max(span.start, item.frame - window), min(span.stop, item.frame + window + 1))
 
 
 def depends_on(item: Item, window: int, upstream: Item, all_views: bool = False) -> bool:
@@ -300,8 +320,8 @@ def depends_on(item: Item, window: int, upstream: Item, all_views: bool = False)
 
 
 def item_dependencies(
-    item: Item, window: int, upstream: Granularity | str, views: Sequence[str], frames: int,
-    all_views: bool = False,
+    item: Item, window: int, upstream: Granularity | str, views: Sequence[str],
+    frames: int | range, all_views: bool = False,
 ) -> list[Item]:
     """The items of an upstream stage that ``item`` depends on, in order (views, then frames).
 
@@ -315,8 +335,8 @@ def item_dependencies(
         Granularity of the upstream stage.
     views : sequence of str
         View names of the capture.
-    frames : int
-        Number of frames T.
+    frames : int or range
+        Number of frames T, or the frames run (:func:`frame_span`).
     all_views : bool
         The reading stage's ``all_views``: every view of the upstream, not only its own.
 
@@ -469,6 +489,13 @@ class Stage:
         A view item reads every view of its upstream stages (at the frames of its
         window), not only its own: multi-view stereo needs the other views' masks
         and orientations at its frame. Part of the cache key when set.
+    whole_capture : bool
+        The stage runs over every frame of the capture whatever frames a run asks for
+        (``run_pipeline(frames=range(a, b))``, ``dynhair run --frames A:B``): a stage whose
+        items ignore the frames (a classifier trained once) or one whose result must not
+        depend on the range, so that the frame items reading it are reused between ranges
+        (the head pose, smoothed over the whole sequence). Its upstream stages must be
+        whole-capture too.
 
     Examples
     --------
@@ -486,6 +513,7 @@ class Stage:
     window: int = 0
     passes: int = 1
     all_views: bool = False
+    whole_capture: bool = False
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not _SAFE_NAME.match(self.name) or self.name == CAPTURE_INPUT:
@@ -534,7 +562,7 @@ class Stage:
         """Inputs that are stages (``inputs`` without ``"capture"``)."""
         return tuple(i for i in self.inputs if i != CAPTURE_INPUT)
 
-    def items(self, views: Sequence[str], frames: int) -> list[Item]:
+    def items(self, views: Sequence[str], frames: int | range) -> list[Item]:
         """Every item of the stage, all passes (see :func:`enumerate_items`)."""
         return enumerate_items(self.granularity, views, frames, self.passes)
 
@@ -543,7 +571,8 @@ class Stage:
         return item.in_pass(self.passes if self.passes > 1 else None)
 
 
-def stage_key(stage: Stage, upstream_keys: dict[str, str], capture_fingerprint: str) -> str:
+def stage_key(stage: Stage, upstream_keys: dict[str, str], capture_fingerprint: str,
+              frames: range | None = None) -> str:
     """Cache key of a stage: sha256 hex over everything its results depend on.
 
     Parameters
@@ -553,6 +582,10 @@ def stage_key(stage: Stage, upstream_keys: dict[str, str], capture_fingerprint: 
         Keys of the stages named in ``stage.inputs``.
     capture_fingerprint : str
         :func:`dynhair.pipeline.cache.capture_fingerprint` of the capture.
+    frames : range or None
+        The frames of a run over part of the capture, for a stage whose items span frames
+        (capture, sequence and view items: their results depend on the range; frame items
+        do not, so they are shared between ranges); None: the whole capture.
     """
     payload = {
         "stage": stage.name,
@@ -564,6 +597,7 @@ def stage_key(stage: Stage, upstream_keys: dict[str, str], capture_fingerprint: 
         "config": canonical_config_json(stage.config),
         "upstream": {name: upstream_keys[name] for name in sorted(stage.upstream)},
         "capture": capture_fingerprint,
+        **({"frames": [frames.start, frames.stop]} if frames is not None else {}),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 

@@ -207,8 +207,8 @@ def _init_values(grid: VoxelGrid, init, ids) -> np.ndarray | None:
 
 
 def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None, *,
-                    band_m: float | None = 0.015, mask=None, tol: float = 1e-5,
-                    maxiter: int = 100) -> np.ndarray:
+                    band_m: float | None = 0.015, mask=None, include=None,
+                    tol: float = 1e-5, maxiter: int = 100) -> np.ndarray:
     """The diffused 3D direction field of §5.1.
 
     Parameters
@@ -226,7 +226,10 @@ def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None
     band_m : float or None
         Solve only within this distance (metres) of a known voxel; None: the whole box.
     mask : (X, Y, Z) bool array, optional
-        Solve only inside it (e.g. the visual hull), intersected with the band.
+        Solve only inside it, intersected with the band.
+    include : (X, Y, Z) bool array, optional
+        Solve there too, however far from a known voxel (the visual hull of the hair masks:
+        where no ribbon speaks, the field is the diffusion of the known directions).
     tol : float
         Relative residual of the solve.
     maxiter : int
@@ -264,6 +267,11 @@ def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None
         if m.shape != grid.shape:
             raise ValueError(f"mask {m.shape} must match the grid {grid.shape}")
         band &= m | known3
+    if include is not None:
+        inc = np.asarray(include, bool)
+        if inc.shape != grid.shape:
+            raise ValueError(f"include {inc.shape} must match the grid {grid.shape}")
+        band |= inc
     region = band & ~known3
     ids = np.flatnonzero(region)
     x0 = _init_values(grid, init, ids)

@@ -13,6 +13,12 @@ ribbons of that frame:
    ribbon and head voxels;
 4. one strand grown from every root (:func:`~dynhair.spacetime.growing.grow_strands`).
 
+With a ``hull`` (:class:`~dynhair.spacetime.hull.HairHull`, the frame's hair masks), the
+grid also covers the visual hull of the masks, the direction field is solved inside the
+hull too (where no ribbon speaks it is the diffusion of the roots' and ribbons'
+directions), and the volume a strand may grow in is ``D <= d_bound`` **or** the hull
+outside the head (D is set to 0 on the hull's voxels).
+
 Length correction needs the whole sequence: :func:`dynhair.spacetime.lengths.correct_lengths`
 on the stacked ``valid`` afterwards.
 
@@ -69,6 +75,9 @@ class GrowParams:
         Weight of a root against a ribbon point of confidence 1 in a shared voxel.
     tol : float
         Relative residual of the Laplace solves.
+    hull_radius_m : float
+        With a hull: the hair lies within this distance of the head's centre, metres (the
+        hull is carved there, as §3 does).
     """
 
     voxel_m: float = 0.003
@@ -82,6 +91,7 @@ class GrowParams:
     distance_band_m: float | None = 0.03
     root_weight: float = 1.0
     tol: float = 1e-5
+    hull_radius_m: float = 0.45
 
 
 @dataclass(frozen=True)
@@ -99,7 +109,7 @@ class FrameStrands:
     direction : (X, Y, Z, 3) float32
         The diffused direction field (pass it, with ``grid``, as the next frame's ``init``).
     distance : (X, Y, Z) float32
-        The interior distance field D, metres.
+        The interior distance field D, metres (0 on the hull's voxels, with a hull).
     seconds : dict
         Wall time of each step (``grid``, ``direction``, ``distance``, ``grow``), seconds.
     """
@@ -114,7 +124,7 @@ class FrameStrands:
 
 def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
                   head_vertices_world=None, head_faces=None, params: GrowParams = GrowParams(),
-                  init_field=None, *, ribbon_confidence=None) -> FrameStrands:
+                  init_field=None, *, ribbon_confidence=None, hull=None) -> FrameStrands:
     """Grow one frame's strands from its directed ribbons (§5.1–§5.2, no warping, no EM).
 
     Parameters
@@ -138,6 +148,9 @@ def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
         The previous frame's direction field, the warm start of the solve.
     ribbon_confidence : (P,) float array, optional
         Weight of each ribbon point in the direction field (ribbons' ``confidence``).
+    hull : HairHull or None
+        The frame's visual hull of the hair masks (:class:`dynhair.spacetime.hull.HairHull`):
+        strands may also grow inside it, outside the head (module docstring).
 
     Returns
     -------
@@ -162,7 +175,22 @@ def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
     pts = np.concatenate([ribbons.points.astype(np.float64), roots])
     if len(pts) == 0:
         raise ValueError("frame_strands needs ribbon points or roots")
-    grid = VoxelGrid.around(pts, voxel=params.voxel_m, margin=params.margin_m)
+    have_head = head_vertices_world is not None and head_faces is not None
+    box = pts
+    if hull is not None:
+        center = (np.asarray(head_vertices_world, np.float64).mean(0) if have_head
+                  else roots.mean(0) if len(roots) else pts.mean(0))
+        bounds = hull.bounds(center, params.hull_radius_m)
+        if bounds is not None:
+            box = np.concatenate([pts, np.stack(bounds)])
+    grid = VoxelGrid.around(box, voxel=params.voxel_m, margin=params.margin_m)
+    head_mask = (head_occupancy(grid, head_vertices_world, head_faces) if have_head
+                 else None)
+    inside = None
+    if hull is not None:
+        inside = hull.carve(grid)
+        if head_mask is not None:
+            inside &= ~head_mask
     dirs = np.concatenate([ribbons.tangents().astype(np.float64), rdirs])
     weights = np.concatenate([conf, np.full(len(roots), params.root_weight)])
     t1 = time.perf_counter()
@@ -170,15 +198,14 @@ def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
     if isinstance(init, FrameStrands):
         init = (init.grid, init.direction)
     direction = direction_field(grid, pts, dirs, weights, init=init, band_m=params.band_m,
-                                tol=params.tol)
+                                tol=params.tol, include=inside)
     t2 = time.perf_counter()
-    head_mask = None
-    if head_vertices_world is not None and head_faces is not None:
-        head_mask = head_occupancy(grid, head_vertices_world, head_faces)
     hair = ribbons.points if ribbons.num_points else roots
     distance = interior_distance(grid, hair, head_mask=head_mask,
                                  method=params.distance_method,
                                  band_m=params.distance_band_m, tol=params.tol)
+    if inside is not None:
+        distance[inside] = 0.0
     t3 = time.perf_counter()
     strands, valid = grow_strands(roots, rdirs, grid, direction, distance,
                                   step_m=params.step_m, d_bound_m=params.d_bound_m,

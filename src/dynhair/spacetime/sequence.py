@@ -63,6 +63,7 @@ class SpacetimeParams:
     visibility : use hair/head occlusion (``visibility`` callable of the inputs) when
         collecting paths, for the warps of §5.1 and §5.3.
     baseline : also write the per-frame baseline (own ribbons only, no warping, no EM).
+    hull : let strands grow in the visual hull of the hair masks too (``inputs.hull``).
     """
 
     grow: GrowParams = GrowParams()
@@ -74,6 +75,7 @@ class SpacetimeParams:
     points: int = 32
     visibility: bool = True
     baseline: bool = True
+    hull: bool = True
 
     def digest(self) -> str:
         text = json.dumps(asdict(self), sort_keys=True, default=str)
@@ -86,8 +88,10 @@ class SequenceInputs:
 
     Attributes
     ----------
-    num_frames : int, T.
+    num_frames : int, T (frames ``first_frame`` … ``first_frame + T - 1`` of the capture).
     ribbons : ``ribbons(t) -> RibbonSet``, frame t's directed ribbons.
+    (Every callable and the path indices take the capture's frame numbers ``t``; the
+    checkpoints and the output store count from 0 = ``first_frame``.)
     roots_head : (N, 3) float, scalp roots in head coordinates, metres.
     root_dirs_head : (N, 3) float, their unit growth directions, head coordinates.
     head_pose : ``head_pose(t) -> (R (3, 3), T (3,))`` head → world.
@@ -96,6 +100,9 @@ class SequenceInputs:
     head_vertices : (V, 3) float head mesh, head coordinates (or None).
     head_faces : (F, 3) int (or None).
     fps : float.
+    hull : ``hull(t) -> HairHull`` (:class:`dynhair.spacetime.hull.HairHull`, the frame's
+        hair masks) or None.
+    first_frame : int, the capture's frame number of the first frame.
     """
 
     num_frames: int
@@ -108,6 +115,8 @@ class SequenceInputs:
     head_vertices: np.ndarray | None = None
     head_faces: np.ndarray | None = None
     fps: float = 120.0
+    hull: Callable | None = None
+    first_frame: int = 0
     extra: dict = field(default_factory=dict)
 
     def head_motion(self, t_from: int, t_to: int):
@@ -199,7 +208,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     ----------
     Xu et al. 2014, §5.1–§5.3.
     """
-    from ..export.store import DynamicStrandsWriter
+    from ..export.store import DynamicStrandsWriter, commit_store, partial_store_path
 
     say = log or (lambda _m: None)
     work = Path(work_dir)
@@ -211,12 +220,14 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
         shutil.rmtree(work)
         work.mkdir(parents=True)
         for store in (strands_path, baseline_path):
-            if store is not None and Path(store).exists():
-                shutil.rmtree(store)
+            for p in ((store, partial_store_path(store)) if store is not None else ()):
+                if Path(p).exists():
+                    shutil.rmtree(p)
         state = {"digest": digest, "frames_done": [], "seconds": {}, "warp": {},
                  "em": {"energies": [], "changes": []}}
     (work / "fields").mkdir(exist_ok=True)
     T = int(inputs.num_frames)
+    t0 = int(inputs.first_frame)
     roots_head = np.asarray(inputs.roots_head, np.float64)
     dirs_head = np.asarray(inputs.root_dirs_head, np.float64)
     N, Kg, K = len(roots_head), int(params.grow.max_points), int(params.points)
@@ -242,15 +253,17 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
             prev_field = None
             continue
         clock = time.perf_counter()
-        for f in [f for f in window if f < t - reach]:
+        at = t0 + t                                    # the capture's frame number
+        for f in [f for f in window if f < at - reach]:
             del window[f]
-        for f in range(max(0, t - reach), min(T, t + reach + 1)):
+        for f in range(max(t0, at - reach), min(t0 + T, at + reach + 1)):
             if f not in window:
                 window[f] = inputs.ribbons(f)
+        hull = inputs.hull(at) if params.hull and inputs.hull is not None else None
         add("io", time.perf_counter() - clock)
         clock = time.perf_counter()
         if params.warp_deltas:
-            rib, stats = warp_ribbons(window, t, inputs.cameras, inputs.path_indices,
+            rib, stats = warp_ribbons(window, at, inputs.cameras, inputs.path_indices,
                                       deltas=params.warp_deltas,
                                       min_paths=params.warp_min_paths,
                                       whole_ribbon=params.warp_whole_ribbon,
@@ -261,22 +274,24 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
                 w[0] += n
                 w[1] += stats.kept[d]
         else:
-            rib = window[t]
+            rib = window[at]
         add("warp", time.perf_counter() - clock)
-        R, Th = inputs.head_pose(t)
+        R, Th = inputs.head_pose(at)
         roots = roots_head @ R.T + Th
         dirs = dirs_head @ R.T
         head_v = None if inputs.head_vertices is None else inputs.head_vertices @ R.T + Th
         fs = frame_strands(rib.points, rib.offsets, roots, dirs, head_v, inputs.head_faces,
-                           params.grow, prev_field, ribbon_confidence=rib.confidence)
+                           params.grow, prev_field, ribbon_confidence=rib.confidence,
+                           hull=hull)
         add("fields", fs.seconds.get("grid", 0) + fs.seconds.get("direction", 0)
             + fs.seconds.get("distance", 0))
         add("grow", fs.seconds.get("grow", 0))
         prev_field = fs
         if params.baseline:
-            own = window[t]
+            own = window[at]
             fb = frame_strands(own.points, own.offsets, roots, dirs, head_v, inputs.head_faces,
-                               params.grow, prev_base, ribbon_confidence=own.confidence)
+                               params.grow, prev_base, ribbon_confidence=own.confidence,
+                               hull=hull)
             add("baseline", sum(fb.seconds.values()))
             prev_base = fb
             base[t] = fb.strands
@@ -295,7 +310,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
         state["frames_done"].append(t)
         _write_state(state_file, state)
         add("io", time.perf_counter() - clock)
-        say(f"frame {t}: {rib.num_curves} isocurves ({int((rib.source != 0).sum())} warped), "
+        say(f"frame {at}: {rib.num_curves} isocurves ({int((rib.source != 0).sum())} warped), "
             f"{int((fs.valid >= 2).sum())}/{N} strands grown")
 
     # ---------------------------------------------------------------- pass 2: lengths
@@ -325,8 +340,14 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
             g = VoxelGrid(z["origin"], float(z["voxel"]), tuple(z["shape"]))
             return g, z["direction"].astype(np.float32)
 
-    warp = make_warp(inputs.cameras, inputs.path_indices, head_motion=inputs.head_motion,
-                     visibility=vis)
+    warp_at = make_warp(inputs.cameras, inputs.path_indices, head_motion=inputs.head_motion,
+                        visibility=vis)
+
+    def warp(strands, t_from, t_to, roots_to):    # the EM counts frames from 0 = t0
+        return warp_at(strands, t0 + t_from, t0 + t_to, roots_to)
+
+    def roots_world(t):
+        return inputs.roots_world(t0 + t)
     em = state["em"]
     bufs = [work / "em_a.npy", work / "em_b.npy"]
     valid_file = work / "em_valid.npy"
@@ -340,7 +361,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
         it = len(em["energies"])
         src = s0 if it == 0 else np.load(bufs[(it - 1) % 2], mmap_mode="r")
         dst = _memmap(bufs[it % 2], (T, N, K, 3))
-        res = optimize_sequence(src, inputs.roots_world, field_at, warp, dst, one,
+        res = optimize_sequence(src, roots_world, field_at, warp, dst, one,
                                 valid=valid, log=say)
         dst.flush()
         del dst
@@ -363,17 +384,25 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
 
     # ---------------------------------------------------------------- pass 4: stores
     clock = time.perf_counter()
-    attrs = {"producer": "dynhair.spacetime", "params": json.loads(json.dumps(asdict(params),
+    attrs = {"producer": "dynhair.spacetime", "first_frame": t0, "params": json.loads(json.dumps(asdict(params),
                                                                              default=str))}
 
     def write(path, seq, ok, what):
-        with DynamicStrandsWriter(path, T, N, K, roots_head, inputs.fps,
+        # written beside its final name and renamed into place once complete: a killed
+        # run leaves no store there that looks finished, and the rerun resumes the frames
+        if state.get("written", {}).get(what) and Path(path).exists():
+            return
+        tmp = partial_store_path(path)
+        with DynamicStrandsWriter(tmp, T, N, K, roots_head, inputs.fps,
                                   {**attrs, "what": what}, resume=True) as w:
             for t in w.missing_frames:
                 pos = np.asarray(seq[t], np.float32).copy()
                 v = np.where(ok[t], K, 0).astype(np.int16)
                 pos[~ok[t]] = np.nan
                 w.write_frame(int(t), pos, v)
+        commit_store(tmp, path)
+        state.setdefault("written", {})[what] = True
+        _write_state(state_file, state)
 
     write(strands_path, final, valid, "final")
     if params.baseline and baseline_path is not None:

@@ -56,7 +56,8 @@ def paths_stage(item: Item, config: MotionPathsConfig, ctx, out: Path) -> dict[s
     timings = {}
     for i, direction in enumerate(config.directions):
         start = time.perf_counter()
-        paths = extract_view_paths(source, config, direction)
+        frames = ctx.frame_range          # `dynhair run --frames A:B`: those frames only
+        paths = extract_view_paths(source, config, direction, frames.start, frames.stop)
         timings[f"{direction}_seconds"] = time.perf_counter() - start
         name = "paths.npz" if i == 0 else _FILES[direction]
         paths.save(out / name)

@@ -183,16 +183,18 @@ def scalp_roots_stage(item: Item, config: ScalpRootsConfig, ctx, out: Path) -> N
 def preprocess_stages(hair_classifier: HairClassifierConfig = HairClassifierConfig()) -> list[Stage]:
     """The §3 preprocessing stages (default configs unless given)."""
     return [
+        # the head pose is fitted and smoothed over the whole sequence whatever --frames
+        # says, so the frame items that read it are shared between frame ranges
         Stage(CHESSBOARD, detect_corners, ChessboardConfig(), outputs=("corners.npy",),
-              granularity="view_frame"),
+              granularity="view_frame", whole_capture=True),
         Stage(HEAD_TRACKING, track_head_stage, HeadTrackingConfig(), inputs=(CHESSBOARD,),
-              outputs=("head_track.npz",), granularity="capture"),
+              outputs=("head_track.npz",), granularity="capture", whole_capture=True),
         Stage(HAIR_CLASSIFIER, train_classifier_stage, hair_classifier,
-              outputs=("classifier.pkl",), granularity="capture"),
+              outputs=("classifier.pkl",), granularity="capture", whole_capture=True),
         Stage(HAIR_MASKS, segment_stage, HairMaskConfig(), inputs=(HAIR_CLASSIFIER,),
               outputs=("mask.png",), granularity="view_frame"),
         Stage(SCALP_ROOTS, scalp_roots_stage, ScalpRootsConfig(), outputs=("roots.npz",),
-              granularity="capture"),
+              granularity="capture", whole_capture=True),
     ]
 
 

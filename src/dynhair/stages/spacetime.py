@@ -5,14 +5,19 @@ Outputs under ``RUN/``::
     gt_ribbons/f<frame:06d>/ribbons.npz   points (P,3), offsets (C+1,), ribbon (C,), confidence (P,)
     spacetime/capture/summary.json        seconds per step, EM energies, warping counts
     strands.zarr                          dynhair-dynamic-strands/1: the final N × T strands
-    strands_per_frame.zarr                the per-frame baseline (own ribbons, no warping, no EM)
+                                          (attrs ``first_frame``: the capture frame of its
+                                          frame 0, for a run over ``--frames A:B``)
+    strands_per_frame.zarr                the per-frame baseline (own ribbons, no warping, no
+                                          EM; only with ``--baseline``)
     spacetime_work/                       checkpoints of a running (or killed) spacetime stage
 
 ``gt_ribbons`` (one task per frame, synthetic / GT captures only) cuts the GT strands that two
 views see into directed pieces a few cm long with ~1 mm noise
 (:func:`dynhair.synth.gt_ribbons.gt_ribbons`), the ceiling for the real §3 ribbons.
 ``spacetime`` reads the ribbons of the stage named by its config (``"ribbons"`` or
-``"gt_ribbons"``), the motion paths, the head tracking and the scalp roots, and runs
+``"gt_ribbons"``), the motion paths, the head tracking, the scalp roots and the hair masks
+(each frame's visual hull, :class:`dynhair.spacetime.hull.HairHull`: strands fill the
+hair the images show where the ribbons are sparse), over the run's frames, and runs
 :func:`dynhair.spacetime.sequence.reconstruct_sequence`. It is one ``capture`` item that
 streams over frame windows internally; a killed run resumes from ``RUN/spacetime_work``
 (per frame, per length pass, per EM iteration) and the stores are written by the resumable
@@ -33,7 +38,7 @@ from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
 from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams, reconstruct_sequence
 from dynhair.spacetime.warping import load_ribbons
-from dynhair.stages.preprocess import load_head_track, load_roots
+from dynhair.stages.preprocess import load_head_track, load_mask, load_roots
 
 __all__ = ["GTRibbonsConfig", "SpacetimeConfig", "gt_ribbons_stage", "spacetime_stage",
            "spacetime_stages"]
@@ -68,7 +73,11 @@ class SpacetimeConfig:
     em : EMParams (§5.3).
     warp_deltas, warp_min_paths : §5.1 ribbon warping (paper: ±1, ±2; 5 paths).
     visibility : occlusion-aware path collection for the warps.
-    baseline : also write ``RUN/strands_per_frame.zarr``.
+    baseline : also write ``RUN/strands_per_frame.zarr`` (a measurement, not the product:
+        ``dynhair run --baseline``).
+    hull : strands may grow in each frame's visual hull of the hair masks too.
+    hull_dilate_px, hull_min_views : the hull's mask dilation (pixels) and the views that
+        must see a point as hair (:meth:`dynhair.spacetime.hull.HairHull.from_views`).
     motion : §4.2 target source of the warps and the E-step: ``"paths"`` (the §4.1 motion
         paths of the ``paths`` stage, the paper's), ``"flow"`` (each view's DIS flow,
         :class:`dynhair.motion.flow.DenseFlow`) or ``"both"``.
@@ -83,8 +92,11 @@ class SpacetimeConfig:
     warp_deltas: tuple = (-2, -1, 1, 2)
     warp_min_paths: int = 5
     visibility: bool = True
-    baseline: bool = True
+    baseline: bool = False
     motion: str = "both"
+    hull: bool = True
+    hull_dilate_px: int = 1
+    hull_min_views: int = 2
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
@@ -99,7 +111,8 @@ class SpacetimeConfig:
     def params(self) -> SpacetimeParams:
         return SpacetimeParams(grow=self.grow, em=self.em, warp_deltas=tuple(self.warp_deltas),
                                warp_min_paths=self.warp_min_paths, points=self.points,
-                               visibility=self.visibility, baseline=self.baseline)
+                               visibility=self.visibility, baseline=self.baseline,
+                               hull=self.hull)
 
 
 def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> None:
@@ -156,23 +169,35 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
     track = load_head_track(ctx.input("head_tracking"))
     R, t = track.R.astype(np.float64), track.t.astype(np.float64)
     stage = config.ribbons
-    T = cap.num_frames
+    frames = ctx.frame_range
+    views = cap.view_names
+    cameras = [cap.view(v).camera for v in views]
+    head_v = head.vertices.astype(np.float64)
 
     def ribbons(f):
         return load_ribbons(ctx.input(stage, Item(frame=f)) / "ribbons.npz")
 
-    views = cap.view_names
-    return SequenceInputs(T, ribbons, roots, dirs.astype(np.float64),
-                          lambda f: (R[f], t[f]), [cap.view(v).camera for v in views],
-                          _path_indices(ctx, views, config.motion), head.vertices.astype(np.float64),
-                          head.faces, cap.fps)
+    def hull(f):
+        from dynhair.spacetime.hull import HairHull
+
+        masks = [load_mask(ctx.input("hair_masks", Item(view=v, frame=f))) for v in views]
+        return HairHull.from_views(cameras, masks, head_v @ R[f].T + t[f], head.faces,
+                                   dilate_px=config.hull_dilate_px,
+                                   min_views=config.hull_min_views)
+
+    return SequenceInputs(len(frames), ribbons, roots, dirs.astype(np.float64),
+                          lambda f: (R[f], t[f]), cameras,
+                          _path_indices(ctx, views, config.motion), head_v, head.faces, cap.fps,
+                          hull=hull if config.hull else None, first_frame=frames.start)
 
 
 def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None:
     """Pipeline function of ``spacetime`` (granularity ``capture``, streams frames inside)."""
     inputs = spacetime_inputs(ctx, config)
     run = Path(ctx.run_dir)
-    tag = ",".join(f"{k}={u.key}" for k, u in sorted(ctx.upstream.items()))
+    frames = ctx.frame_range
+    tag = ",".join([f"{k}={u.key}" for k, u in sorted(ctx.upstream.items())]
+                   + [f"frames={frames.start}:{frames.stop}"])
     lines = []
     summary = reconstruct_sequence(inputs, run / "spacetime_work", run / "strands.zarr",
                                    run / "strands_per_frame.zarr" if config.baseline else None,
@@ -202,7 +227,8 @@ def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = Non
         stages.append(Stage("gt_ribbons", gt_ribbons_stage, gt_config, outputs=("ribbons.npz",),
                             granularity="frame"))
     stages.append(Stage("spacetime", spacetime_stage, config,
-                        inputs=("capture", source, "paths", "head_tracking", "scalp_roots"),
+                        inputs=("capture", source, "paths", "head_tracking", "scalp_roots",
+                                "hair_masks"),
                         outputs=("summary.json",), granularity="capture"))
     return stages
 
