@@ -5,7 +5,9 @@
     dynhair info CAPTURE [--check-frames all|first]
                                               check a capture folder (every frame's header
                                               by default) and describe it
-    dynhair run CAPTURE -o RUN                run the reconstruction stages into RUN/
+    dynhair run CAPTURE -o RUN                run the reconstruction into RUN/: §3, §4, §5,
+                                              ending in RUN/strands.zarr
+        [--ribbons real|gt|none] [--frames A:B] [--strands N] [--baseline]
         [--scheduler tcp://HOST:8786 | local-cluster] [--workers N] [--processes]
         [--stages a,b] [--force] [--quiet] [--check-frames all|first]
     dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
@@ -13,7 +15,8 @@
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
     dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--strands] [--report R]
-                                              score against ground truth
+                                              score against ground truth (--strands: also
+                                              coverage / containment, any capture)
     dynhair export SRC OUT [--format usd|zarr|npz|hair|data|ply] [--fps F] [--width-um 70]
                                               convert dynamic strands (a .zarr store, .npz,
                                               a capture's gt/strands.npz) to USD, zarr, .npz
@@ -110,22 +113,31 @@ def run(
     force: bool = typer.Option(False, help="Recompute the selected stages even if cached."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ribbons: str = typer.Option(
-        "none", help="§5 spacetime strands from: 'none' (no §5), 'real' (the §3 ribbons stage) "
-                     "or 'gt' (cut from the GT "
-                     "strands; synthetic captures only)."),
+        "real", help="§5 strands (RUN/strands.zarr) from: 'real' (the §3 ribbons of the "
+                     "images, the default), 'gt' (cut from the GT strands; synthetic captures "
+                     "only) or 'none' (stop after §3 and §4)."),
     strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
+    frames: str | None = typer.Option(
+        None, help="Run frames A..B-1 only (A:B, capture frame numbers; A: or :B open-ended): "
+                   "try a short piece of a long capture first. Frame items of the range are "
+                   "cached by frame, so a later run over an overlapping range reuses them."),
+    baseline: bool = typer.Option(False, help="Also write RUN/strands_per_frame.zarr, the "
+                                  "per-frame baseline (a measurement, not the product)."),
     check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
 ):
-    """Run the reconstruction stages on a capture; re-run the same command to resume."""
+    """Run the reconstruction on a capture into RUN/ (ending in RUN/strands.zarr); re-run the
+    same command to resume."""
     from dynhair.pipeline import make_executor
     from dynhair.stages import default_stages
     from dynhair.stages.spacetime import SpacetimeConfig
 
     if ribbons not in ("none", "real", "gt"):
-        raise _fail(f"--ribbons {ribbons!r}: use 'none', 'real' or 'gt'")
-    # the defaults call default_stages() plainly (tests and plug-ins replace it by a 0-arg one)
+        raise _fail(f"--ribbons {ribbons!r}: use 'real', 'gt' or 'none'")
+    # --ribbons none calls default_stages() plainly (tests and plug-ins replace it by a
+    # 0-arg one)
     registered = (default_stages() if ribbons == "none"
-                  else default_stages(ribbons=ribbons, spacetime=SpacetimeConfig(strands=strands)))
+                  else default_stages(ribbons=ribbons, spacetime=SpacetimeConfig(
+                      strands=strands, baseline=baseline)))
     if not registered:
         raise _fail("no reconstruction stages are registered in dynhair.stages.default_stages()", 1)
     only = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
@@ -133,22 +145,44 @@ def run(
     if only is not None and (not only or set(only) - known):
         raise _fail(f"unknown stage(s) {sorted(set(only) - known) or only}; the stages are {sorted(known)}")
     # every problem of the capture at once (every frame's header too), before any work
-    _load_checked(capture, _check_frames_option(check_frames), quiet)
+    cap = _load_checked(capture, _check_frames_option(check_frames), quiet)
+    span = _parse_frames(frames, cap.num_frames)
     try:
         executor = make_executor(scheduler, workers, processes=processes)
     except (ConnectionError, ValueError) as exc:
         raise _fail(str(exc)) from None
-    summary = _run_stages(capture, output, registered, executor, only, force, quiet)
+    summary = _run_stages(capture, output, registered, executor, only, force, quiet, span)
     typer.echo(f"outputs: {summary.run_dir}/<stage>/<item>/ (each stage's manifest.json lists them)")
+    store = Path(summary.run_dir) / "strands.zarr"
+    if ribbons != "none" and store.exists():
+        typer.echo(f"strands: {store} (`dynhair export {store} out.usdc`; "
+                   f"`dynhair evaluate {capture} {output} --strands` scores them)")
 
 
-def _run_stages(capture, output, stages, executor, only, force: bool, quiet: bool):
+def _parse_frames(text: str | None, num_frames: int) -> range | None:
+    """``--frames A:B`` → ``range(A, B)`` inside the capture's ``num_frames`` (None: all)."""
+    if text is None:
+        return None
+    a, sep, b = text.partition(":")
+    try:
+        start = int(a) if a.strip() else 0
+        stop = int(b) if b.strip() else num_frames
+    except ValueError:
+        start = stop = -1
+    if not sep or not 0 <= start < stop <= num_frames:
+        raise _fail(f"--frames {text!r}: use A:B with 0 <= A < B <= {num_frames} (the "
+                    f"capture has frames 0..{num_frames - 1}), e.g. --frames 0:{min(num_frames, 10)}")
+    return range(start, stop)
+
+
+def _run_stages(capture, output, stages, executor, only, force: bool, quiet: bool,
+                frames: range | None = None):
     """Run the pipeline, close the executor, print the summary; failures exit 1 without a traceback."""
     from dynhair.pipeline import PipelineError, StageFailed, run_pipeline
 
     try:
         summary = run_pipeline(capture, output, stages, executor=executor, only=only, force=force,
-                               progress=not quiet)
+                               progress=not quiet, frames=frames)
     except StageFailed as exc:
         raise _fail(_stage_failed_message(exc), 1) from None
     except (PipelineError, ValueError) as exc:
@@ -332,9 +366,10 @@ def evaluate(
         cap = load_capture(capture)
     except CaptureError as exc:
         raise _fail(str(exc)) from None
-    if cap.ground_truth is None:
+    if cap.ground_truth is None and (paths or prediction or ribbons or not strands):
         raise _fail(f"{capture}: no ground truth (gt/strands.npz); only synthetic or "
-                    "GT-annotated captures can be scored")
+                    "GT-annotated captures can be scored (`--strands` alone scores the "
+                    "strands' coverage of the hair masks on any capture)")
     if (paths or prediction) and not has_paths(run_dir):
         raise _fail(f"{run_dir}: no motion paths; run `dynhair paths {capture} -o {run_dir}` first")
     try:
@@ -346,16 +381,23 @@ def evaluate(
             typer.echo(json.dumps(rows, indent=1, default=float))
             typer.echo(format_ribbons_table(rows, cap.root.name))
         if strands:
+            from dynhair.evaluate.coverage import format_coverage_table
             from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
+            from dynhair.stages.evaluation import run_coverage
             from dynhair.stages.spacetime import read_strands
 
             stores = read_strands(run_dir)
             if not stores:
                 raise FileNotFoundError(f"{run_dir}: no strands.zarr; run `dynhair run "
-                                        f"{capture} -o {run_dir} --ribbons real` first")
-            res = evaluate_sequence(cap, stores)
+                                        f"{capture} -o {run_dir}` first")
+            res = {"coverage": run_coverage(cap, run_dir)}
+            if cap.ground_truth is not None:
+                res.update(evaluate_sequence(cap, stores))
             typer.echo(json.dumps(res, indent=1, default=float))
-            typer.echo(format_sequence_table(res))
+            typer.echo(format_coverage_table(res["coverage"], "Coverage of the hair masks "
+                                             "(no ground truth needed):"))
+            if cap.ground_truth is not None:
+                typer.echo(format_sequence_table(res))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
@@ -424,7 +466,8 @@ def evaluate(
 def _demo_spacetime():
     from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
 
-    return SpacetimeConfig(strands=600, points=24, grow=GrowParams(distance_method="euclidean"),
+    # every scalp root grows (the demo's 4000)
+    return SpacetimeConfig(strands=0, points=24, grow=GrowParams(distance_method="euclidean"),
                            em=EMParams(max_iterations=6), baseline=False)
 
 
@@ -453,10 +496,10 @@ def demo(
     run_dir = folder / "run"
     executor = make_executor(None, None, processes=False)
     try:
-        # the whole pipeline, §5 on the §3 ribbons from the images (a subset of the roots
-        # keeps the demo to minutes on 2 cores)
+        # the whole pipeline, as `dynhair run` does: §5 on the §3 ribbons from the images,
+        # every root; the evaluation scores the strands' coverage of the hair masks too
         stages = default_stages(ribbons="real", spacetime=_demo_spacetime())
-        summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages()],
+        summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages(strands=True)],
                                executor=executor)
     finally:
         executor.close()

@@ -5,7 +5,12 @@ import pytest
 from spacetime_samples import cameras, oracle_indices, swinging_sequence
 
 from dynhair.evaluate.temporal import jitter
-from dynhair.export.store import DynamicStrandsWriter, IncompleteStoreError, open_dynamic_strands
+from dynhair.export.store import (
+    DynamicStrandsWriter,
+    IncompleteStoreError,
+    open_dynamic_strands,
+    partial_store_path,
+)
 from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
 from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams, reconstruct_sequence
@@ -78,8 +83,9 @@ def test_a_killed_run_resumes_without_corrupting_the_store(tmp_path, monkeypatch
     monkeypatch.setattr(DynamicStrandsWriter, "write_frame", dying_write)
     with pytest.raises(KeyboardInterrupt):
         reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
+    assert not (tmp_path / "s.zarr").exists()           # the final name: absent until complete
     with pytest.raises(IncompleteStoreError, match=r"frame\(s\) missing: 3-4"):
-        open_dynamic_strands(tmp_path / "s.zarr")
+        open_dynamic_strands(partial_store_path(tmp_path / "s.zarr"))
     monkeypatch.setattr(DynamicStrandsWriter, "write_frame", real)
     summary = reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
     a = np.asarray(open_dynamic_strands(tmp_path / "s.zarr").positions)

@@ -279,7 +279,8 @@ def evaluate_sequence(capture, strand_sets, frames=None, dist_m: float = 0.003) 
     strand_sets : dict of name → :class:`dynhair.strands.DynamicStrands` (or anything with
         ``positions (T, N, K, 3)`` and ``valid (T, N)``), e.g. what
         :func:`dynhair.stages.spacetime.read_strands` returns for a run.
-    frames : frames scored for F1 (default all).
+    frames : frames scored for F1 (default all), counted from the sets' first frame
+        (their ``attrs["first_frame"]``, a run over part of the capture).
     dist_m : the F1 threshold reported as ``f1`` (with its angle from
         :data:`dynhair.evaluate.geometry.THRESHOLDS`; 3 mm ↔ 30°).
 
@@ -296,10 +297,16 @@ def evaluate_sequence(capture, strand_sets, frames=None, dist_m: float = 0.003) 
 
     if not hasattr(capture, "views"):
         capture = load_capture(capture)
-    gt = capture.load_ground_truth().astype(np.float64)
+    # a run over --frames A:B: the stores' frame 0 is the capture's frame A
+    firsts = {int(getattr(ds, "attrs", {}).get("first_frame", 0)) for ds in strand_sets.values()}
+    if len(firsts) > 1:
+        raise ValueError(f"the strand sets start at different capture frames {sorted(firsts)}")
+    first = firsts.pop() if firsts else 0
+    n = min((ds.positions.shape[0] for ds in strand_sets.values()), default=None)
+    gt = capture.load_ground_truth(first, None if n is None else first + n).astype(np.float64)
     T = len(gt)
     frames = list(range(T)) if frames is None else [int(f) for f in frames]
-    seen = {t: views_seeing(capture, t, gt[t]) for t in frames}
+    seen = {t: views_seeing(capture, first + t, gt[t]) for t in frames}
     out = {"gt_jitter_mm": 1000 * jitter(gt) if T >= 3 else None}
     for name, ds in strand_sets.items():
         x = np.asarray(ds.positions, np.float64)

@@ -11,6 +11,11 @@ to score against): ``dynhair demo`` and ``dynhair evaluate --report`` add it wit
                                              the most motion-path samples on hair
     RUN/evaluation/capture/prediction.png    GT strands predicted Δ = 3 frames ahead (with GT)
 
+With the ``spacetime`` stage among its inputs (``evaluation_stages(strands=True)``) it also
+writes ``"coverage"``: per view, the share of hair-mask pixels within 2 px of a projected
+strand and the share of projected strand points inside the mask, their mean and worst view
+(:func:`run_coverage`; no ground truth needed).
+
 ``motion`` and ``prediction`` are None when the capture has no ground truth; the scores are
 those of :mod:`dynhair.evaluate.preprocess`, :func:`dynhair.evaluate.motion_eval.evaluate_motion`
 (Δ = 1, paths / DIS / no motion), :func:`dynhair.evaluate.prediction.evaluate_prediction`
@@ -40,7 +45,7 @@ from .preprocess import (
 )
 
 __all__ = ["EVALUATION", "EvaluationConfig", "evaluation_figure", "evaluation_stage",
-           "evaluation_stages", "read_evaluation"]
+           "evaluation_stages", "read_evaluation", "run_coverage"]
 
 EVALUATION = "evaluation"   # the stage's name (its folder under RUN/)
 _FILE = "evaluation.json"
@@ -59,6 +64,7 @@ class EvaluationConfig:
     figure_delta : Δ of the prediction picture (3: the motion shows).
     motion : §4.2 target sources scored, as the spacetime stage's ``motion``: ``"both"``
         (paths + each view's DIS flow, its default), ``"paths"`` or ``"flow"``.
+    coverage_frames : frames of the strands scored for coverage / containment (0 = all).
     """
 
     motion_points: int = 2000
@@ -66,6 +72,7 @@ class EvaluationConfig:
     prediction_frames: int = 2
     figure_delta: int = 3
     motion: str = "both"
+    coverage_frames: int = 0
 
 
 def _jsonable(x):
@@ -166,13 +173,76 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
             doc["figures"]["prediction"] = {"file": "prediction.png", "view": back, "frame": t,
                                             "delta": s.delta, "strands": len(s.start),
                                             "paths_mm": s.paths_mm, "zero_mm": s.zero_mm}
+    if "spacetime" in ctx.upstream:
+        doc["coverage"] = run_coverage(cap, run, config.coverage_frames)
     (out / _FILE).write_text(json.dumps(_jsonable(doc), indent=1))
 
 
-def evaluation_stages(config: EvaluationConfig = EvaluationConfig()) -> list[Stage]:
-    """The ``evaluation`` stage (it needs the preprocessing and ``paths`` stages)."""
+def run_coverage(cap, run, max_frames: int = 0) -> dict | None:
+    """Coverage and containment of a run's ``strands.zarr`` in every view, against the
+    run's hair masks (the GT coverage masks where the run has none), no ground truth needed
+    (:func:`dynhair.evaluate.coverage.strand_coverage`).
+
+    Parameters
+    ----------
+    cap : Capture.
+    run : run folder.
+    max_frames : frames scored, spread over the store (0 = every frame).
+
+    Returns
+    -------
+    dict (``views``, ``mean``, ``worst``, ``frames``, ``radius_px``), or None when the run
+    has no strands.
+    """
+    from dynhair.evaluate.coverage import strand_coverage
+    from dynhair.static.mvs import head_depth
+
+    from .preprocess import read_head_track
+    from .spacetime import read_strands
+
+    final = read_strands(run).get("strands.zarr")
+    if final is None:
+        return None
+    first = int(getattr(final, "attrs", {}).get("first_frame", 0))
+    T = final.num_frames
+    pick = (np.arange(T) if not max_frames or max_frames >= T
+            else np.unique(np.linspace(0, T - 1, max_frames).round().astype(int)))
+    names = cap.view_names
+    cams = [cap.view(v).camera for v in names]
+    head_of = None
+    try:
+        track = read_head_track(run) if cap.head is not None else None
+    except (FileNotFoundError, OSError):
+        track = None
+    if track is not None:
+        verts = cap.head.vertices.astype(np.float64)
+
+        def head_of(i, f):
+            posed = verts @ track.R[f].T + track.t[f]
+            return head_depth(cams[i], posed, cap.head.faces)
+
+    def mask_of(view, f):
+        m = _hair_of(cap, Path(run), view, f)
+        if m is None:
+            raise FileNotFoundError(f"{run}: no hair mask of view {view} at frame {f} (run the "
+                                    "hair_masks stage) and no GT coverage mask in the capture")
+        return m
+
+    res = strand_coverage(cams, names, [(int(t), first + int(t)) for t in pick],
+                          lambda t: final.positions[t], lambda t: final.valid[t], mask_of,
+                          head_z_of=head_of)
+    res["strands"] = int(final.num_strands)
+    res["grown"] = float((np.asarray(final.valid) >= 2).mean())
+    return res
+
+
+def evaluation_stages(config: EvaluationConfig = EvaluationConfig(), *,
+                      strands: bool = False) -> list[Stage]:
+    """The ``evaluation`` stage (it needs the preprocessing and ``paths`` stages; with
+    ``strands``, the ``spacetime`` stage too, and it scores the strands' coverage)."""
+    inputs = (CHESSBOARD, HEAD_TRACKING, HAIR_CLASSIFIER, HAIR_MASKS, PATHS)
     return [Stage(EVALUATION, evaluation_stage, config,
-                  inputs=(CHESSBOARD, HEAD_TRACKING, HAIR_CLASSIFIER, HAIR_MASKS, PATHS),
+                  inputs=inputs + (("spacetime",) if strands else ()),
                   outputs=(_FILE,), granularity="capture")]
 
 
