@@ -207,7 +207,7 @@ def _init_values(grid: VoxelGrid, init, ids) -> np.ndarray | None:
 
 
 def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None, *,
-                    band_m: float | None = 0.015, mask=None, include=None,
+                    band_m: float | None = 0.015, mask=None, include=None, coarsen: int = 1,
                     tol: float = 1e-5, maxiter: int = 100) -> np.ndarray:
     """The diffused 3D direction field of §5.1.
 
@@ -230,6 +230,10 @@ def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None
     include : (X, Y, Z) bool array, optional
         Solve there too, however far from a known voxel (the visual hull of the hair masks:
         where no ribbon speaks, the field is the diffusion of the known directions).
+    coarsen : int
+        The ``include`` voxels outside the band are solved on a grid ``coarsen`` times
+        coarser (band, include and known voxels downsampled; the known directions averaged
+        per coarse voxel) and interpolated back; 1: at full resolution with the band.
     tol : float
         Relative residual of the solve.
     maxiter : int
@@ -267,11 +271,15 @@ def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None
         if m.shape != grid.shape:
             raise ValueError(f"mask {m.shape} must match the grid {grid.shape}")
         band &= m | known3
+    extra = None
     if include is not None:
         inc = np.asarray(include, bool)
         if inc.shape != grid.shape:
             raise ValueError(f"include {inc.shape} must match the grid {grid.shape}")
-        band |= inc
+        if int(coarsen) > 1:
+            extra = inc & ~band & ~known3
+        else:
+            band |= inc
     region = band & ~known3
     ids = np.flatnonzero(region)
     x0 = _init_values(grid, init, ids)
@@ -279,11 +287,37 @@ def direction_field(grid: VoxelGrid, points, directions, weights=None, init=None
                                 x0, tol=tol, maxiter=maxiter)
     out = values.reshape(grid.shape + (3,))
     solved = band | known3
+    if extra is not None and extra.any():
+        out[extra] = _coarse_solve(grid, p, d, weights, band | extra, extra, int(coarsen),
+                                   tol, maxiter)
+        solved = solved | extra
     if not solved.all():                          # outside the band: nearest solved voxel
         idx = ndimage.distance_transform_edt(~solved, return_distances=False,
                                              return_indices=True)
         out = out[idx[0], idx[1], idx[2]]
     return out.astype(np.float32)
+
+
+def _coarse_solve(grid: VoxelGrid, points, directions, weights, where, targets, f: int,
+                  tol: float, maxiter: int) -> np.ndarray:
+    """The direction field solved on a grid ``f`` times coarser over the blocks touching
+    ``where``, sampled back (trilinearly) at the ``targets`` voxels → (M, 3)."""
+    shape = tuple(-(-s // f) for s in grid.shape)
+    coarse = VoxelGrid(grid.origin + 0.5 * (f - 1) * grid.voxel, grid.voxel * f, shape)
+    pad = [(0, c * f - s) for c, s in zip(shape, grid.shape)]
+    blocks = np.pad(where, pad).reshape(shape[0], f, shape[1], f, shape[2], f).any((1, 3, 5))
+    index, mean = known_voxels(coarse, points, directions, weights)
+    values = np.zeros((coarse.num_voxels, 3))
+    values[index] = mean
+    known = np.zeros(coarse.num_voxels, bool)
+    known[index] = True
+    known = known.reshape(shape)
+    region = blocks & ~known
+    ids = np.flatnonzero(region)
+    values[ids] = solve_laplace(shape, region, known, values.reshape(shape + (3,)), None,
+                                tol=tol, maxiter=maxiter)
+    centres = grid.origin + np.argwhere(targets) * grid.voxel
+    return sample_trilinear(coarse, values.reshape(shape + (3,)), centres)
 
 
 def head_occupancy(grid: VoxelGrid, vertices, faces, *, fill: bool = True) -> np.ndarray:

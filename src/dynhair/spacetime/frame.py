@@ -78,6 +78,13 @@ class GrowParams:
     hull_radius_m : float
         With a hull: the hair lies within this distance of the head's centre, metres (the
         hull is carved there, as §3 does).
+    hull_reach_m : float
+        With a hull: the grid covers the hull within this distance of a ribbon point or a
+        root, metres (the hull of a few views is loose far from the hair).
+    hull_coarsen : int
+        With a hull: the direction field of the hull's voxels beyond the band is solved on
+        a grid this many times coarser (the diffusion there is smooth; a full-resolution
+        solve would cost several times the band's).
     """
 
     voxel_m: float = 0.003
@@ -92,6 +99,8 @@ class GrowParams:
     root_weight: float = 1.0
     tol: float = 1e-5
     hull_radius_m: float = 0.45
+    hull_reach_m: float = 0.12
+    hull_coarsen: int = 2
 
 
 @dataclass(frozen=True)
@@ -180,7 +189,8 @@ def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
     if hull is not None:
         center = (np.asarray(head_vertices_world, np.float64).mean(0) if have_head
                   else roots.mean(0) if len(roots) else pts.mean(0))
-        bounds = hull.bounds(center, params.hull_radius_m)
+        bounds = hull.bounds(center, params.hull_radius_m, near=pts,
+                             reach_m=params.hull_reach_m)
         if bounds is not None:
             box = np.concatenate([pts, np.stack(bounds)])
     grid = VoxelGrid.around(box, voxel=params.voxel_m, margin=params.margin_m)
@@ -198,7 +208,7 @@ def frame_strands(ribbon_points, ribbon_offsets, roots_world, root_dirs_world,
     if isinstance(init, FrameStrands):
         init = (init.grid, init.direction)
     direction = direction_field(grid, pts, dirs, weights, init=init, band_m=params.band_m,
-                                tol=params.tol, include=inside)
+                                tol=params.tol, include=inside, coarsen=params.hull_coarsen)
     t2 = time.perf_counter()
     hair = ribbons.points if ribbons.num_points else roots
     distance = interior_distance(grid, hair, head_mask=head_mask,

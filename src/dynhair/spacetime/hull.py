@@ -91,7 +91,7 @@ class HairHull:
 
     @classmethod
     def from_views(cls, cameras, masks, head_vertices=None, head_faces=None, *,
-                   dilate_px: int = 1, min_views: int = 2) -> HairHull:
+                   dilate_px: int = 2, min_views: int = 3) -> HairHull:
         """Stack one frame's cameras and hair masks (and the head, posed at the frame).
 
         Parameters
@@ -101,7 +101,8 @@ class HairHull:
         head_vertices : (Vh, 3) float world metres, or None; head_faces : (F, 3) int or None.
         dilate_px : masks are dilated by this many pixels (a mask a little tight does not
             carve hair away; §3 uses 2).
-        min_views : a point is hair only if at least this many views see it in their mask.
+        min_views : a point is hair only if at least this many views see it in their mask
+            (at most the number of views).
         """
         cams = list(cameras)
         if len(masks) != len(cams) or not cams:
@@ -126,7 +127,7 @@ class HairHull:
                    np.stack([c.K for c in cams]).astype(np.float64),
                    np.stack([c.dist for c in cams]).astype(np.float64),
                    np.array([[c.width, c.height] for c in cams], np.int64), m, hz,
-                   int(min_views))
+                   int(min(min_views, len(cams))))
 
     def contains(self, points) -> np.ndarray:
         """(M,) bool: which world points ``(M, 3)`` (metres) lie in the hull."""
@@ -141,14 +142,26 @@ class HairHull:
         """(X, Y, Z) bool: the grid's voxel centres in the hull."""
         return self.contains(grid.centers().reshape(-1, 3)).reshape(grid.shape)
 
-    def bounds(self, center, radius_m: float = 0.45, voxel_m: float = 0.01):
+    def bounds(self, center, radius_m: float = 0.45, voxel_m: float = 0.01, near=None,
+               reach_m: float | None = None):
         """``(lo, hi)`` world corners (metres) of the hull within ``radius_m`` of ``center``,
         carved on a coarse grid of ``voxel_m`` (one voxel of slack on every side); None when
-        nothing there is hair."""
+        nothing there is hair.
+
+        ``near`` (M, 3) world points and ``reach_m``: only the hull within ``reach_m`` of
+        one of them counts (the hull of a few views is loose far from the hair; the
+        ribbons and roots say where the hair is)."""
         c = np.asarray(center, np.float64).reshape(3)
         n = int(np.ceil(2 * radius_m / voxel_m)) + 1
         g = VoxelGrid(c - radius_m, float(voxel_m), (n, n, n))
         inside = self.carve(g)
+        if near is not None and reach_m is not None and len(near):
+            ijk = np.rint(g.world_to_index(near)).astype(np.int64)
+            ok = np.all((ijk >= 0) & (ijk < n), axis=1)
+            seeds = np.zeros(g.shape, bool)
+            seeds[tuple(ijk[ok].T)] = True
+            if seeds.any():
+                inside &= ndimage.distance_transform_edt(~seeds) * voxel_m <= reach_m
         if not inside.any():
             return None
         idx = np.argwhere(inside)

@@ -95,8 +95,8 @@ class SpacetimeConfig:
     baseline: bool = False
     motion: str = "both"
     hull: bool = True
-    hull_dilate_px: int = 1
-    hull_min_views: int = 2
+    hull_dilate_px: int = 2
+    hull_min_views: int = 3
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
