@@ -85,7 +85,8 @@ def test_run_uses_registered_stages_and_resumes(tmp_path, monkeypatch):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setattr("dynhair.stages.default_stages", lambda: toy.toy_stages())
     cap = make_capture_by_hand(tmp_path / "cap")
-    args = ["run", str(cap), "-o", str(tmp_path / "run"), "--workers", "2", "--quiet"]
+    args = ["run", str(cap), "-o", str(tmp_path / "run"), "--workers", "2", "--quiet",
+            "--ribbons", "none"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert (tmp_path / "run" / "total" / "capture" / "total.npy").is_file()
@@ -102,7 +103,8 @@ def test_run_reports_failed_items_without_traceback(tmp_path, monkeypatch):
     monkeypatch.delenv("TOY_CALL_LOG", raising=False)
     monkeypatch.setattr("dynhair.stages.default_stages", lambda: toy.toy_stages())
     cap = make_capture_by_hand(tmp_path / "cap")
-    result = runner.invoke(app, ["run", str(cap), "-o", str(tmp_path / "run"), "--quiet"])
+    result = runner.invoke(app, ["run", str(cap), "-o", str(tmp_path / "run"), "--quiet",
+                                 "--ribbons", "none"])
     assert result.exit_code == 1
     out = result.output + (result.stderr if result.stderr_bytes is not None else "")
     assert "stage 'noise' failed on 2 of 4 items" in out and "cam00_f000001" in out
@@ -225,10 +227,10 @@ def test_run_caches_nothing_from_bad_frames(bad_frames, tmp_path, monkeypatch):
     stage = Stage("frames", read_frame_stage, None, outputs=("img.npy",), granularity="view_frame")
     monkeypatch.setattr("dynhair.stages.default_stages", lambda: [stage])
     run = tmp_path / "run"
-    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q"])
+    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q", "--ribbons", "none"])
     assert result.exit_code == 2 and "0007.png" in result.output  # refused before any work
     assert not (run / "frames").exists()
-    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q",
+    result = runner.invoke(app, ["run", str(bad_frames), "-o", str(run), "-q", "--ribbons", "none",
                                  "--check-frames", "first", "--workers", "1"])
     assert result.exit_code == 1
     out = result.output

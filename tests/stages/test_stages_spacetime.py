@@ -20,7 +20,8 @@ def test_stage_registry_follows_the_ribbons_choice():
     assert "gt_ribbons" in names and "spacetime" in names
     st = {s.name: s for s in spacetime_stages("gt")}["spacetime"]
     assert "gt_ribbons" in st.inputs and st.granularity.value == "capture"
-    # "real" grows §5 from the §3 ribbons stage; the default runs no §5
+    # "real" grows §5 from the §3 ribbons stage; the registry's default runs no §5 (the
+    # command's default is --ribbons real)
     real = {s.name: s for s in default_stages(ribbons="real")}
     assert "ribbons" in real and "ribbons" in real["spacetime"].inputs
     assert "spacetime" not in [s.name for s in default_stages()]
@@ -36,7 +37,7 @@ def test_run_with_gt_ribbons_end_to_end(tmp_path):
     make_capture(cap, preset="tiny", frames=4, strands=60, seed=1)
     run = tmp_path / "run"
     result = runner.invoke(app, ["run", str(cap), "-o", str(run), "--ribbons", "gt",
-                                 "--strands", "40", "--quiet"])
+                                 "--strands", "40", "--baseline", "--quiet"])
     assert result.exit_code == 0, result.output
     assert (run / "gt_ribbons" / "f000000" / "ribbons.npz").exists()
     final = open_dynamic_strands(run / "strands.zarr")
@@ -46,5 +47,30 @@ def test_run_with_gt_ribbons_end_to_end(tmp_path):
     assert summary["em"]["iterations"] >= 2 and summary["frames"] == 4
     assert np.isfinite(np.asarray(final.positions)[np.asarray(final.valid) > 0]).all()
     again = runner.invoke(app, ["run", str(cap), "-o", str(run), "--ribbons", "gt",
-                                "--strands", "40", "--quiet"])
+                                "--strands", "40", "--baseline", "--quiet"])
     assert again.exit_code == 0 and "spacetime" in again.output
+
+
+@pytest.mark.slow
+def test_run_over_frame_ranges_reuses_the_frames_they_share(tmp_path):
+    from dynhair.synth import make_capture
+
+    cap = tmp_path / "cap"
+    make_capture(cap, preset="tiny", frames=5, strands=60, seed=1)
+    run = tmp_path / "run"
+    args = ["run", str(cap), "-o", str(run), "--ribbons", "gt", "--strands", "30", "--quiet"]
+    result = runner.invoke(app, args + ["--frames", "0:3"])
+    assert result.exit_code == 0, result.output
+    first = open_dynamic_strands(run / "strands.zarr")
+    assert first.positions.shape[:2] == (3, 30) and first.attrs["first_frame"] == 0
+    assert not (run / "strands_per_frame.zarr").exists()            # only with --baseline
+    marker = run / "gt_ribbons" / "f000002" / ".done.json"
+    stamp = marker.stat().st_mtime_ns
+    result = runner.invoke(app, args + ["--frames", "2:5"])
+    assert result.exit_code == 0, result.output
+    assert marker.stat().st_mtime_ns == stamp                        # frame 2 reused
+    assert (run / "gt_ribbons" / "f000000" / ".done.json").exists()  # frames 0, 1 kept
+    second = open_dynamic_strands(run / "strands.zarr")
+    assert second.positions.shape[:2] == (3, 30) and second.attrs["first_frame"] == 2
+    bad = runner.invoke(app, args + ["--frames", "3:9"])
+    assert bad.exit_code == 2 and "--frames" in bad.output
