@@ -302,7 +302,8 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
     view = cap.view_names[len(cap.view_names) // 2] if view is None else view
     frames = sorted({0, T // 2, T - 1})
     v = cap.view(view)
-    tiles = [draw_strands(v.source.read(t), v.camera, np.asarray(final.positions[t]),
+    first = int(getattr(final, "attrs", {}).get("first_frame", 0))   # a --frames A:B run
+    tiles = [draw_strands(v.source.read(first + t), v.camera, np.asarray(final.positions[t]),
                           np.asarray(final.valid[t])) for t in frames]
     png = out_dir / f"strands_{view}.png"
     png.parent.mkdir(parents=True, exist_ok=True)
@@ -321,6 +322,21 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
              "the same hair keeps its colour from frame to frame. Videos of every view: "
              + ", ".join(f"[{p.stem.removeprefix('strands_')}]({link}{p.name})" for p in videos) + ".",
              ""]
+    try:
+        from .evaluation import read_evaluation
+
+        coverage = read_evaluation(run_dir).get("coverage")
+    except FileNotFoundError:
+        coverage = None
+    if coverage:
+        from dynhair.evaluate.coverage import format_coverage_table
+
+        lines += [format_coverage_table(coverage), "",
+                  f"Without ground truth: per view, the share of hair-mask pixels within "
+                  f"{coverage['radius_px']:g} px of a projected strand (coverage) and the share "
+                  f"of projected strand points inside the mask (containment; points behind the "
+                  f"head not counted), over {len(coverage['frames'])} frames; "
+                  f"{100 * coverage.get('grown', float('nan')):.1f} % of the strands grown.", ""]
     if cap.ground_truth is not None and T >= 3:
         from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
 
