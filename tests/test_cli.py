@@ -260,3 +260,4 @@ def test_evaluate_strands_scores_a_run_and_says_when_there_are_none(tmp_path):
     assert result.exit_code == 0, result.output
     row = [ln for ln in result.output.splitlines() if ln.startswith("| final (EM)")][0]
     assert "| 1.00 |" in row and "100 %" in row
+    assert "no coverage:" in result.output and "hair mask" in result.output   # no masks here

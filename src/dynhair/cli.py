@@ -390,12 +390,18 @@ def evaluate(
             if not stores:
                 raise FileNotFoundError(f"{run_dir}: no strands.zarr; run `dynhair run "
                                         f"{capture} -o {run_dir}` first")
-            res = {"coverage": run_coverage(cap, run_dir)}
+            try:
+                res = {"coverage": run_coverage(cap, run_dir)}
+            except FileNotFoundError as exc:       # no hair masks to score against
+                res, missing = {"coverage": None}, str(exc)
             if cap.ground_truth is not None:
                 res.update(evaluate_sequence(cap, stores))
             typer.echo(json.dumps(res, indent=1, default=float))
-            typer.echo(format_coverage_table(res["coverage"], "Coverage of the hair masks "
-                                             "(no ground truth needed):"))
+            if res["coverage"] is not None:
+                typer.echo(format_coverage_table(res["coverage"], "Coverage of the hair masks "
+                                                 "(no ground truth needed):"))
+            else:
+                typer.echo(f"no coverage: {missing}")
             if cap.ground_truth is not None:
                 typer.echo(format_sequence_table(res))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}

@@ -174,7 +174,10 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
                                             "delta": s.delta, "strands": len(s.start),
                                             "paths_mm": s.paths_mm, "zero_mm": s.zero_mm}
     if "spacetime" in ctx.upstream:
-        doc["coverage"] = run_coverage(cap, run, config.coverage_frames)
+        try:
+            doc["coverage"] = run_coverage(cap, run, config.coverage_frames)
+        except FileNotFoundError as exc:          # no hair masks to score against
+            doc["coverage"], doc["coverage_missing"] = None, str(exc)
     (out / _FILE).write_text(json.dumps(_jsonable(doc), indent=1))
 
 

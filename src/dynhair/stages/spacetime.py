@@ -322,12 +322,10 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
              "the same hair keeps its colour from frame to frame. Videos of every view: "
              + ", ".join(f"[{p.stem.removeprefix('strands_')}]({link}{p.name})" for p in videos) + ".",
              ""]
-    try:
-        from .evaluation import read_evaluation
-
-        coverage = read_evaluation(run_dir).get("coverage")
-    except FileNotFoundError:
-        coverage = None
+    # the evaluation stage's coverage of the hair masks (stages.evaluation reads this
+    # module's stores, so its file is read here by name rather than imported)
+    scores = Path(run_dir) / "evaluation" / Item().name / "evaluation.json"
+    coverage = json.loads(scores.read_text()).get("coverage") if scores.is_file() else None
     if coverage:
         from dynhair.evaluate.coverage import format_coverage_table
 
