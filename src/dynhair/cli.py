@@ -298,10 +298,6 @@ def export(
     typer.echo(describe_export(written, fmt, strands, kind, width_um * 1e-6))
 
 
-if __name__ == "__main__":
-    app()
-
-
 @app.command()
 def paths(
     capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1)."),
@@ -558,3 +554,7 @@ def bench(
     except (ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"wrote {path}")
+
+
+if __name__ == "__main__":      # last, so that every command above is registered
+    app()
