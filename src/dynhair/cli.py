@@ -390,16 +390,16 @@ def evaluate(
                 res = {"coverage": run_coverage(cap, run_dir)}
             except FileNotFoundError as exc:       # no hair masks to score against
                 res, missing = {"coverage": None}, str(exc)
-            if cap.ground_truth is not None:
-                res.update(evaluate_sequence(cap, stores))
+            scored = evaluate_sequence(cap, stores) if cap.ground_truth is not None else {}
+            res.update(scored)
             typer.echo(json.dumps(res, indent=1, default=float))
             if res["coverage"] is not None:
                 typer.echo(format_coverage_table(res["coverage"], "Coverage of the hair masks "
                                                  "(no ground truth needed):"))
             else:
                 typer.echo(f"no coverage: {missing}")
-            if cap.ground_truth is not None:
-                typer.echo(format_sequence_table(res))
+            if scored:
+                typer.echo(format_sequence_table(scored))
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
