@@ -53,3 +53,39 @@ def test_summary_has_views_mean_and_worst():
     assert res["worst"]["coverage"] <= res["mean"]["coverage"] <= 1.0
     assert res["mean"]["containment"] == 1.0
     assert "**mean**" in format_coverage_table(res)
+
+
+def test_run_coverage_scores_a_run_against_its_masks(tmp_path):
+    """The evaluation stage's figure on a run folder: the GT strands drawn as the masks
+    cover them and stay inside; a store over frames 2..3 is scored against those frames."""
+    import cv2
+
+    from dynhair.capture import load_capture
+    from dynhair.capture.testing import make_tiny_capture
+    from dynhair.export.store import write_dynamic_strands
+    from dynhair.pipeline.stage import Item
+    from dynhair.stages.evaluation import run_coverage
+    from dynhair.strands import DynamicStrands
+
+    cap = load_capture(make_tiny_capture(tmp_path / "cap", views=2, frames=4))
+    gt = cap.load_ground_truth()
+    run = tmp_path / "run"
+    for v in cap.view_names:
+        cam = cap.view(v).camera
+        for t in range(4):
+            m = np.zeros((cam.height, cam.width), np.uint8)
+            uv = cam.project(gt[t].reshape(-1, 3))[0].reshape(gt.shape[1], -1, 2)
+            cv2.polylines(m, [np.round(u).astype(np.int32) for u in uv], False, 255, 3)
+            folder = run / "hair_masks" / Item(view=v, frame=t).name
+            folder.mkdir(parents=True)
+            cv2.imwrite(str(folder / "mask.png"), m)
+    assert run_coverage(cap, run) is None                     # no strands yet
+    write_dynamic_strands(run / "strands.zarr", DynamicStrands(gt[2:], gt[0, :, 0]),
+                          attrs={"first_frame": 2})
+    res = run_coverage(cap, run)
+    assert res["frames"] == [2, 3] and res["grown"] == 1.0
+    assert res["mean"]["coverage"] > 0.9 and res["mean"]["containment"] > 0.95
+    # the same strands scored against the wrong frames' masks would do worse
+    write_dynamic_strands(run / "strands.zarr", DynamicStrands(gt[:2], gt[0, :, 0]),
+                          attrs={"first_frame": 2}, overwrite=True)
+    assert run_coverage(cap, run)["mean"]["containment"] <= res["mean"]["containment"]
