@@ -14,7 +14,7 @@ runner = CliRunner()
 @pytest.mark.slow  # the whole demo: synth, every stage, report, exports
 def test_demo_end_to_end(tmp_path):
     folder = tmp_path / "demo"
-    result = runner.invoke(app, ["demo", str(folder), "--preset", "tiny"])
+    result = runner.invoke(app, ["demo", str(folder), "--preset", "tiny", "--strands", "300"])
     assert result.exit_code == 0, result.output
     run = folder / "run"
     for stage in ("chessboard", "head_tracking", "hair_masks", "scalp_roots", "paths"):
@@ -30,6 +30,9 @@ def test_demo_end_to_end(tmp_path):
     assert report.count("![") >= 4 and "Strand prediction along motion paths" in report
     assert "What this capture allows" in report
     assert (folder / "figures" / "prediction.png").exists()
+    # the strands' coverage of the hair masks, computed by the evaluation stage
+    cov = json.loads((run / "evaluation" / "capture" / "evaluation.json").read_text())["coverage"]
+    assert cov["strands"] == 300 and set(cov["views"]) and 0 < cov["mean"]["coverage"] <= 1
     # §3 → §5 end to end: strands from the images' ribbons, in the report and exported
     assert (run / "ribbons" / "manifest.json").exists() and (run / "strands.zarr").exists()
     assert "## Strands (§5)" in report and "## Directed hair ribbons (§3)" in report

@@ -465,11 +465,11 @@ def evaluate(
         typer.echo(f"report: {write_report(capture, run_dir, report, progress=True)}")
 
 
-def _demo_spacetime():
+def _demo_spacetime(strands: int = 0):
     from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
 
-    # every scalp root grows (the demo's 4000)
-    return SpacetimeConfig(strands=0, points=24, grow=GrowParams(distance_method="euclidean"),
+    # every scalp root grows by default (the demo preset's 4000)
+    return SpacetimeConfig(strands=strands, points=24, grow=GrowParams(distance_method="euclidean"),
                            em=EMParams(max_iterations=6), baseline=False)
 
 
@@ -478,6 +478,7 @@ def demo(
     folder: Path = typer.Argument(Path("demo"), help="Where to put the capture, the run and the report."),
     preset: str = typer.Option("demo", help="Synthetic preset to capture."),
     seed: int = typer.Option(0),
+    strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
 ):
     """Synthesise a capture, run every stage, export, and write a report (`make demo`)."""
     import numpy as np
@@ -500,7 +501,7 @@ def demo(
     try:
         # the whole pipeline, as `dynhair run` does: §5 on the §3 ribbons from the images,
         # every root; the evaluation scores the strands' coverage of the hair masks too
-        stages = default_stages(ribbons="real", spacetime=_demo_spacetime())
+        stages = default_stages(ribbons="real", spacetime=_demo_spacetime(strands))
         summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages(strands=True)],
                                executor=executor)
     finally:
