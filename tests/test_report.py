@@ -36,7 +36,7 @@ def test_stage_times_chart_and_coverage_hook(tmp_path):
     import json
     import re
 
-    from dynhair.report import _bar_chart_svg, _coverage_section, _timings_section
+    from dynhair.report import _bar_chart_svg, _timings_section
 
     for name, secs in (("hair_depth", [3.0, 4.5]), ("paths", [1.0])):
         (tmp_path / name).mkdir()
@@ -52,6 +52,3 @@ def test_stage_times_chart_and_coverage_hook(tmp_path):
     widths = [float(w) for w in re.findall(r'<rect x="150" y="\d+" width="([\d.]+)"', svg)]
     assert widths[0] / widths[1] == 7.5
     assert "<svg" in _bar_chart_svg(["a"], [0.0])
-    assert _coverage_section({}) == [] and _coverage_section({"coverage": None}) == []
-    text = "\n".join(_coverage_section({"coverage": {"per_view": {"cam00": 0.81, "cam01": 0.5}}}))
-    assert "## §5 coverage per view" in text and "| cam00 | 0.810 |" in text

@@ -221,34 +221,6 @@ def _timings_section(run_dir: Path, figs: Path) -> list[str]:
             f"all; most in {top}). Items run in parallel, so the wall time is shorter.", ""]
 
 
-def _coverage_section(ev: dict) -> list[str]:
-    """§5 coverage per view, when the evaluation computed it (``evaluation.json``'s
-    ``coverage`` entry, from the §5 evaluation). Shown as a table of each view's numbers; a
-    run evaluated before that entry existed shows nothing here."""
-    cov = ev.get("coverage")
-    if not cov:
-        return []
-    per_view = cov.get("per_view", cov) if isinstance(cov, dict) else None
-    lines = ["## §5 coverage per view", ""]
-    if isinstance(cov, dict) and cov.get("description"):
-        lines += [str(cov["description"]), ""]
-    if isinstance(per_view, dict) and per_view and all(isinstance(v, dict)
-                                                       for v in per_view.values()):
-        cols = sorted({k for v in per_view.values() for k in v})
-        lines += ["| view | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-        for view, row in per_view.items():
-            lines.append(f"| {view} | " + " | ".join(
-                _fmt(row.get(c), 3) if isinstance(row.get(c), (int, float)) else str(row.get(c, ""))
-                for c in cols) + " |")
-    elif isinstance(per_view, dict) and per_view:
-        lines += ["| view | coverage |", "|---|---|"]
-        lines += [f"| {view} | {_fmt(v, 3) if isinstance(v, (int, float)) else v} |"
-                  for view, v in per_view.items()]
-    else:
-        lines += [f"`{json.dumps(cov)[:400]}`"]
-    return lines + [""]
-
-
 _INLINE = [
     (re.compile(r"!\[([^\]]*)\]\(([^)\s]+)\)"), r'<img src="\2" alt="\1">'),
     (re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)"), r'<a href="\2">\1</a>'),
@@ -453,10 +425,9 @@ def _write_report(capture_path, run_dir, out_dir, advance) -> Path:
     strands = strands_report_section(cap, run_dir, out_dir, figures=figs.name)
     lines += [strands] + ([f"F1, jitter, identity and motion against the GT strands: "
                            f"*{NEEDS_GT}*.", ""] if no_gt else []) if strands else [
-        "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN "
-        "--ribbons real` (or `--ribbons gt` on a synthetic capture) adds the spacetime stage.",
+        "## Strands (§5)", "", "This run has no strands: `dynhair run CAPTURE -o RUN` makes them "
+        "(it was run with `--ribbons none`).",
         ""]
-    lines += _coverage_section(ev)
     advance("writing")
     path = out_dir / "report.md"
     text = "\n".join(lines)

@@ -96,3 +96,15 @@ def test_a_killed_run_resumes_without_corrupting_the_store(tmp_path, monkeypatch
                             points=10, visibility=False, baseline=False)
     reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, other)
     assert open_dynamic_strands(tmp_path / "s.zarr").positions.shape == (T, N, 10, 3)
+
+
+def test_other_roots_do_not_resume_from_the_checkpoints(tmp_path):
+    # a rerun with another root subset (--strands) and the same parameters starts afresh
+    # instead of mixing N-strand checkpoints into M-strand arrays
+    from dataclasses import replace
+
+    _, inp = _inputs()
+    reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
+    fewer = replace(inp, roots_head=inp.roots_head[:4], root_dirs_head=inp.root_dirs_head[:4])
+    reconstruct_sequence(fewer, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
+    assert open_dynamic_strands(tmp_path / "s.zarr").positions.shape == (T, 4, 12, 3)

@@ -214,7 +214,11 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
     state_file = work / "state.json"
-    digest = f"{params.digest()}:{tag}"
+    # the roots are part of what a checkpoint depends on: another root subset (--strands)
+    # with the same parameters must not resume from these arrays
+    roots_digest = hashlib.sha256(np.ascontiguousarray(inputs.roots_head, np.float64)
+                                  .tobytes()).hexdigest()[:16]
+    digest = f"{params.digest()}:{tag}:roots={roots_digest}"
     state = json.loads(state_file.read_text()) if state_file.exists() else {}
     if state.get("digest") != digest:
         shutil.rmtree(work)
