@@ -46,6 +46,13 @@ def test_demo_end_to_end(tmp_path):
     html = (folder / "report.html").read_text()
     assert all(f'src="{p}"' in html for p in pictures) and "Strand prediction" in html
     assert "{'" not in report and "[('" not in report  # no raw Python dicts or lists
+    # the 3D viewer opens the report, and the demo's own page draws in a real browser
+    assert (folder / "figures" / "viewer.html").is_file() and "figures/viewer.html" in html
+    from dynhair.figures.browser import find_chromium, page_state
+
+    if find_chromium():
+        state = page_state(folder / "figures" / "viewer.html", "slide=2")
+        assert state.ready and state.errors == [] and state.frame == 2, state
     assert "report.json" in result.output and "cached" in result.output  # the run's summary table
 
     from pxr import Usd, UsdGeom

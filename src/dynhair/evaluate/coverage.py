@@ -16,12 +16,12 @@ Examples
 --------
 >>> from dynhair.capture import Camera
 >>> cam = Camera.look_at([0, -1, 0], [0, 0, 0], [0, 0, 1], 64, 48, 60)
->>> mask = np.zeros((48, 64), bool); mask[10:38, 30:34] = True       # a vertical band of hair
+>>> mask = np.zeros((48, 64), bool); mask[14:34, 30:34] = True       # a vertical band of hair
 >>> z = np.linspace(-0.2, 0.2, 20)
 >>> strand = np.stack([np.zeros_like(z), np.zeros_like(z), z], 1)[None]
 >>> c, inside = view_coverage(cam, mask, strand, np.array([20]))
->>> round(c, 2), round(inside, 2)
-(1.0, 1.0)
+>>> round(c, 2), round(inside, 2)     # the band is covered; the strand's 2 end points lie off it
+(1.0, 0.9)
 """
 
 from __future__ import annotations
