@@ -125,6 +125,7 @@ class PathMatches:
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _lower_bound(a, lo, hi, value):
+    """First index in the sorted ``a[lo:hi]`` with ``a[i] >= value`` (``hi`` if none)."""
     while lo < hi:
         mid = (lo + hi) >> 1
         if a[mid] < value:

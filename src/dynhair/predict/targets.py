@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..motion.index import _lower_bound  # the path index's own binary search
+
 __all__ = ["PathTargets", "collect_targets", "sample_polylines"]
 
 
@@ -86,18 +88,6 @@ def sample_polylines(uv, segment_ok, spacing: float):
     a, b = p0.reshape(-1, 2)[seg], p1.reshape(-1, 2)[seg]
     pts = a + u[:, None] * (b - a)
     return pts[:, 0].copy(), pts[:, 1].copy(), seg // (uv.shape[1] - 1)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _lower_bound(a, lo, hi, value):
-    """First index in the sorted ``a[lo:hi]`` with ``a[i] >= value`` (``hi`` if none)."""
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if a[mid] < value:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -470,6 +470,19 @@ def patch_cost(stack: ViewStack, reference: int, neighbors, camera, x, y, depth,
                      for i in range(len(xs))])  # test helper over a handful of hypotheses
 
 
+def _reference_setup(stack, cameras, cam, reference, center, head_z, params, image):
+    """What both depth searches of a reference view start from: its hull pixels and their
+    depth intervals, the band-passed images, the pixels' ray frames and window weights; None
+    where no confident hair pixel lies inside the hull."""
+    nb, xs, ys, lo, hi = _hull_pixels(stack, cameras, reference, center, head_z, params)
+    if len(xs) == 0:
+        return None
+    img = bandpass(stack.gray, params.bandpass_sigmas_px) if image is None else image
+    xn, e1, e2 = _ray_frames(cam, xs, ys, stack.theta[reference, ys, xs].astype(np.float64))
+    ws, wr, wsum, var = _windows(stack, reference, xs, ys, img, params)
+    return nb, xs, ys, lo, hi, img, xn, e1, e2, ws, wr, wsum, var
+
+
 def patch_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
                     params: PatchStereoParams = PatchStereoParams(), image=None) -> DepthMap:
     """Slanted-patch photometric PatchMatch stereo of one reference view.
@@ -491,12 +504,10 @@ def patch_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=No
     mean ``(1 - NCC) / 2`` (not thresholded), ``direction`` the line hypothesis.
     """
     cam = list(cameras)[reference] if 0 <= reference < len(cameras) else None
-    nb, xs, ys, lo, hi = _hull_pixels(stack, cameras, reference, center, head_z, params)
-    if len(xs) == 0:
+    setup = _reference_setup(stack, cameras, cam, reference, center, head_z, params, image)
+    if setup is None:
         return _empty(reference, cam.height, cam.width)
-    img = bandpass(stack.gray, params.bandpass_sigmas_px) if image is None else image
-    xn, e1, e2 = _ray_frames(cam, xs, ys, stack.theta[reference, ys, xs].astype(np.float64))
-    ws, wr, wsum, var = _windows(stack, reference, xs, ys, img, params)
+    nb, xs, ys, lo, hi, img, xn, e1, e2, ws, wr, wsum, var = setup
     index = np.full((cam.height, cam.width), -1, np.int64)
     index[ys, xs] = np.arange(len(xs))
     z, tilt, cost = _patchmatch(
@@ -532,12 +543,10 @@ def sgm_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None
     from .sgm import sgm_aggregate, sgm_depths
 
     cam = list(cameras)[reference] if 0 <= reference < len(cameras) else None
-    nb, xs, ys, lo, hi = _hull_pixels(stack, cameras, reference, center, head_z, params)
-    if len(xs) == 0:
+    setup = _reference_setup(stack, cameras, cam, reference, center, head_z, params, image)
+    if setup is None:
         return _empty(reference, cam.height, cam.width)
-    img = bandpass(stack.gray, params.bandpass_sigmas_px) if image is None else image
-    xn, e1, e2 = _ray_frames(cam, xs, ys, stack.theta[reference, ys, xs].astype(np.float64))
-    ws, wr, wsum, var = _windows(stack, reference, xs, ys, img, params)
+    nb, xs, ys, lo, hi, img, xn, e1, e2, ws, wr, wsum, var = setup
     z0 = float(lo.min())
     n_labels = int(math.floor((hi.max() - z0) / label_step_m)) + 1
     tilts = np.radians(np.asarray(tilts_deg, np.float64))
