@@ -151,12 +151,30 @@ def run(
         executor = make_executor(scheduler, workers, processes=processes)
     except (ConnectionError, ValueError) as exc:
         raise _fail(str(exc)) from None
+    if ribbons != "none" and (only is None or "spacetime" in only) and not quiet:
+        typer.echo(_spacetime_cost_line(cap, registered, strands, span, executor))
     summary = _run_stages(capture, output, registered, executor, only, force, quiet, span)
     typer.echo(f"outputs: {summary.run_dir}/<stage>/<item>/ (each stage's manifest.json lists them)")
     store = Path(summary.run_dir) / "strands.zarr"
     if ribbons != "none" and store.exists():
         typer.echo(f"strands: {store} (`dynhair export {store} out.usdc`; "
                    f"`dynhair evaluate {capture} {output} --strands` scores them)")
+
+
+def _spacetime_cost_line(cap, stages, strands: int, span, executor) -> str:
+    """What §5 will grow and about how long it takes (:mod:`dynhair.spacetime.budget`)."""
+    from dynhair.spacetime.budget import default_strand_count, describe_cost
+
+    roots = next((getattr(s.config, "num_roots", None) for s in stages if s.name == "scalp_roots"),
+                 None) or 30000
+    sizes = [(cap.view(v).camera.width, cap.view(v).camera.height) for v in cap.view_names]
+    n = min(strands, roots) if strands else default_strand_count(roots, sizes)
+    frames = len(span) if span is not None else cap.num_frames
+    workers = getattr(executor, "workers", 0)
+    if not workers and getattr(executor, "client", None) is not None:   # Dask: its workers now
+        workers = len(executor.client.scheduler_info().get("workers", {}))
+    workers = max(int(workers or 1), 1)
+    return describe_cost(n, roots, frames, len(sizes), workers, chosen=bool(strands))
 
 
 def _parse_frames(text: str | None, num_frames: int) -> range | None:
