@@ -33,6 +33,10 @@ def test_demo_end_to_end(tmp_path):
     # the strands' coverage of the hair masks, computed by the evaluation stage
     cov = json.loads((run / "evaluation" / "capture" / "evaluation.json").read_text())["coverage"]
     assert cov["strands"] == 300 and set(cov["views"]) and 0 < cov["mean"]["coverage"] <= 1
+    # ... and the strands' GT scores once, which the report shows without scoring again
+    seq = json.loads((run / "evaluation" / "capture" / "evaluation.json").read_text())["strands"]
+    assert 0 < seq["strands.zarr"]["f1"] <= 1 and seq["frames"]
+    assert f"| final (EM) | {seq['strands.zarr']['f1']:.2f} |" in report
     # §3 → §5 end to end: strands from the images' ribbons, in the report and exported
     assert (run / "ribbons" / "manifest.json").exists() and (run / "strands.zarr").exists()
     assert "## Strands (§5)" in report and "## Directed hair ribbons (§3)" in report

@@ -45,7 +45,7 @@ from .preprocess import (
 )
 
 __all__ = ["EVALUATION", "EvaluationConfig", "evaluation_figure", "evaluation_stage",
-           "evaluation_stages", "read_evaluation", "run_coverage"]
+           "evaluation_stages", "read_evaluation", "run_coverage", "run_sequence_scores"]
 
 EVALUATION = "evaluation"   # the stage's name (its folder under RUN/)
 _FILE = "evaluation.json"
@@ -65,6 +65,9 @@ class EvaluationConfig:
     motion : §4.2 target sources scored, as the spacetime stage's ``motion``: ``"both"``
         (paths + each view's DIS flow, its default), ``"paths"`` or ``"flow"``.
     coverage_frames : frames of the strands scored for coverage / containment (0 = all).
+    strand_score_frames : frames of the strands scored for F1 against GT (spread over the
+        sequence; jitter, identity and motion use every frame), written as ``"strands"``
+        (the report reads them instead of scoring again).
     """
 
     motion_points: int = 2000
@@ -73,6 +76,7 @@ class EvaluationConfig:
     figure_delta: int = 3
     motion: str = "both"
     coverage_frames: int = 0
+    strand_score_frames: int = 3
 
 
 def _jsonable(x):
@@ -178,6 +182,8 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
             doc["coverage"] = run_coverage(cap, run, config.coverage_frames)
         except FileNotFoundError as exc:          # no hair masks to score against
             doc["coverage"], doc["coverage_missing"] = None, str(exc)
+        if cap.ground_truth is not None:
+            doc["strands"] = run_sequence_scores(cap, run, config.strand_score_frames)
     (out / _FILE).write_text(json.dumps(_jsonable(doc), indent=1))
 
 
@@ -236,6 +242,26 @@ def run_coverage(cap, run, max_frames: int = 0) -> dict | None:
                           head_z_of=head_of)
     res["strands"] = int(final.num_strands)
     res["grown"] = float((np.asarray(final.valid) >= 2).mean())
+    return res
+
+
+def run_sequence_scores(cap, run, score_frames: int = 3) -> dict | None:
+    """The §5 strands of a run against GT (:func:`dynhair.evaluate.temporal.evaluate_sequence`:
+    F1 on ``score_frames`` frames spread over the sequence; jitter, identity and motion on
+    every frame), with ``"frames"`` the frames F1 was scored on; None without strands."""
+    from dynhair.evaluate.temporal import evaluate_sequence
+
+    from .spacetime import read_strands
+
+    stores = read_strands(run)
+    if not stores:
+        return None
+    T = next(iter(stores.values())).positions.shape[0]
+    if T < 3:
+        return None
+    pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
+    res = evaluate_sequence(cap, stores, frames=pick)
+    res["frames"] = [int(f) for f in pick]
     return res
 
 

@@ -338,8 +338,13 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
     if cap.ground_truth is not None and T >= 3:
         from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
 
-        pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
-        res = evaluate_sequence(cap, stores, frames=pick)
+        # the evaluation stage's scores when it ran (the demo); scored here otherwise
+        res = json.loads(scores.read_text()).get("strands") if scores.is_file() else None
+        if res:
+            pick = res.pop("frames")
+        else:
+            pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
+            res = evaluate_sequence(cap, stores, frames=pick)
         lines += [format_sequence_table(res)]
         lines += ["", f"At 3 mm / 30° (signed tangents), frames {', '.join(map(str, pick))}; "
                   "jitter = mean second temporal difference of the points, as a ratio to the "
