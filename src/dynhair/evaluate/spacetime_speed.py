@@ -1,0 +1,159 @@
+"""What §5 costs: CPU seconds per strand·frame of a run, today's code beside a former commit's.
+
+The measurement is the pipeline itself, so it holds for any version of §5 whatever its
+internal steps: ``dynhair run CAPTURE -o RUN --ribbons gt --strands N --frames A:B --stages
+spacetime`` in a subprocess (one worker, one numba thread), then the CPU seconds and peak
+memory that the runner recorded in the manifests of the §5 stages (every stage whose name
+starts with ``spacetime``), divided by N × frames.
+
+A former commit's code is its ``src/`` tree read with ``git archive`` into the bench's work
+folder and put first on ``PYTHONPATH`` of the subprocess; its run folder gets hard links to
+the upstream stages of today's run (motion paths, GT ribbons, head tracking, roots, masks:
+their cache keys depend on their configs, not on the code), so both codes grow strands from
+the very same inputs and only §5 runs twice.
+
+* :func:`spacetime_cost` — the §5 CPU seconds, steps and peak memory of a finished run.
+* :func:`run_spacetime` — run §5 of a capture in a subprocess with a given source tree.
+* :func:`former_source` — a former commit's ``src/`` tree.
+* :func:`measure_spacetime` — both codes on the same capture, side by side.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime"]
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def spacetime_cost(run) -> dict:
+    """The §5 part of a finished run, from its manifests.
+
+    Parameters
+    ----------
+    run : path, a run folder where ``dynhair run`` finished the §5 stages.
+
+    Returns
+    -------
+    dict: ``cpu_seconds`` and ``wall_seconds`` (summed over the items of every stage named
+    ``spacetime*``), ``peak_rss_mb`` (largest item), ``stages`` (per stage: cpu, items),
+    ``strands``, ``frames`` and ``steps`` (seconds of each §5 step from the spacetime summary,
+    when it has them).
+    """
+    run = Path(run)
+    cpu = wall = peak = 0.0
+    stages = {}
+    for manifest in sorted(run.glob("spacetime*/manifest.json")):
+        doc = json.loads(manifest.read_text())
+        items = [(it.get("timing") or {}) for it in doc.get("items", {}).values()]
+        c = sum(float(t.get("cpu_seconds") or 0.0) for t in items)
+        stages[manifest.parent.name] = {"cpu_seconds": c, "items": len(items)}
+        cpu += c
+        wall += sum(float(t.get("seconds") or 0.0) for t in items)
+        peak = max([peak] + [float(t.get("peak_rss_mb") or 0.0) for t in items])
+    if not stages:
+        raise FileNotFoundError(f"{run}: no finished §5 stage (spacetime*/manifest.json)")
+    summary = {}
+    for path in sorted(run.glob("spacetime*/*/summary.json")):
+        summary = json.loads(path.read_text())
+    return {"cpu_seconds": cpu, "wall_seconds": wall, "peak_rss_mb": peak, "stages": stages,
+            "strands": summary.get("strands"), "frames": summary.get("frames"),
+            "steps": summary.get("seconds", {}),
+            "em_iterations": len(summary.get("em", {}).get("energies", []))}
+
+
+def former_source(commit: str, dest) -> Path:
+    """``src/`` of ``commit`` (``git archive`` of this repository) under ``dest/<commit>``;
+    kept, so the numba cache of a former run is reused."""
+    out = Path(dest) / commit
+    if (out / "src" / "dynhair" / "__init__.py").is_file():
+        return out / "src"
+    tmp = Path(tempfile.mkdtemp(prefix=f".{commit}.", dir=Path(dest)))
+    try:
+        data = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", commit, "src"],
+                              check=True, capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise RuntimeError(f"cannot read commit {commit} of {REPO} with git archive ({exc}); "
+                           "the former-code comparison needs a git checkout") from None
+    with tarfile.open(fileobj=__import__("io").BytesIO(data)) as tar:
+        tar.extractall(tmp, filter="data")
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(tmp, out)
+    return out / "src"
+
+
+def _link_upstream(src_run: Path, dst_run: Path) -> None:
+    """Hard-link every non-§5 stage folder of ``src_run`` into ``dst_run`` (same inputs)."""
+    dst_run.mkdir(parents=True, exist_ok=True)
+    for stage in src_run.iterdir():
+        if stage.is_dir() and not stage.name.startswith("spacetime") and \
+                not (dst_run / stage.name).exists():
+            shutil.copytree(stage, dst_run / stage.name, copy_function=os.link)
+
+
+def run_spacetime(capture, run, strands: int, frames: range, source=None,
+                  timeout: float = 3600.0, extra=()) -> dict:
+    """§5 of ``capture`` (GT-made ribbons) into ``run`` in a subprocess; its :func:`spacetime_cost`.
+
+    Parameters
+    ----------
+    capture, run : paths.
+    strands : roots grown; frames : the capture's frames (``--frames A:B``).
+    source : a ``src/`` tree to run (a former commit's), or None for today's.
+    timeout : seconds.
+    extra : more ``dynhair run`` arguments.
+    """
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    if source is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(source), env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "dynhair.cli", "run", str(capture), "-o", str(run),
+           "--ribbons", "gt", "--strands", str(int(strands)), "--frames",
+           f"{frames.start}:{frames.stop}", "--stages", "spacetime", "--workers", "1", "-q",
+           *extra]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+    if res.returncode != 0:
+        tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
+        raise RuntimeError(f"§5 run failed ({' '.join(cmd[2:])}): {' | '.join(tail)}")
+    return spacetime_cost(run)
+
+
+def measure_spacetime(capture, work, strands: int, frames: range, former: str | None = None,
+                      timeout: float = 3600.0) -> dict:
+    """§5 of today's code (and of ``former``'s, on the same upstream outputs) on one capture.
+
+    Returns
+    -------
+    dict ``{"today": cost, former: cost}`` (:func:`spacetime_cost` plus ``ms_per_strand_frame``
+    = CPU ms / (strands × frames)).
+    """
+    work = Path(work)
+    name = Path(capture).name
+    tag = f"{name}_{strands}_{frames.start}-{frames.stop}"
+    # a short run of each code first, so that neither pays for compiling its numba kernels
+    # (a former tree's cache starts empty; today's is stale after any change)
+    warm = range(frames.start, min(frames.stop, frames.start + 3))
+    out = {}
+    today = work / f"run_{tag}"
+    run_spacetime(capture, work / f"warm_{name}", 50, warm, timeout=timeout)
+    out["today"] = run_spacetime(capture, today, strands, frames, timeout=timeout)
+    if former:
+        old = work / f"run_{tag}_{former}"
+        _link_upstream(today, old)
+        _link_upstream(today, work / f"warm_{name}_{former}")
+        src = former_source(former, work)
+        run_spacetime(capture, work / f"warm_{name}_{former}", 50, warm, source=src,
+                      timeout=timeout)
+        out[former] = run_spacetime(capture, old, strands, frames, source=src, timeout=timeout)
+    for cost in out.values():
+        cost["ms_per_strand_frame"] = 1000.0 * cost["cpu_seconds"] / (strands * len(frames))
+    return out
