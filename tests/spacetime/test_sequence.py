@@ -1,5 +1,7 @@
 """§5 over a sequence: per-frame strands, length correction, EM, stores; resume after a kill."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from spacetime_samples import cameras, oracle_indices, swinging_sequence
@@ -39,7 +41,7 @@ PARAMS = SpacetimeParams(grow=GrowParams(max_points=45, distance_method="euclide
 def test_sequence_writes_final_and_baseline_stores(tmp_path):
     gt, inp = _inputs()
     summary = reconstruct_sequence(inp, tmp_path / "work", tmp_path / "s.zarr", tmp_path / "b.zarr",
-                                   PARAMS)
+                                   replace(PARAMS, baseline=True))
     final = open_dynamic_strands(tmp_path / "s.zarr")
     base = open_dynamic_strands(tmp_path / "b.zarr")
     assert final.positions.shape == (T, N, 12, 3) == base.positions.shape
@@ -101,8 +103,6 @@ def test_a_killed_run_resumes_without_corrupting_the_store(tmp_path, monkeypatch
 def test_other_roots_do_not_resume_from_the_checkpoints(tmp_path):
     # a rerun with another root subset (--strands) and the same parameters starts afresh
     # instead of mixing N-strand checkpoints into M-strand arrays
-    from dataclasses import replace
-
     _, inp = _inputs()
     reconstruct_sequence(inp, tmp_path / "w", tmp_path / "s.zarr", None, PARAMS)
     fewer = replace(inp, roots_head=inp.roots_head[:4], root_dirs_head=inp.root_dirs_head[:4])

@@ -18,12 +18,18 @@ runner = CliRunner()
 def test_stage_registry_follows_the_ribbons_choice():
     names = [s.name for s in default_stages(ribbons="gt")]
     assert "gt_ribbons" in names and "spacetime" in names
-    st = {s.name: s for s in spacetime_stages("gt")}["spacetime"]
-    assert "gt_ribbons" in st.inputs and st.granularity.value == "capture"
+    st = {s.name: s for s in spacetime_stages("gt")}
+    assert "gt_ribbons" in st["spacetime_grow"].inputs and st["spacetime"].granularity.value == "capture"
+    # §5 as frame tasks: grow (window 2), EM (window 3, one pass per iteration, pruned)
+    assert (st["spacetime_grow"].granularity.value, st["spacetime_grow"].window) == ("frame", 2)
+    em = st["spacetime_em"]
+    assert (em.granularity.value, em.window, em.prune_passes) == ("frame", 3, True)
+    assert em.passes == SpacetimeConfig().em.max_iterations
+    assert st["spacetime_lengths"].granularity.value == "sequence"
     # "real" grows §5 from the §3 ribbons stage; the registry's default runs no §5 (the
     # command's default is --ribbons real)
     real = {s.name: s for s in default_stages(ribbons="real")}
-    assert "ribbons" in real and "ribbons" in real["spacetime"].inputs
+    assert "ribbons" in real and "ribbons" in real["spacetime_grow"].inputs
     assert "spacetime" not in [s.name for s in default_stages()]
     with pytest.raises(ValueError, match="ribbons"):
         SpacetimeConfig(ribbons="mvs")

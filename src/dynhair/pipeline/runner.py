@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .cache import (
+    MARKER_NAME,
     TMP_PREFIX,
     capture_fingerprint,
     content_hash,
@@ -163,6 +164,8 @@ def _item_done(item_dir: Path, key: str, verify: bool) -> dict | None:
     marker = read_marker(item_dir)
     if marker is None or marker.get("key") != key:
         return None
+    if marker.get("pruned"):        # a superseded pass of a prune_passes stage: no files
+        return marker
     files = marker.get("files", {})
     for rel, size in files.items():
         p = item_dir / rel
@@ -170,6 +173,22 @@ def _item_done(item_dir: Path, key: str, verify: bool) -> dict | None:
             return None
     if verify and content_hash(item_dir)[0] != marker.get("content_hash"):
         return None
+    return marker
+
+
+def _prune_item(item_dir: Path) -> dict:
+    """Delete a superseded pass item's files, keeping its marker (marked ``pruned``: its
+    content hash still identifies what the next pass read). Returns the new marker."""
+    marker = read_marker(item_dir) or {}
+    if marker.get("pruned"):
+        return marker
+    marker = {**marker, "pruned": True}
+    tmp = item_dir / f"{MARKER_NAME}.pruned.tmp"
+    tmp.write_text(json.dumps(marker, indent=1, sort_keys=True))
+    os.replace(tmp, item_dir / MARKER_NAME)          # marked first: a kill leaves no half item
+    for entry in item_dir.iterdir():
+        if entry.name != MARKER_NAME:
+            remove_tree(entry)
     return marker
 
 
@@ -393,6 +412,16 @@ class _StageJob:
                 entries.append((st.name, name, own[name]))
         return inputs_hash(entries)
 
+    def _reads_pruned(self, item: Item, markers: dict) -> bool:
+        """Whether ``item`` (to be computed) reads a pruned item of its previous pass."""
+        st = self.stage
+        if not st.prune_passes or (item.pass_index or 1) < 2:
+            return False
+        deps = item_dependencies(item, st.window, st.granularity, self.index.views, self.frames,
+                                 st.all_views)
+        return any(markers.get(d.in_pass(item.pass_index - 1).name, ({}, ""))[0].get("pruned")
+                   for d in deps)
+
     def run(self, executor, bars, *, force: bool, verify: bool) -> StageSummary:
         t0 = time.perf_counter()
         stage, run_dir, index = self.stage, self.run_dir, self.index
@@ -422,39 +451,57 @@ class _StageJob:
         )
         func_ref = stage.func_ref
         bar = bars.add_task(stage.name, total=len(items)) if bars is not None else None
-        own: dict[str, str] = {}  # item name (with pass) -> content hash
-        markers: dict[str, tuple[dict, str]] = {}  # item name -> (marker, "cached" | "computed")
-        results: dict[str, ItemResult] = {}
-        failures: list[tuple[str, str]] = []
-        for p in ([None] if stage.passes == 1 else range(1, stage.passes + 1)):
-            tasks = []
-            for it in (i for i in items if i.pass_index == p):
-                ih = self._inputs_hash(it, own)
-                marker = candidates.get(it.name)
-                if marker is not None and marker.get("inputs_hash") == ih:
-                    markers[it.name] = (marker, "cached")
-                    own[it.name] = marker["content_hash"]
-                    result.skipped += 1
+        passes = [None] if stage.passes == 1 else list(range(1, stage.passes + 1))
+        for attempt in (0, 1):
+            own: dict[str, str] = {}  # item name (with pass) -> content hash
+            markers: dict[str, tuple[dict, str]] = {}  # item name -> (marker, "cached" | "computed")
+            results: dict[str, ItemResult] = {}
+            failures: list[tuple[str, str]] = []
+            restart = False
+            for p in passes:
+                tasks = []
+                for it in (i for i in items if i.pass_index == p):
+                    ih = self._inputs_hash(it, own)
+                    marker = candidates.get(it.name)
+                    usable = not (marker or {}).get("pruned") or p != passes[-1]
+                    if marker is not None and marker.get("inputs_hash") == ih and usable:
+                        markers[it.name] = (marker, "cached")
+                        own[it.name] = marker["content_hash"]
+                        if bar is not None and attempt == 0:
+                            bars.advance(bar)
+                        continue
+                    if marker is not None:  # done under an older content of its inputs: never trusted
+                        remove_tree(stage_dir / it.name)
+                    if self._reads_pruned(it, markers):
+                        restart = True      # its previous pass's files are gone: start over
+                        break
+                    ctx = StageContext(**base_ctx, item=it)
+                    tasks.append(ItemTask(func_ref, stage.name, key, it, stage.config, stage.outputs,
+                                          stage_dir, ctx, ih))
+                if restart:
+                    break
+                for r in executor.run(execute_item, tasks) if tasks else ():
+                    results[r.item.name] = r
+                    marker = read_marker(stage_dir / r.item.name) if r.ok else None
+                    if marker is not None:
+                        markers[r.item.name] = (marker, "computed")
+                        own[r.item.name] = marker["content_hash"]
+                    else:
+                        failures.append((r.item.name, r.error or "its done-marker is missing after commit"))
                     if bar is not None:
                         bars.advance(bar)
-                    continue
-                if marker is not None:  # done under an older content of its inputs: never trusted
-                    remove_tree(stage_dir / it.name)
-                ctx = StageContext(**base_ctx, item=it)
-                tasks.append(ItemTask(func_ref, stage.name, key, it, stage.config, stage.outputs, stage_dir, ctx, ih))
-            for r in executor.run(execute_item, tasks) if tasks else ():
-                results[r.item.name] = r
-                marker = read_marker(stage_dir / r.item.name) if r.ok else None
-                if marker is not None:
-                    result.computed += 1
-                    markers[r.item.name] = (marker, "computed")
-                    own[r.item.name] = marker["content_hash"]
-                else:
-                    failures.append((r.item.name, r.error or "its done-marker is missing after commit"))
-                if bar is not None:
-                    bars.advance(bar)
-            if failures:
-                break  # later passes need this one complete
+                if failures:
+                    break  # later passes need this one complete
+                if stage.prune_passes and p is not None and p >= 2:
+                    for it in (i for i in items if i.pass_index == p - 1):
+                        markers[it.name] = (_prune_item(stage_dir / it.name), markers[it.name][1])
+            if not restart:
+                break
+            for it in items:            # attempt 1 recomputes every pass from pass 1
+                remove_tree(stage_dir / it.name)
+            candidates = {}
+        result.skipped = sum(1 for _, status in markers.values() if status == "cached")
+        result.computed = sum(1 for _, status in markers.values() if status == "computed")
         result.failed = len(failures)
         result.seconds = time.perf_counter() - t0
         _write_manifest(stage, key, self.keys, stage_dir, items, markers, results, result.seconds)

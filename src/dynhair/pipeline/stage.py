@@ -62,6 +62,15 @@ a stage that converges before pass n writes its converged result again. A
 whole-sequence step before the iterations (length correction) is a
 ``sequence`` stage that the iterated stage lists among its inputs.
 
+``prune_passes=True`` bounds the disk an iterated stage takes: once pass p is
+complete, the files of pass p − 1 are deleted (nothing reads them any more);
+their markers stay, marked ``"pruned"``, so the content hashes that pass p's
+cache entries name are still known and a resumed run skips the pruned passes.
+At most two passes are on disk (the last complete one and the one running).
+Should a pass need an item whose previous pass was pruned (its files were
+lost, or ``passes`` was lowered below the last complete pass), the stage is
+recomputed from pass 1.
+
 The per-item function
 ---------------------
 The function has the signature ``func(item, config, ctx, out)``:
@@ -489,6 +498,9 @@ class Stage:
         A view item reads every view of its upstream stages (at the frames of its
         window), not only its own: multi-view stereo needs the other views' masks
         and orientations at its frame. Part of the cache key when set.
+    prune_passes : bool
+        With ``passes > 1``: delete pass p − 1's files once pass p is complete (see the
+        module docstring). Not part of the cache key.
     whole_capture : bool
         The stage runs over every frame of the capture whatever frames a run asks for
         (``run_pipeline(frames=range(a, b))``, ``dynhair run --frames A:B``): a stage whose
@@ -514,6 +526,7 @@ class Stage:
     passes: int = 1
     all_views: bool = False
     whole_capture: bool = False
+    prune_passes: bool = False
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not _SAFE_NAME.match(self.name) or self.name == CAPTURE_INPUT:

@@ -90,7 +90,13 @@ class EMParams:
     max_iterations : EM iterations at most (paper: 10–25).
     min_iterations : EM iterations at least (the E-step's temporal averaging keeps removing
         jitter after the energy has stalled: 2.25 → 1.29 over iterations 1–6, measured as above).
-    tolerance : stop when the total energy decreases by less than this fraction.
+    tolerance : :func:`optimize_sequence` stops when the total energy decreases by less
+        than this fraction.
+    stop_change_m : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`, what
+        ``reconstruct_sequence`` and the pipeline run) stops iterating frame t once every
+        frame of t + ``deltas`` moved less than this (mean point displacement, metres) in
+        the previous iteration, after ``min_iterations``: what the iterations lower is the
+        E-step spread and the change, not eq. 7 (module docstring).
     """
 
     deltas: tuple = (-3, -2, -1, 0, 1, 2, 3)
@@ -100,6 +106,7 @@ class EMParams:
     max_iterations: int = 15
     min_iterations: int = 6
     tolerance: float = 0.01
+    stop_change_m: float = 0.0003
 
     def __post_init__(self):
         if 0 not in self.deltas:

@@ -1,28 +1,27 @@
 """§5 over a whole sequence: ribbons → warped ribbons → per-frame strands → length correction
-→ EM → the dynamic strands, streamed and resumable.
+→ EM → the dynamic strands, resumable.
 
-:func:`reconstruct_sequence` is the spacetime stage's work, as a function of arrays and
-callables (no pipeline, no capture). It runs in passes over the frames, each pass keeping
-only a window of frames in memory and checkpointing into a work folder, so a killed run
-resumes where it stopped:
+:func:`reconstruct_sequence` is §5 as a function of arrays and callables (no pipeline, no
+capture), for library users: a short local driver over the per-frame steps of
+:mod:`dynhair.spacetime.steps` — the same functions the pipeline's ``spacetime_*`` stages
+run as frame tasks on a cluster (:mod:`dynhair.stages.spacetime`). Each step's result for
+a frame goes to one file of the work folder, written atomically, so a killed run resumes
+where it stopped:
 
-1. **per frame** t (§5.1–§5.2): ribbons of t − 2..t + 2 (a sliding window), the neighbours'
-   warped to t (:func:`dynhair.spacetime.warping.warp_ribbons`), the direction and distance
-   fields and one strand from every root (:func:`dynhair.spacetime.frame.frame_strands`,
-   warm-started from t − 1's field); the same from t's own ribbons alone for the per-frame
-   baseline. The direction field goes to ``work/fields/f<t>.npz`` (the EM reads it back one
-   frame at a time), the grown strands to ``work/grown*.npy`` (memory-mapped).
-2. **length correction** (§5.2): each strand's mean length over the sequence; longer frames
-   trimmed (:func:`dynhair.spacetime.lengths.trim_strands`); every strand then resampled to
-   ``points`` points evenly by arc length (``work/s0.npy``; the baseline to its store).
-3. **EM** (§5.3): :func:`dynhair.spacetime.em.optimize_sequence`, one iteration at a time,
-   each checkpointed (``work/em_*.npy`` and ``work/state.json``: energies, valid).
-4. the result is streamed into the ``dynhair-dynamic-strands/1`` store
+1. ``work/grow/f<t>.npz`` per frame (:func:`~dynhair.spacetime.steps.grow_frame`: the
+   neighbours' ribbons warped to t, the fields, the grown strands; ``work/base/`` the
+   per-frame baseline);
+2. ``work/lengths.npz``: each strand's preferred length (§5.2);
+3. ``work/em/p00_f<t>.npz``: S_0 (:func:`~dynhair.spacetime.steps.initial_strands`), then
+   ``p<i>_f<t>.npz`` per EM iteration i (:func:`~dynhair.spacetime.steps.em_frame_pass`);
+   iteration i − 2's files are deleted once iteration i is complete (two iterations on
+   disk at most);
+4. the result streamed into the ``dynhair-dynamic-strands/1`` store
    (:class:`dynhair.export.store.DynamicStrandsWriter`, resumable: only missing frames are
    written again).
 
-A pass whose checkpoint is complete is skipped; ``work/state.json`` holds a hash of the
-parameters, and a work folder made with other parameters is discarded.
+``work/state.json`` holds a hash of the parameters, the tag and the roots; a work folder
+made with others is discarded.
 """
 
 from __future__ import annotations
@@ -33,18 +32,19 @@ import os
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .em import EMParams, make_warp, optimize_sequence
-from .frame import GrowParams, frame_strands
-from .grid import VoxelGrid
-from .lengths import preferred_lengths, strand_lengths, trim_strands
-from .warping import RibbonSet, warp_ribbons
+from .em import EMParams
+from .frame import GrowParams
+from .lengths import preferred_lengths, trim_strands
+from .steps import EMFrame, GrownFrame, em_frame_pass, grow_frame, initial_strands, resample_valid
+from .warping import RibbonSet
 
-__all__ = ["SpacetimeParams", "SequenceInputs", "reconstruct_sequence"]
+__all__ = ["SpacetimeParams", "SequenceInputs", "reconstruct_sequence", "sequence_summary",
+           "write_store"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +64,11 @@ class SpacetimeParams:
         collecting paths, for the warps of §5.1 and §5.3.
     baseline : also write the per-frame baseline (own ribbons only, no warping, no EM).
     hull : let strands grow in the visual hull of the hair masks too (``inputs.hull``).
+    visibility_refresh_m : an EM iteration recomputes its strands' visibility only once they
+        have moved this far (mean over strands, metres, summed over the iterations since it
+        was last computed); below it, the next iteration reads the stored one.
+    warm_start : the E-step's warps start from frame t's current strands (when
+        :func:`dynhair.predict.predict.predict_strands` takes ``start=``).
     """
 
     grow: GrowParams = GrowParams()
@@ -74,8 +79,10 @@ class SpacetimeParams:
     warp_points: int = 12
     points: int = 32
     visibility: bool = True
-    baseline: bool = True
+    baseline: bool = False
     hull: bool = True
+    visibility_refresh_m: float = 0.001
+    warm_start: bool = True
 
     def digest(self) -> str:
         text = json.dumps(asdict(self), sort_keys=True, default=str)
@@ -141,10 +148,6 @@ class SequenceInputs:
         return strand_visibility(self.cameras, strands, head, self.head_faces)
 
 
-def _atomic_save_npz(path: Path, **arrays) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
 
 
 def _write_state(path: Path, state: dict) -> None:
@@ -153,37 +156,29 @@ def _write_state(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def _memmap(path: Path, shape, fill=np.nan, dtype=np.float32):
-    """An ``.npy`` memory map of ``shape``: reopened if it exists with that shape, else new."""
-    if path.exists():
-        m = np.load(path, mmap_mode="r+")
-        if m.shape == tuple(shape) and m.dtype == dtype:
-            return m
-        del m
-    m = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=tuple(shape))
-    m[...] = fill
-    return m
+def _open_work(work: Path, digest: str, stores) -> dict:
+    """The work folder's state, the folder (and the stores) cleared if made otherwise."""
+    from ..export.store import partial_store_path
 
-
-def _resample_valid(strands, valid, k: int) -> np.ndarray:
-    """(N, K', 3) strands with ``valid`` leading points → (N, k, 3), NaN where valid < 2."""
-    from ..strands import resample_polylines
-
-    n, kk = strands.shape[:2]
-    v = np.clip(np.asarray(valid, np.int64), 0, kk)
-    out = np.full((n, k, 3), np.nan, np.float32)
-    ok = v >= 2
-    if ok.any():
-        s, vv = strands[ok], v[ok]
-        mask = np.arange(kk)[None] < vv[:, None]
-        out[ok] = resample_polylines(s[mask], np.r_[0, np.cumsum(vv)], k)
-    return out
+    state_file = work / "state.json"
+    state = json.loads(state_file.read_text()) if state_file.exists() else {}
+    if state.get("digest") != digest:
+        shutil.rmtree(work, ignore_errors=True)
+        for store in (s for s in stores if s is not None):
+            for p in (store, partial_store_path(store)):
+                if Path(p).exists():
+                    shutil.rmtree(p)
+        state = {"digest": digest, "seconds": {}}
+    for sub in ("grow", "base", "em"):
+        (work / sub).mkdir(parents=True, exist_ok=True)
+    _write_state(state_file, state)
+    return state
 
 
 def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
                          baseline_path=None, params: SpacetimeParams = SpacetimeParams(),
                          log: Callable | None = None, tag: str = "") -> dict:
-    """§5 on a sequence: the dynamic strands, streamed and resumable (module docstring).
+    """§5 on a sequence: the dynamic strands, resumable (module docstring).
 
     Parameters
     ----------
@@ -199,224 +194,179 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
 
     Returns
     -------
-    dict: ``seconds`` per step (``warp``, ``fields``, ``grow``, ``lengths``, ``e_step``,
-    ``m_step``, ``write``, in total over the sequence), ``em`` (energies, changes,
-    iterations), ``warp`` (isocurves tried and kept per Δ, summed), ``grown`` (share of
-    strands that grew ≥ 2 points, final and baseline), ``frames``, ``strands``.
+    dict (:func:`sequence_summary`): ``seconds`` per step (``warp``, ``fields``, ``grow``,
+    ``lengths``, ``e_step``, ``m_step``, ``visibility``, ``write``, in total over the
+    sequence, as computed: a resumed run counts the resumed steps' seconds again),
+    ``seconds_per_frame``, ``em`` (per iteration: energies, changes, terms; iterations),
+    ``warp`` (isocurves tried and kept per Δ, summed), ``grown``, ``valid``, ``frames``,
+    ``strands``, ``points``.
 
     References
     ----------
     Xu et al. 2014, §5.1–§5.3.
     """
-    from ..export.store import DynamicStrandsWriter, commit_store, partial_store_path
-
     say = log or (lambda _m: None)
     work = Path(work_dir)
-    work.mkdir(parents=True, exist_ok=True)
-    state_file = work / "state.json"
-    # the roots are part of what a checkpoint depends on: another root subset (--strands)
-    # with the same parameters must not resume from these arrays
     roots_digest = hashlib.sha256(np.ascontiguousarray(inputs.roots_head, np.float64)
                                   .tobytes()).hexdigest()[:16]
-    digest = f"{params.digest()}:{tag}:roots={roots_digest}"
-    state = json.loads(state_file.read_text()) if state_file.exists() else {}
-    if state.get("digest") != digest:
-        shutil.rmtree(work)
-        work.mkdir(parents=True)
-        for store in (strands_path, baseline_path):
-            for p in ((store, partial_store_path(store)) if store is not None else ()):
-                if Path(p).exists():
-                    shutil.rmtree(p)
-        state = {"digest": digest, "frames_done": [], "seconds": {}, "warp": {},
-                 "em": {"energies": [], "changes": []}}
-    (work / "fields").mkdir(exist_ok=True)
-    T = int(inputs.num_frames)
-    t0 = int(inputs.first_frame)
-    roots_head = np.asarray(inputs.roots_head, np.float64)
-    dirs_head = np.asarray(inputs.root_dirs_head, np.float64)
-    N, Kg, K = len(roots_head), int(params.grow.max_points), int(params.points)
+    state = _open_work(work, f"{params.digest()}:{tag}:roots={roots_digest}",
+                       (strands_path, baseline_path))
+    T, t0 = int(inputs.num_frames), int(inputs.first_frame)
+    frames = range(t0, t0 + T)
     secs = state["seconds"]
 
-    def add(name, s):
-        secs[name] = secs.get(name, 0.0) + s
+    def add(times: dict):
+        for k, v in times.items():
+            secs[k] = secs.get(k, 0.0) + v
+        _write_state(work / "state.json", state)
 
-    vis = inputs.visibility if params.visibility else None
-    # ---------------------------------------------------------------- pass 1: per frame
-    grown = _memmap(work / "grown.npy", (T, N, Kg, 3))
-    grown_valid = _memmap(work / "grown_valid.npy", (T, N), 0, np.int16)
-    base = base_valid = None
-    if params.baseline:
-        base = _memmap(work / "base.npy", (T, N, Kg, 3))
-        base_valid = _memmap(work / "base_valid.npy", (T, N), 0, np.int16)
-    done = set(state["frames_done"])
-    window: dict[int, RibbonSet] = {}
-    prev_field = prev_base = None
+    # 1. per frame: warp the neighbours' ribbons, fields, grow
     reach = max([abs(int(d)) for d in params.warp_deltas] or [0])
-    for t in range(T):
-        if t in done:
-            prev_field = None
+    window: dict[int, RibbonSet] = {}
+    for t in frames:
+        path = work / "grow" / f"f{t:06d}.npz"
+        if path.exists():
             continue
-        clock = time.perf_counter()
-        at = t0 + t                                    # the capture's frame number
-        for f in [f for f in window if f < at - reach]:
+        for f in [f for f in window if f < t - reach]:
             del window[f]
-        for f in range(max(t0, at - reach), min(t0 + T, at + reach + 1)):
+        for f in range(max(t0, t - reach), min(t0 + T, t + reach + 1)):
             if f not in window:
                 window[f] = inputs.ribbons(f)
-        hull = inputs.hull(at) if params.hull and inputs.hull is not None else None
-        add("io", time.perf_counter() - clock)
-        clock = time.perf_counter()
-        if params.warp_deltas:
-            rib, stats = warp_ribbons(window, at, inputs.cameras, inputs.path_indices,
-                                      deltas=params.warp_deltas,
-                                      min_paths=params.warp_min_paths,
-                                      whole_ribbon=params.warp_whole_ribbon,
-                                      points_per_curve=params.warp_points, visibility=vis,
-                                      head_motion=inputs.head_motion, return_stats=True)
-            for d, n in stats.tried.items():
-                w = state["warp"].setdefault(str(d), [0, 0])
-                w[0] += n
-                w[1] += stats.kept[d]
-        else:
-            rib = window[at]
-        add("warp", time.perf_counter() - clock)
-        R, Th = inputs.head_pose(at)
-        roots = roots_head @ R.T + Th
-        dirs = dirs_head @ R.T
-        head_v = None if inputs.head_vertices is None else inputs.head_vertices @ R.T + Th
-        fs = frame_strands(rib.points, rib.offsets, roots, dirs, head_v, inputs.head_faces,
-                           params.grow, prev_field, ribbon_confidence=rib.confidence,
-                           hull=hull)
-        add("fields", fs.seconds.get("grid", 0) + fs.seconds.get("direction", 0)
-            + fs.seconds.get("distance", 0))
-        add("grow", fs.seconds.get("grow", 0))
-        prev_field = fs
-        if params.baseline:
-            own = window[at]
-            fb = frame_strands(own.points, own.offsets, roots, dirs, head_v, inputs.head_faces,
-                               params.grow, prev_base, ribbon_confidence=own.confidence,
-                               hull=hull)
-            add("baseline", sum(fb.seconds.values()))
-            prev_base = fb
-            base[t] = fb.strands
-            base_valid[t] = fb.valid
-        clock = time.perf_counter()
-        _atomic_save_npz(work / "fields" / f"f{t:06d}.npz", origin=fs.grid.origin,
-                         voxel=fs.grid.voxel, shape=np.asarray(fs.grid.shape),
-                         direction=fs.direction.astype(np.float16))
-        grown[t] = fs.strands
-        grown_valid[t] = fs.valid
-        grown.flush()
-        grown_valid.flush()
+        grown, base, times = grow_frame(inputs, t, params, window)
         if base is not None:
-            base.flush()
-            base_valid.flush()
-        state["frames_done"].append(t)
-        _write_state(state_file, state)
-        add("io", time.perf_counter() - clock)
-        say(f"frame {at}: {rib.num_curves} isocurves ({int((rib.source != 0).sum())} warped), "
-            f"{int((fs.valid >= 2).sum())}/{N} strands grown")
-
-    # ---------------------------------------------------------------- pass 2: lengths
-    def corrected(pos, valid, out_path):
-        clock = time.perf_counter()
-        lengths = np.stack([strand_lengths(pos[t], valid[t]) for t in range(T)])
-        pref = preferred_lengths(lengths)
-        s0 = _memmap(out_path, (T, N, K, 3))
-        for t in range(T):
-            trimmed, v = trim_strands(pos[t], valid[t], pref)
-            s0[t] = _resample_valid(trimmed, v, K)
-        s0.flush()
-        add("lengths", time.perf_counter() - clock)
-        return s0
-
-    if not state.get("lengths_done"):
-        s0 = corrected(grown, grown_valid, work / "s0.npy")
-        if params.baseline:
-            corrected(base, base_valid, work / "base_s0.npy")
-        state["lengths_done"] = True
-        _write_state(state_file, state)
-    s0 = np.load(work / "s0.npy", mmap_mode="r")
-
-    # ---------------------------------------------------------------- pass 3: EM
-    def field_at(t):
-        with np.load(work / "fields" / f"f{t:06d}.npz") as z:
-            g = VoxelGrid(z["origin"], float(z["voxel"]), tuple(z["shape"]))
-            return g, z["direction"].astype(np.float32)
-
-    warp_at = make_warp(inputs.cameras, inputs.path_indices, head_motion=inputs.head_motion,
-                        visibility=vis)
-
-    def warp(strands, t_from, t_to, roots_to):    # the EM counts frames from 0 = t0
-        return warp_at(strands, t0 + t_from, t0 + t_to, roots_to)
-
-    def roots_world(t):
-        return inputs.roots_world(t0 + t)
-    em = state["em"]
-    bufs = [work / "em_a.npy", work / "em_b.npy"]
-    valid_file = work / "em_valid.npy"
-
-    def finite(seq):                       # (T, N) one frame at a time (streams)
-        return np.stack([np.isfinite(np.asarray(seq[t])).all(axis=(1, 2)) for t in range(T)])
-
-    valid = np.load(valid_file) if valid_file.exists() and em["energies"] else finite(s0)
-    one = replace(params.em, max_iterations=1, min_iterations=1)
-    while not em.get("done"):
-        it = len(em["energies"])
-        src = s0 if it == 0 else np.load(bufs[(it - 1) % 2], mmap_mode="r")
-        dst = _memmap(bufs[it % 2], (T, N, K, 3))
-        res = optimize_sequence(src, roots_world, field_at, warp, dst, one,
-                                valid=valid, log=say)
-        dst.flush()
-        del dst
-        valid = res.valid
-        for k in ("e_step", "m_step"):
-            add(k, res.seconds[k])
-        em["energies"].append(res.energies[0])
-        em["changes"].append(res.changes[0])
-        with open(valid_file.with_name(".em_valid.tmp"), "wb") as fh:
-            np.save(fh, valid)
-        os.replace(valid_file.with_name(".em_valid.tmp"), valid_file)
-        es = em["energies"]
-        stalled = len(es) >= 2 and es[-2] - es[-1] <= params.em.tolerance * abs(es[-2])
-        if (len(es) >= params.em.max_iterations
-                or (len(es) >= params.em.min_iterations and stalled)):
-            em["done"] = True
-        _write_state(state_file, state)
-    final = np.load(bufs[(len(em["energies"]) - 1) % 2], mmap_mode="r")
-    valid = np.load(valid_file)
-
-    # ---------------------------------------------------------------- pass 4: stores
+            base.save(work / "base" / f"f{t:06d}.npz")
+        grown.save(path)
+        add(times)
+        say(f"frame {t}: {int((grown.valid >= 2).sum())}/{len(grown.valid)} strands grown")
+    # 2. preferred lengths; 3. S_0
     clock = time.perf_counter()
-    attrs = {"producer": "dynhair.spacetime", "first_frame": t0, "params": json.loads(json.dumps(asdict(params),
-                                                                             default=str))}
+    pref = preferred_lengths(np.stack([GrownFrame.load(work / "grow" / f"f{t:06d}.npz",
+                                                       strands=False, field=False).lengths
+                                       for t in frames]))
+    for t in frames:
+        path = work / "em" / f"p00_f{t:06d}.npz"
+        if not path.exists():
+            grown = GrownFrame.load(work / "grow" / f"f{t:06d}.npz", field=False)
+            initial_strands(inputs, t, grown, pref, params).save(path)
+    add({"lengths": time.perf_counter() - clock})
+    # 4. EM, one iteration (pass) at a time over every frame
+    deltas = [int(d) for d in params.em.deltas]
+    for p in range(1, params.em.max_iterations + 1):
+        def em_file(q, t):
+            return work / "em" / f"p{q:02d}_f{t:06d}.npz"
 
-    def write(path, seq, ok, what):
-        # written beside its final name and renamed into place once complete: a killed
-        # run leaves no store there that looks finished, and the rerun resumes the frames
-        if state.get("written", {}).get(what) and Path(path).exists():
-            return
-        tmp = partial_store_path(path)
-        with DynamicStrandsWriter(tmp, T, N, K, roots_head, inputs.fps,
-                                  {**attrs, "what": what}, resume=True) as w:
-            for t in w.missing_frames:
-                pos = np.asarray(seq[t], np.float32).copy()
-                v = np.where(ok[t], K, 0).astype(np.int16)
-                pos[~ok[t]] = np.nan
-                w.write_frame(int(t), pos, v)
-        commit_store(tmp, path)
-        state.setdefault("written", {})[what] = True
-        _write_state(state_file, state)
-
-    write(strands_path, final, valid, "final")
+        todo = [t for t in frames if not em_file(p, t).exists()]
+        prev = {}
+        for t in todo:
+            for f in [f for f in prev if f < t + min(deltas)]:
+                del prev[f]
+            for f in (t + d for d in deltas if t0 <= t + d < t0 + T):
+                if f not in prev:
+                    prev[f] = EMFrame.load(em_file(p - 1, f))
+            grown = GrownFrame.load(work / "grow" / f"f{t:06d}.npz", strands=False)
+            res, times = em_frame_pass(inputs, t, prev, (grown.grid, grown.direction),
+                                       params, p)
+            res.save(em_file(p, t))
+            add(times)
+        for t in (frames if p >= 2 else ()):
+            em_file(p - 2, t).unlink(missing_ok=True)    # superseded: iteration p is complete
+        if todo:
+            e = [EMFrame.load(em_file(p, t)).history[-1] for t in frames]
+            say(f"EM iteration {p}: energy {sum(h['energy'] for h in e):.6g} m², E-step spread "
+                f"{sum(h['spread'] for h in e):.6g} m², mean change "
+                f"{1000 * np.mean([h['change'] for h in e]):.3f} mm, "
+                f"{sum(h['converged'] for h in e)}/{T} frames converged")
+    last = [EMFrame.load(work / "em" / f"p{params.em.max_iterations:02d}_f{t:06d}.npz")
+            for t in frames]
+    # 5. the stores
+    clock = time.perf_counter()
+    attrs = {"producer": "dynhair.spacetime", "first_frame": t0,
+             "params": json.loads(json.dumps(asdict(params), default=str))}
+    write_store(strands_path, [lambda i=i: (last[i].strands, last[i].valid) for i in range(T)],
+                inputs.roots_head, inputs.fps, {**attrs, "what": "final"}, log=say)
     if params.baseline and baseline_path is not None:
-        b = np.load(work / "base_s0.npy", mmap_mode="r")
-        write(baseline_path, b, finite(b), "per_frame")
-    add("write", time.perf_counter() - clock)
-    _write_state(state_file, state)
-    return {"seconds": dict(secs), "seconds_per_frame": {k: v / T for k, v in secs.items()},
-            "em": {"energies": em["energies"], "changes": em["changes"],
-                   "iterations": len(em["energies"])},
-            "warp": state["warp"], "frames": T, "strands": N, "points": K,
-            "grown": float(np.asarray(grown_valid).astype(np.int64).__ge__(2).mean()),
-            "valid": float(valid.mean())}
+        bpref = preferred_lengths(np.stack([GrownFrame.load(work / "base" / f"f{t:06d}.npz",
+                                                            strands=False).lengths
+                                            for t in frames]))
+
+        def base_frame(t):
+            b = GrownFrame.load(work / "base" / f"f{t:06d}.npz")
+            trimmed, v = trim_strands(b.strands, b.valid, bpref)
+            s = resample_valid(trimmed, v, int(params.points))
+            return s, np.isfinite(s).all(axis=(1, 2))
+
+        write_store(baseline_path, [lambda t=t: base_frame(t) for t in frames],
+                    inputs.roots_head, inputs.fps, {**attrs, "what": "per_frame"})
+    add({"write": time.perf_counter() - clock})
+    grown_share = float(np.mean([(GrownFrame.load(work / "grow" / f"f{t:06d}.npz",
+                                                  strands=False, field=False).valid >= 2).mean()
+                                 for t in frames]))
+    warp = [GrownFrame.load(work / "grow" / f"f{t:06d}.npz", strands=False, field=False).warp
+            for t in frames]
+    return sequence_summary(secs, [e.history for e in last], warp, grown_share,
+                            [e.valid for e in last], int(params.points))
+
+
+def write_store(path, frames: list, roots_head, fps: float, attrs: dict,
+                log: Callable | None = None) -> None:
+    """Write ``frames`` (callables ``() -> ((N, K, 3) strands, (N,) bool valid)``, frame 0
+    first) into a ``dynhair-dynamic-strands/1`` store at ``path``: written beside its final
+    name and renamed into place once complete, so a killed write leaves nothing there that
+    looks finished, and the next call resumes the missing frames."""
+    from ..export.store import DynamicStrandsWriter, commit_store, partial_store_path
+
+    if Path(path).exists():
+        return
+    T = len(frames)
+    pos0, _ = frames[0]()
+    N, K = pos0.shape[:2]
+    tmp = partial_store_path(path)
+    with DynamicStrandsWriter(tmp, T, N, K, np.asarray(roots_head, np.float64), fps, attrs,
+                              resume=True) as w:
+        for t in w.missing_frames:
+            pos, ok = frames[int(t)]()
+            pos = np.asarray(pos, np.float32).copy()
+            pos[~ok] = np.nan
+            w.write_frame(int(t), pos, np.where(ok, K, 0).astype(np.int16))
+    commit_store(tmp, path)
+
+
+def sequence_summary(seconds: dict, histories: list, warp: list, grown: float, valid: list,
+                     points: int) -> dict:
+    """The summary of §5 (what ``read_spacetime_summary``'s callers read).
+
+    Parameters
+    ----------
+    seconds : ``{step: seconds}`` summed over the frames.
+    histories : per frame, :attr:`~dynhair.spacetime.steps.EMFrame.history` of its last
+        iteration (one entry per EM iteration).
+    warp : per frame, ``{Δ: [tried, kept]}``.
+    grown : share of strands that grew ≥ 2 points.
+    valid : per frame, (N,) bool of the final strands.
+    points : K.
+    """
+    T = len(histories)
+    n_it = max((len(h) for h in histories), default=0)
+    per_it = [[h[i] for h in histories if len(h) > i] for i in range(n_it)]
+    moving = [i for i, hs in enumerate(per_it) if not all(e["converged"] for e in hs)]
+    warp_sum: dict = {}
+    for w in warp:
+        for d, (tried, kept) in w.items():
+            s = warp_sum.setdefault(str(d), [0, 0])
+            s[0] += tried
+            s[1] += kept
+    terms = [{k: float(sum(e[k] for e in hs)) for k in
+              ("energy", "direction", "data", "spread", "start")} for hs in per_it]
+    for tm, hs in zip(terms, per_it):
+        tm["converged_frames"] = int(sum(e["converged"] for e in hs))
+        tm["visibility_refreshed"] = int(sum(e["refreshed"] for e in hs))
+    n = len(valid[0]) if valid else 0
+    return {"seconds": dict(seconds),
+            "seconds_per_frame": {k: v / max(T, 1) for k, v in seconds.items()},
+            "em": {"energies": [t["energy"] for t in terms],
+                   "changes": [float(np.mean([e["change"] for e in hs])) for hs in per_it],
+                   "terms": terms,
+                   "iterations": (max(moving) + 1) if moving else 0,
+                   "passes": n_it},
+            "warp": warp_sum, "frames": T, "strands": n, "points": points,
+            "grown": grown, "valid": float(np.mean([v.mean() for v in valid])) if valid else 0.0}

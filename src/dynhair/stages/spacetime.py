@@ -1,34 +1,46 @@
-"""Pipeline adapters of §5: the ``gt_ribbons`` stand-in and the ``spacetime`` stage.
+"""Pipeline adapters of §5: the ``gt_ribbons`` stand-in and the ``spacetime_*`` stages.
 
 Outputs under ``RUN/``::
 
     gt_ribbons/f<frame:06d>/ribbons.npz   points (P,3), offsets (C+1,), ribbon (C,), confidence (P,)
-    spacetime/capture/summary.json        seconds per step, EM energies, warping counts
+    spacetime_grow/f<frame>/grown.npz     grown strands (CSR), lengths, direction field, warp
+                                          counts (baseline.npz: the per-frame baseline's)
+    spacetime_lengths/sequence/lengths.npz  preferred length per strand (§5.2)
+    spacetime_init/f<frame>/strands.npz   S_0: trimmed, resampled strands and their visibility
+    spacetime_em/p<i>_f<frame>/strands.npz  EM iteration i of the frame (strands, packed
+                                          visibility, per-iteration terms); only the last
+                                          two iterations keep their files
+    spacetime/capture/summary.json        seconds per step, EM terms per iteration, warping
+                                          counts, peak memory
     strands.zarr                          dynhair-dynamic-strands/1: the final N × T strands
                                           (attrs ``first_frame``: the capture frame of its
                                           frame 0, for a run over ``--frames A:B``)
     strands_per_frame.zarr                the per-frame baseline (own ribbons, no warping, no
                                           EM; only with ``--baseline``)
-    spacetime_work/                       checkpoints of a running (or killed) spacetime stage
 
 ``gt_ribbons`` (one task per frame, synthetic / GT captures only) cuts the GT strands that two
 views see into directed pieces a few cm long with ~1 mm noise
 (:func:`dynhair.synth.gt_ribbons.gt_ribbons`), the ceiling for the real §3 ribbons.
-``spacetime`` reads the ribbons of the stage named by its config (``"ribbons"`` or
-``"gt_ribbons"``), the motion paths, the head tracking, the scalp roots and the hair masks
-(each frame's visual hull, :class:`dynhair.spacetime.hull.HairHull`: strands fill the
-hair the images show where the ribbons are sparse), over the run's frames, and runs
-:func:`dynhair.spacetime.sequence.reconstruct_sequence`. It is one ``capture`` item that
-streams over frame windows internally; a killed run resumes from ``RUN/spacetime_work``
-(per frame, per length pass, per EM iteration) and the stores are written by the resumable
-:class:`~dynhair.export.store.DynamicStrandsWriter`, so neither is ever left half-written
-and marked complete. The item's marker (``summary.json``) is written only at the end.
+
+§5 is split into frame tasks that any executor spreads over its workers (a Dask cluster
+included), each one step of :mod:`dynhair.spacetime.steps` for one frame:
+``spacetime_grow`` (frame, window = the warp reach 2) reads the ribbons of the stage named
+by the config (``"ribbons"`` or ``"gt_ribbons"``), the motion paths, the head tracking, the
+scalp roots and the hair masks (the frame's visual hull), and grows frame t's strands;
+``spacetime_lengths`` (one sequence item, N numbers per frame) the preferred lengths;
+``spacetime_init`` (frame) S_0; ``spacetime_em`` (frame, window 3, one pass per EM
+iteration: pass i of frame t reads pass i − 1 of t − 3 … t + 3) the E- and M-step; a frame
+whose window has converged copies its input. ``spacetime`` writes the stores (beside their
+final names, renamed into place when complete) and the summary. Every item is cached and
+resumable on its own, so a killed run (or a lost worker) recomputes only the items that
+were not finished.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+import threading
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +48,7 @@ import numpy as np
 from dynhair.pipeline.stage import Item, Stage
 from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
-from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams, reconstruct_sequence
+from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams
 from dynhair.spacetime.warping import load_ribbons
 from dynhair.stages.preprocess import load_head_track, load_mask, load_roots
 
@@ -44,6 +56,9 @@ __all__ = ["GTRibbonsConfig", "SpacetimeConfig", "gt_ribbons_stage", "spacetime_
            "spacetime_stages"]
 
 MOTION_SOURCES = ("paths", "flow", "both")
+STAGE_GROW, STAGE_LENGTHS, STAGE_INIT, STAGE_EM = ("spacetime_grow", "spacetime_lengths",
+                                                   "spacetime_init", "spacetime_em")
+GROWN, BASELINE, LENGTHS, EM_FILE = "grown.npz", "baseline.npz", "lengths.npz", "strands.npz"
 RIBBON_SOURCES = {"real": "ribbons", "gt": "gt_ribbons", "ribbons": "ribbons",
                   "gt_ribbons": "gt_ribbons"}
 
@@ -78,6 +93,7 @@ class SpacetimeConfig:
     hull : strands may grow in each frame's visual hull of the hair masks too.
     hull_dilate_px, hull_min_views : the hull's mask dilation (pixels) and the views that
         must see a point as hair (:meth:`dynhair.spacetime.hull.HairHull.from_views`).
+    visibility_refresh_m, warm_start : as :class:`~dynhair.spacetime.sequence.SpacetimeParams`.
     motion : §4.2 target source of the warps and the E-step: ``"paths"`` (the §4.1 motion
         paths of the ``paths`` stage, the paper's), ``"flow"`` (each view's DIS flow,
         :class:`dynhair.motion.flow.DenseFlow`) or ``"both"``.
@@ -97,6 +113,8 @@ class SpacetimeConfig:
     hull: bool = True
     hull_dilate_px: int = 2
     hull_min_views: int = 3
+    visibility_refresh_m: float = 0.001
+    warm_start: bool = True
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
@@ -112,7 +130,8 @@ class SpacetimeConfig:
         return SpacetimeParams(grow=self.grow, em=self.em, warp_deltas=tuple(self.warp_deltas),
                                warp_min_paths=self.warp_min_paths, points=self.points,
                                visibility=self.visibility, baseline=self.baseline,
-                               hull=self.hull)
+                               hull=self.hull, visibility_refresh_m=self.visibility_refresh_m,
+                               warm_start=self.warm_start)
 
 
 def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> None:
@@ -150,8 +169,9 @@ def _path_indices(ctx, views, motion: str = "both"):
     return out
 
 
-def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
-    """The :class:`SequenceInputs` of a run folder (ribbons, paths, head track, roots)."""
+def spacetime_roots(ctx, config: SpacetimeConfig):
+    """(roots (N, 3), growth directions (N, 3)) in head coordinates: the scalp roots, or
+    the config's seeded subset of them."""
     from dynhair.spacetime.roots import root_directions
 
     cap = ctx.capture()
@@ -166,6 +186,18 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
     head = cap.head
     dirs = root_directions(head.vertices, head.faces, roots, normals, head.parting_line,
                            face_index=face)
+    return roots, dirs.astype(np.float64)
+
+
+def spacetime_inputs(ctx, config: SpacetimeConfig, *, roots=None,
+                     path_indices=None) -> SequenceInputs:
+    """The :class:`SequenceInputs` of a run folder (ribbons, paths, head track, roots).
+
+    ``roots`` (:func:`spacetime_roots`) and ``path_indices`` (per view, the §4.2 target
+    sources) are computed unless given."""
+    cap = ctx.capture()
+    roots, dirs = spacetime_roots(ctx, config) if roots is None else roots
+    head = cap.head
     track = load_head_track(ctx.input("head_tracking"))
     R, t = track.R.astype(np.float64), track.t.astype(np.float64)
     stage = config.ribbons
@@ -185,51 +217,194 @@ def spacetime_inputs(ctx, config: SpacetimeConfig) -> SequenceInputs:
                                    dilate_px=config.hull_dilate_px,
                                    min_views=config.hull_min_views)
 
-    return SequenceInputs(len(frames), ribbons, roots, dirs.astype(np.float64),
+    return SequenceInputs(len(frames), ribbons, roots, dirs,
                           lambda f: (R[f], t[f]), cameras,
-                          _path_indices(ctx, views, config.motion), head_v, head.faces, cap.fps,
+                          (_path_indices(ctx, views, config.motion) if path_indices is None
+                           else path_indices), head_v,
+                          head.faces, cap.fps,
                           hull=hull if config.hull else None, first_frame=frames.start)
 
 
-def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None:
-    """Pipeline function of ``spacetime`` (granularity ``capture``, streams frames inside)."""
-    inputs = spacetime_inputs(ctx, config)
-    run = Path(ctx.run_dir)
-    frames = ctx.frame_range
-    tag = ",".join([f"{k}={u.key}" for k, u in sorted(ctx.upstream.items())]
-                   + [f"frames={frames.start}:{frames.stop}"])
-    lines = []
-    summary = reconstruct_sequence(inputs, run / "spacetime_work", run / "strands.zarr",
-                                   run / "strands_per_frame.zarr" if config.baseline else None,
-                                   config.params(), log=lines.append, tag=tag)
-    summary["log"] = lines
-    import resource
+_INPUTS_CACHE: dict = {}
+_INPUTS_LOCK = threading.Lock()
 
-    # peak resident memory of the process running the stage (Linux: kB), MB
-    summary["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+def _cached_inputs(ctx, config: SpacetimeConfig, paths: bool = True) -> SequenceInputs:
+    """:func:`spacetime_inputs` of this item: the roots and the path indices (with their
+    flows' cache) are kept per process for the items that follow (a worker runs many
+    frames); the ribbons and hull callables read through this item's ``ctx``."""
+    key = (str(ctx.run_dir), tuple(sorted((k, u.key) for k, u in ctx.upstream.items()
+                                          if k in ("scalp_roots", "paths"))),
+           repr(config), paths)
+    with _INPUTS_LOCK:
+        if key not in _INPUTS_CACHE:
+            if len(_INPUTS_CACHE) >= 2:
+                _INPUTS_CACHE.pop(next(iter(_INPUTS_CACHE)))
+            views = ctx.capture().view_names
+            _INPUTS_CACHE[key] = (spacetime_roots(ctx, config),
+                                  _path_indices(ctx, views, config.motion) if paths else [])
+        roots, indices = _INPUTS_CACHE[key]
+    return spacetime_inputs(ctx, config, roots=roots, path_indices=indices)
+
+
+def spacetime_grow_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
+    """``spacetime_grow`` (frame, window = the warp reach): §5.1–§5.2 of one frame."""
+    from dynhair.spacetime.steps import grow_frame
+
+    inputs = _cached_inputs(ctx, config)
+    ribbons = {f: inputs.ribbons(f) for f in ctx.window_frames}
+    grown, base, secs = grow_frame(inputs, item.frame, config.params(), ribbons)
+    grown.save(out / GROWN)
+    if base is not None:
+        base.save(out / BASELINE)
+    return secs
+
+
+def spacetime_lengths_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
+    """``spacetime_lengths`` (sequence): §5.2's preferred length of every strand."""
+    import time
+
+    from dynhair.spacetime.lengths import preferred_lengths
+    from dynhair.spacetime.steps import GrownFrame
+
+    clock = time.perf_counter()
+    folders = [ctx.input(STAGE_GROW, it) for it in ctx.input_items(STAGE_GROW)]
+    arrays = {}
+    for name, file in (("preferred", GROWN), ("baseline", BASELINE))[:2 if config.baseline else 1]:
+        arrays[name] = preferred_lengths(np.stack([
+            GrownFrame.load(f / file, strands=False, field=False).lengths for f in folders]))
+    np.savez(out / LENGTHS, **arrays)
+    return {"lengths": time.perf_counter() - clock}
+
+
+def spacetime_init_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
+    """``spacetime_init`` (frame): S_0 of one frame (trimmed, resampled, its visibility)."""
+    import time
+
+    from dynhair.spacetime.steps import GrownFrame, initial_strands
+
+    clock = time.perf_counter()
+    inputs = _cached_inputs(ctx, config, paths=False)
+    with np.load(ctx.input(STAGE_LENGTHS) / LENGTHS) as z:
+        pref = z["preferred"]
+    grown = GrownFrame.load(ctx.input(STAGE_GROW) / GROWN, field=False)
+    initial_strands(inputs, item.frame, grown, pref, config.params()).save(out / EM_FILE)
+    return {"lengths": time.perf_counter() - clock}
+
+
+def spacetime_em_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
+    """``spacetime_em`` (frame, window 3, one pass per EM iteration): §5.3 of one frame."""
+    from dynhair.spacetime.steps import EMFrame, GrownFrame, em_frame_pass
+
+    inputs = _cached_inputs(ctx, config)
+    t = item.frame
+    frames = [t + int(d) for d in config.em.deltas if t + int(d) in ctx.frame_range]
+    if ctx.pass_index == 1:
+        sources = {f: EMFrame.load(ctx.input(STAGE_INIT, Item(frame=f)) / EM_FILE)
+                   for f in frames}
+    else:
+        sources = {f: EMFrame.load(ctx.previous(Item(frame=f)) / EM_FILE) for f in frames}
+    grown = GrownFrame.load(ctx.input(STAGE_GROW) / GROWN, strands=False)
+    res, secs = em_frame_pass(inputs, t, sources, (grown.grid, grown.direction),
+                              config.params(), ctx.pass_index)
+    res.save(out / EM_FILE)
+    return secs
+
+
+def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None:
+    """Pipeline function of ``spacetime`` (capture): the stores and the summary of §5."""
+    import resource
+    import time
+
+    from dynhair.pipeline.runner import read_manifest
+    from dynhair.spacetime.lengths import trim_strands
+    from dynhair.spacetime.sequence import sequence_summary, write_store
+    from dynhair.spacetime.steps import EMFrame, GrownFrame, resample_valid
+
+    clock = time.perf_counter()
+    run = Path(ctx.run_dir)
+    frames = list(ctx.frame_range)
+    cap = ctx.capture()
+    roots = spacetime_roots(ctx, config)[0]
+    em_dirs = [ctx.input(STAGE_EM, Item(frame=t)) for t in frames]
+    grow_dirs = [ctx.input(STAGE_GROW, Item(frame=t)) for t in frames]
+    params = config.params()
+    attrs = {"producer": "dynhair.spacetime", "first_frame": frames[0],
+             "params": json.loads(json.dumps(asdict(params), default=str))}
+
+    def final(i):
+        e = EMFrame.load(em_dirs[i] / EM_FILE)
+        return e.strands, e.valid
+
+    write_store(run / STRAND_STORES[0], [lambda i=i: final(i) for i in range(len(frames))],
+                roots, cap.fps, {**attrs, "what": "final"})
+    if config.baseline:
+        with np.load(ctx.input(STAGE_LENGTHS) / LENGTHS) as z:
+            pref = z["baseline"]
+
+        def base(i):
+            b = GrownFrame.load(grow_dirs[i] / BASELINE)
+            trimmed, v = trim_strands(b.strands, b.valid, pref)
+            s = resample_valid(trimmed, v, config.points)
+            return s, np.isfinite(s).all(axis=(1, 2))
+
+        write_store(run / STRAND_STORES[1], [lambda i=i: base(i) for i in range(len(frames))],
+                    roots, cap.fps, {**attrs, "what": "per_frame"})
+    seconds, peak = {}, 0.0
+    for stage in (STAGE_GROW, STAGE_LENGTHS, STAGE_INIT, STAGE_EM):
+        for entry in read_manifest(run, stage)["items"].values():
+            timing = entry.get("timing") or {}
+            peak = max(peak, timing.get("peak_rss_mb") or 0.0)
+            for k, v in timing.items():
+                if k not in ("seconds", "cpu_seconds", "peak_rss_mb", "finished_at"):
+                    seconds[k] = seconds.get(k, 0.0) + v
+    seconds["write"] = time.perf_counter() - clock
+    last = [EMFrame.load(d / EM_FILE) for d in em_dirs]
+    grown = [GrownFrame.load(d / GROWN, strands=False, field=False) for d in grow_dirs]
+    summary = sequence_summary(seconds, [e.history for e in last], [g.warp for g in grown],
+                               float(np.mean([(g.valid >= 2).mean() for g in grown])),
+                               [e.valid for e in last], config.points)
+    summary["peak_rss_mb"] = max(peak, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     summary["config"] = json.loads(json.dumps(asdict(config), default=str))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
 
 def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = None,
                      gt_config: GTRibbonsConfig = GTRibbonsConfig()) -> list[Stage]:
-    """The §5 stages: ``spacetime`` reading ``ribbons`` ("real": the §3 stage ``ribbons``;
-    "gt": the ``gt_ribbons`` stand-in, which is then included)."""
+    """The §5 stages, reading ``ribbons`` ("real": the §3 stage ``ribbons``; "gt": the
+    ``gt_ribbons`` stand-in, which is then included): ``spacetime_grow`` (frame, window =
+    the warp reach), ``spacetime_lengths`` (sequence), ``spacetime_init`` (frame),
+    ``spacetime_em`` (frame, window = the E-step reach, one pass per EM iteration, superseded
+    passes pruned) and ``spacetime`` (the stores and the summary)."""
     try:
         source = RIBBON_SOURCES[ribbons]
     except KeyError:
         raise ValueError(f"ribbons={ribbons!r}: use 'real' or 'gt'") from None
-    from dataclasses import replace
-
     config = replace(config or SpacetimeConfig(), ribbons=source)
+    reach = max([abs(int(d)) for d in config.warp_deltas] or [0])
+    em_reach = max(abs(int(d)) for d in config.em.deltas)
+    poses = ("head_tracking", "scalp_roots")
     stages = []
     if source == "gt_ribbons":
         stages.append(Stage("gt_ribbons", gt_ribbons_stage, gt_config, outputs=("ribbons.npz",),
                             granularity="frame"))
-    stages.append(Stage("spacetime", spacetime_stage, config,
-                        inputs=("capture", source, "paths", "head_tracking", "scalp_roots",
-                                "hair_masks"),
-                        outputs=("summary.json",), granularity="capture"))
+    stages += [
+        Stage(STAGE_GROW, spacetime_grow_stage, config,
+              inputs=("capture", source, "paths", *poses, "hair_masks"), outputs=(GROWN,),
+              granularity="frame", window=reach),
+        Stage(STAGE_LENGTHS, spacetime_lengths_stage, config, inputs=(STAGE_GROW,),
+              outputs=(LENGTHS,), granularity="sequence"),
+        Stage(STAGE_INIT, spacetime_init_stage, config,
+              inputs=("capture", STAGE_GROW, STAGE_LENGTHS, *poses), outputs=(EM_FILE,),
+              granularity="frame"),
+        Stage(STAGE_EM, spacetime_em_stage, config,
+              inputs=("capture", STAGE_INIT, STAGE_GROW, "paths", *poses), outputs=(EM_FILE,),
+              granularity="frame", window=em_reach, passes=config.em.max_iterations,
+              prune_passes=True),
+        Stage("spacetime", spacetime_stage, config,
+              inputs=("capture", STAGE_GROW, STAGE_LENGTHS, STAGE_EM, *poses),
+              outputs=("summary.json",), granularity="capture"),
+    ]
     return stages
 
 
