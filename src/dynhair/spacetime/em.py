@@ -106,7 +106,7 @@ class EMParams:
     max_iterations: int = 15
     min_iterations: int = 6
     tolerance: float = 0.01
-    stop_change_m: float = 0.0003
+    stop_change_m: float = 0.0005
 
     def __post_init__(self):
         if 0 not in self.deltas:

@@ -283,7 +283,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     attrs = {"producer": "dynhair.spacetime", "first_frame": t0,
              "params": json.loads(json.dumps(asdict(params), default=str))}
     write_store(strands_path, [lambda i=i: (last[i].strands, last[i].valid) for i in range(T)],
-                inputs.roots_head, inputs.fps, {**attrs, "what": "final"}, log=say)
+                inputs.roots_head, inputs.fps, {**attrs, "what": "final"})
     if params.baseline and baseline_path is not None:
         bpref = preferred_lengths(np.stack([GrownFrame.load(work / "base" / f"f{t:06d}.npz",
                                                             strands=False).lengths
@@ -308,13 +308,18 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
 
 
 def write_store(path, frames: list, roots_head, fps: float, attrs: dict,
-                log: Callable | None = None) -> None:
+                fresh: bool = False) -> None:
     """Write ``frames`` (callables ``() -> ((N, K, 3) strands, (N,) bool valid)``, frame 0
     first) into a ``dynhair-dynamic-strands/1`` store at ``path``: written beside its final
     name and renamed into place once complete, so a killed write leaves nothing there that
-    looks finished, and the next call resumes the missing frames."""
+    looks finished, and the next call resumes the missing frames. A complete store at
+    ``path`` is kept, unless ``fresh`` (then it and any partial store are written anew)."""
     from ..export.store import DynamicStrandsWriter, commit_store, partial_store_path
 
+    if fresh:
+        for p in (Path(path), partial_store_path(path)):
+            if p.exists():
+                shutil.rmtree(p)
     if Path(path).exists():
         return
     T = len(frames)

@@ -39,6 +39,7 @@ were not finished.
 from __future__ import annotations
 
 import json
+import shutil
 import threading
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -337,7 +338,9 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
         return e.strands, e.valid
 
     write_store(run / STRAND_STORES[0], [lambda i=i: final(i) for i in range(len(frames))],
-                roots, cap.fps, {**attrs, "what": "final"})
+                roots, cap.fps, {**attrs, "what": "final"}, fresh=True)
+    if not config.baseline and (run / STRAND_STORES[1]).exists():
+        shutil.rmtree(run / STRAND_STORES[1])       # another run's: not of these strands
     if config.baseline:
         with np.load(ctx.input(STAGE_LENGTHS) / LENGTHS) as z:
             pref = z["baseline"]
@@ -349,7 +352,7 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
             return s, np.isfinite(s).all(axis=(1, 2))
 
         write_store(run / STRAND_STORES[1], [lambda i=i: base(i) for i in range(len(frames))],
-                    roots, cap.fps, {**attrs, "what": "per_frame"})
+                    roots, cap.fps, {**attrs, "what": "per_frame"}, fresh=True)
     seconds, peak = {}, 0.0
     for stage in (STAGE_GROW, STAGE_LENGTHS, STAGE_INIT, STAGE_EM):
         for entry in read_manifest(run, stage)["items"].values():
