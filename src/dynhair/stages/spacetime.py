@@ -248,6 +248,23 @@ def _cached_inputs(ctx, config: SpacetimeConfig, paths: bool = True) -> Sequence
     return spacetime_inputs(ctx, config, roots=roots, path_indices=indices)
 
 
+def _one_blas_thread(func):
+    """Run a §5 item with one BLAS thread: a multi-threaded BLAS sums in an order that
+    depends on its thread count, and the items' bytes must not depend on the worker
+    (a Dask worker and a local thread give identical strands). The executor runs items
+    side by side instead."""
+    import functools
+
+    @functools.wraps(func)
+    def run(*args):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return func(*args)
+    return run
+
+
+@_one_blas_thread
 def spacetime_grow_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
     """``spacetime_grow`` (frame, window = the warp reach): §5.1–§5.2 of one frame."""
     from dynhair.spacetime.steps import grow_frame
@@ -278,6 +295,7 @@ def spacetime_lengths_stage(item: Item, config: SpacetimeConfig, ctx, out: Path)
     return {"lengths": time.perf_counter() - clock}
 
 
+@_one_blas_thread
 def spacetime_init_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
     """``spacetime_init`` (frame): S_0 of one frame (trimmed, resampled, its visibility)."""
     import time
@@ -293,6 +311,7 @@ def spacetime_init_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) ->
     return {"lengths": time.perf_counter() - clock}
 
 
+@_one_blas_thread
 def spacetime_em_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> dict:
     """``spacetime_em`` (frame, window 3, one pass per EM iteration): §5.3 of one frame."""
     from dynhair.spacetime.steps import EMFrame, GrownFrame, em_frame_pass
