@@ -51,6 +51,10 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+STRANDS_HELP = ("Scalp roots §5 grows strands from (0 = the count that fits the views: the "
+                "paper's 30 000 at 1280×720, scaled by their pixels; 2500 at 320×240).")
+
+
 CHECK_FRAMES_HELP = ("all: read the header of every frame (size, a real image, not truncated; "
                      "a few hundred bytes each); first: decode only the first and last frame "
                      "of each view.")
@@ -116,7 +120,7 @@ def run(
         "real", help="§5 strands (RUN/strands.zarr) from: 'real' (the §3 ribbons of the "
                      "images, the default), 'gt' (cut from the GT strands; synthetic captures "
                      "only) or 'none' (stop after §3 and §4)."),
-    strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
+    strands: int = typer.Option(0, min=0, help=STRANDS_HELP),
     frames: str | None = typer.Option(
         None, help="Run frames A..B-1 only (A:B, capture frame numbers; A: or :B open-ended): "
                    "try a short piece of a long capture first. Frame items of the range are "
@@ -525,7 +529,7 @@ def evaluate(
 def _demo_spacetime(strands: int = 0):
     from dynhair.stages.spacetime import EMParams, GrowParams, SpacetimeConfig
 
-    # every scalp root grows by default (the demo preset's 4000)
+    # strands=0: the default count for the views (2500 at the demo's 320×240)
     return SpacetimeConfig(strands=strands, points=24, grow=GrowParams(distance_method="euclidean"),
                            em=EMParams(max_iterations=6), baseline=False)
 
@@ -535,7 +539,7 @@ def demo(
     folder: Path = typer.Argument(Path("demo"), help="Where to put the capture, the run and the report."),
     preset: str = typer.Option("demo", help="Synthetic preset to capture."),
     seed: int = typer.Option(0),
-    strands: int = typer.Option(0, min=0, help="Scalp roots §5 grows strands from (0 = all)."),
+    strands: int = typer.Option(0, min=0, help=STRANDS_HELP),
 ):
     """Synthesise a capture, run every stage, export, and write a report (`make demo`)."""
     import numpy as np

@@ -82,7 +82,9 @@ class SpacetimeConfig:
     Attributes
     ----------
     ribbons : ``"ribbons"`` (the §3 stage) or ``"gt_ribbons"`` (the stand-in).
-    strands : roots used (a seeded subset of the scalp roots; 0 = all of them).
+    strands : roots used (a seeded subset of the scalp roots; 0 = the count that fits the
+        views' resolution, :func:`dynhair.spacetime.budget.default_strand_count`: every root
+        at the paper's 1280×720).
     points : K of the output strands.
     seed : subset seed.
     grow : GrowParams (§5.1–§5.2).
@@ -171,16 +173,21 @@ def _path_indices(ctx, views, motion: str = "both"):
 
 
 def spacetime_roots(ctx, config: SpacetimeConfig):
-    """(roots (N, 3), growth directions (N, 3)) in head coordinates: the scalp roots, or
-    the config's seeded subset of them."""
+    """(roots (N, 3), growth directions (N, 3)) in head coordinates: a seeded subset of the
+    scalp roots, ``config.strands`` of them (0: the default count for the views)."""
+    from dynhair.spacetime.budget import default_strand_count
     from dynhair.spacetime.roots import root_directions
 
     cap = ctx.capture()
     scalp = load_roots(ctx.input("scalp_roots"))
     roots, normals = scalp.roots.astype(np.float64), scalp.normals.astype(np.float64)
     face = scalp.face_index
-    if config.strands and config.strands < len(roots):
-        pick = np.sort(np.random.default_rng(config.seed).choice(len(roots), config.strands,
+    # strands = 0: the count that fits the views' resolution (dynhair.spacetime.budget)
+    count = config.strands or default_strand_count(
+        len(roots), [(cap.view(v).camera.width, cap.view(v).camera.height)
+                     for v in cap.view_names])
+    if count < len(roots):
+        pick = np.sort(np.random.default_rng(config.seed).choice(len(roots), count,
                                                                  replace=False))
         roots, normals = roots[pick], normals[pick]
         face = None if face is None else face[pick]
