@@ -29,7 +29,10 @@ import tarfile
 import tempfile
 from pathlib import Path
 
-__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime"]
+import numpy as np
+
+__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime", "one_frame_cost",
+           "run_inputs"]
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -157,3 +160,94 @@ def measure_spacetime(capture, work, strands: int, frames: range, former: str | 
     for cost in out.values():
         cost["ms_per_strand_frame"] = 1000.0 * cost["cpu_seconds"] / (strands * len(frames))
     return out
+
+
+def one_frame_cost(inputs, t: int, params, em_iterations: float) -> dict:
+    """CPU seconds of each §5 step for one frame at any size, and the ms per strand·frame
+    they add up to (one process, the caller's numba threads).
+
+    The steps of :mod:`dynhair.spacetime.steps` for frame ``t``: :func:`grow_frame` (ribbon
+    warps, fields, growing), :func:`initial_strands` (S_0 and its visibility, with frame t's
+    own lengths as the preferred ones) and one :func:`em_frame_pass` whose sources are S_0 of
+    frame t standing in for every neighbour t + Δ (as much prediction work as the real
+    neighbours: each is warped from its frame t + Δ to t along that frame's paths).
+
+    Parameters
+    ----------
+    inputs : SequenceInputs (frames ``t − 3 … t + 3`` must exist, ribbons of t ± 2).
+    t : int, the capture's frame number.
+    params : SpacetimeParams.
+    em_iterations : EM iterations a run spends per frame (e.g. the mean of a small run's
+        ``em.iterations``), the factor of the E- and M-step's cost.
+
+    Returns
+    -------
+    dict: ``seconds`` per step (``warp``, ``fields``, ``grow``, ``initial``, ``e_step``,
+    ``m_step``, ``visibility``; the EM ones for one iteration), ``strands`` (grown),
+    ``per_frame_s`` (warp + fields), ``ms_per_strand_frame`` (everything, with
+    ``em_iterations`` EM iterations, over the roots), ``peak_rss_mb`` of this process.
+    """
+    import resource
+    import time
+
+    from ..spacetime.steps import em_frame_pass, grow_frame, initial_strands
+
+    reach = max([abs(int(d)) for d in params.warp_deltas] or [0])
+    ribbons = {f: inputs.ribbons(f) for f in range(t - reach, t + reach + 1)
+               if inputs.first_frame <= f < inputs.first_frame + inputs.num_frames}
+    sec = {}
+    clock = time.process_time()
+    grown, _, step = grow_frame(inputs, t, params, ribbons)
+    total = time.process_time() - clock
+    wall = max(step.get("warp", 0) + step.get("fields", 0) + step.get("grow", 0), 1e-9)
+    for k in ("warp", "fields", "grow"):          # the step's CPU split as its wall seconds
+        sec[k] = total * step.get(k, 0.0) / wall
+    clock = time.process_time()
+    s0 = initial_strands(inputs, t, grown, np.asarray(grown.lengths, np.float64), params)
+    sec["initial"] = time.process_time() - clock
+    sources = {t + int(d): s0 for d in params.em.deltas
+               if inputs.first_frame <= t + int(d) < inputs.first_frame + inputs.num_frames}
+    clock = time.process_time()
+    _, em = em_frame_pass(inputs, t, sources, (grown.grid, grown.direction), params, 1)
+    cpu = time.process_time() - clock
+    wall = max(sum(em.values()), 1e-9)
+    for k in ("e_step", "m_step", "visibility"):
+        sec[k] = cpu * em.get(k, 0.0) / wall
+    n = len(inputs.roots_head)
+    per_frame = sec["warp"] + sec["fields"]
+    spent = per_frame + sec["grow"] + sec["initial"] + em_iterations * (
+        sec["e_step"] + sec["m_step"] + sec["visibility"])
+    return {"seconds": sec, "strands": int((grown.valid >= 2).sum()), "roots": n,
+            "per_frame_s": per_frame, "ms_per_strand_frame": 1000.0 * spent / n,
+            "em_iterations": float(em_iterations),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+class _RunFolder:
+    """What :func:`dynhair.stages.spacetime.spacetime_inputs` reads of a stage context, for a
+    finished run folder outside the runner: the capture, the run folder, its frames and the
+    upstream items' folders (``RUN/<stage>/<item>``)."""
+
+    def __init__(self, capture, run, frames: range):
+        from ..capture import load_capture
+
+        self._cap = load_capture(capture)
+        self.run_dir = Path(run)
+        self.frame_range = frames
+
+    def capture(self):
+        return self._cap
+
+    def input(self, stage: str, item=None) -> Path:
+        from ..pipeline.stage import Item
+
+        return self.run_dir / stage / (item or Item()).name
+
+
+def run_inputs(capture, run, frames: range, config=None):
+    """The §5 :class:`~dynhair.spacetime.sequence.SequenceInputs` of a run folder whose
+    upstream stages (``paths``, the ribbons stage of ``config``, ``head_tracking``,
+    ``scalp_roots``, ``hair_masks``) are done, as the spacetime stages build them."""
+    from ..stages.spacetime import SpacetimeConfig, spacetime_inputs
+
+    return spacetime_inputs(_RunFolder(capture, run, frames), config or SpacetimeConfig())
