@@ -324,7 +324,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
 
 
 SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "ribbons",
-            "strands")
+            "strands", "strands_former")
 
 
 def _splice(old_text: str, new_lines: list[str], heading: str) -> str:
@@ -419,8 +419,24 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
             _prediction_section(work, quick, bdev, bshake)
     if "ribbons" in want:
         blocks["## Directed hair ribbons (§3)"] = _ribbons_section(work, quick, cycles)
-    if "strands" in want:
-        blocks["## Spacetime strands (§5)"] = _spacetime_section(work, quick, cycles)
+    if want & {"strands", "strands_former"}:
+        from .bench_strands import former_section, spacetime_section
+
+        rig = (bdev.parent / "blender_rig") if bdev is not None else None
+        rig = rig if rig is not None and (rig / "capture.json").exists() else None
+        std = _strand_captures(work, quick)["standard"]
+        if "strands" in want:
+            blocks["## Spacetime strands (§5)"] = spacetime_section(
+                work, quick, {"standard": std, **cycles}, rig)
+        if "strands_former" in want:
+            tiny = work / "strands" / "tiny"
+            if not (tiny / "capture.json").exists():
+                make_capture(tiny, preset="tiny", seed=0, progress=False)
+            pick = {"synthetic standard": (std, 300 if quick else 2000, range(0, 6))}
+            if rig is not None:
+                pick["blender_rig"] = (rig, 300 if quick else 1000, range(0, 3))
+            blocks["## §5 speed against the former code"] = former_section(
+                work, quick, pick, tiny)
     if only is None:
         text = "\n".join([*header, *[ln for b in blocks.values() for ln in b]])
     else:
@@ -558,164 +574,3 @@ def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
             "| capture | orientation | line stereo | fusion | ribbons |", "|---|---|---|---|---|",
             *speed, ""]
 
-
-STEPS = ("warp", "fields", "grow", "e_step", "m_step")
-
-
-def _spacetime_section(work: Path, quick: bool, blender: dict) -> list[str]:
-    """§5 end to end: strands from GT-made ribbons (the ceiling) and from the images'
-    ribbons, against GT; seconds per frame of each step; one frame at the paper's scale.
-
-    Sized for ≤ 15 min on 2 cores: 500 strands (300 quick), real ribbons (which need the §3
-    stages) only on the synthetic standard capture, the Cycles captures from GT-made ribbons."""
-    from .evaluate.temporal import evaluate_sequence
-    from .stages import default_stages, run_stages
-    from .stages.spacetime import SpacetimeConfig, read_spacetime_summary, read_strands
-
-    n = 300 if quick else 500
-    cfg = SpacetimeConfig(strands=n)
-    rows, secs = [], []
-    sources = {**_strand_captures(work, quick), **blender}
-    for name, cap in sources.items():
-        for ribbons in ("gt", "real"):
-            if ribbons == "real" and (name != "standard" or not _has_painted_masks(cap)):
-                continue
-            run = work / "strands" / f"run_{name}" if ribbons == "real" else \
-                work / "strands" / f"run_{name}_gt"
-            try:
-                run_stages(cap, run, default_stages(ribbons=ribbons, spacetime=cfg),
-                           only=["spacetime"], progress=False)
-            except Exception as e:
-                rows.append(_fmt_row(name, ribbons, f"not run: {str(e).splitlines()[0][:160]}",
-                                     *[""] * 6))
-                continue
-            res = evaluate_sequence(cap, read_strands(run))
-            summary = read_spacetime_summary(run)
-            for store, label in (("strands.zarr", "final (EM)"),
-                                 ("strands_per_frame.zarr", "per-frame baseline")):
-                r = res.get(store)
-                if r is None:
-                    continue
-                rows.append(_fmt_row(name, ribbons, label, f"{r['f1']:.3f}",
-                                     f"{r['precision']:.3f}", f"{r['recall']:.3f}",
-                                     f"{r['jitter_ratio']:.2f}", f"{100 * r['identity']:.0f} %",
-                                     f"{100 * r['motion']['share']:.0f} %"))
-            sp = summary.get("seconds_per_frame", {})
-            total = sum(sp.get(k, 0.0) for k in STEPS)
-            secs.append(_fmt_row(name, ribbons, summary.get("strands", n),
-                                 *[f"{sp.get(k, float('nan')):.2f}" for k in STEPS],
-                                 f"{total:.2f}", f"{summary.get('strands', n) / max(total, 1e-9):.0f}",
-                                 len(summary["em"]["energies"]),
-                                 f"{summary.get('peak_rss_mb', float('nan')):.0f}"))
-    rig = next(iter(blender.values())).parent / "blender_rig" if blender else None
-    paper = (_paper_scale_frame(work, rig, 2000 if quick else 30000)
-             if rig is not None and rig.exists() else ["(no blender_rig capture beside the "
-                                                        "Cycles captures: not run)"])
-    return ["## Spacetime strands (§5) against ground truth", "",
-            f"`dynhair run --ribbons gt|real` with {n} strands (a seeded subset of the scalp "
-            "roots), every frame: *gt* grows from ribbons cut from the GT hair two views see "
-            "(1 mm noise; the ceiling for real ribbons), *real* from the §3 ribbons (synthetic "
-            "standard capture only: the §3 stages are what the §3 section measures). F1, "
-            "precision and recall (of the hair two views see) at 3 mm / 30° with signed "
-            "tangents, means over frames; jitter = mean second temporal difference as a ratio "
-            "to GT's; identity = strands whose error to the GT strand matched at the first "
-            "frame stays within 1.5× the nearest-strand error; motion = frame-to-frame motion "
-            "error against no motion. Recall (so F1) grows with the number of strands: "
-            "this is a subset. Bar (issue 17, real ribbons): F1 ≥ 0.7, jitter ≤ 1.3, identity "
-            "≥ 90 %.", "",
-            "| capture | ribbons | strands | F1 | precision | recall | jitter / GT | identity | "
-            "motion / no motion |", "|---|---|---|---|---|---|---|---|---|", *rows, "",
-            "Seconds per frame of each §5 step (one process, one numba thread; the E-step "
-            "and M-step summed over the EM iterations), strands per second over those steps, "
-            "EM iterations and the stage's peak memory:", "",
-            "| capture | ribbons | strands | warping | fields | growing | E-step | M-step | "
-            "total s/frame | strands/s | EM iterations | peak MB |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|", *secs, "", *paper, ""]
-
-
-def _paper_scale_frame(work: Path, capture: Path, strands: int) -> list[str]:
-    """One frame of §5 at the paper's scale (30 000 strands on ``blender_rig``, 21 views at
-    640×480), each step timed on its own (CPU seconds, one numba thread): the ribbons of
-    t ± 1, 2 warped to t, the fields and the growing, the E-step's six warps (frame t's
-    strands to t ± 1..3: the same prediction work as warping the six neighbours to t) and
-    one M-step; peak resident memory of the process."""
-    import resource
-
-    from .capture import load_capture
-    from .motion import PathIndex
-    from .motion.flow import DenseFlow
-    from .spacetime.em import e_step_average, gaussian_weights, m_step, make_warp, resample_uniform
-    from .spacetime.frame import GrowParams, frame_strands
-    from .spacetime.roots import root_directions
-    from .spacetime.sequence import SequenceInputs
-    from .spacetime.warping import load_ribbons, warp_ribbons
-    from .stages import default_stages, run_stages
-    from .stages.motion import read_view_paths
-    from .stages.preprocess import read_head_track, read_roots
-    from .strands import resample_polylines
-
-    run = work / "strands" / "run_blender_rig_paper"
-    run_stages(capture, run, default_stages(ribbons="gt"),
-               only=["paths", "gt_ribbons", "scalp_roots", "head_tracking"], progress=False)
-    cap = load_capture(capture)
-    T, t = cap.num_frames, cap.num_frames // 2
-    scalp, track = read_roots(run), read_head_track(run)
-    pick = np.sort(np.random.default_rng(0).choice(len(scalp.roots), min(strands, len(scalp.roots)),
-                                                   replace=False))
-    roots = scalp.roots[pick].astype(np.float64)
-    dirs = root_directions(cap.head.vertices, cap.head.faces, roots,
-                           scalp.normals[pick].astype(np.float64), cap.head.parting_line,
-                           face_index=None if scalp.face_index is None else scalp.face_index[pick])
-    views = cap.view_names
-    indices = [[PathIndex.build(p) for p in read_view_paths(run, v)]
-               + [DenseFlow(cap.view(v).source)] for v in views]
-    inputs = SequenceInputs(T, lambda f: load_ribbons(run / "gt_ribbons" / f"f{f:06d}" /
-                                                      "ribbons.npz"),
-                            roots, dirs, lambda f: (track.R[f].astype(np.float64),
-                                                    track.t[f].astype(np.float64)),
-                            [cap.view(v).camera for v in views], indices,
-                            cap.head.vertices.astype(np.float64), cap.head.faces, cap.fps)
-    sec = {}
-
-    def timed(name, fn, *args, **kw):
-        clock = time.process_time()
-        out = fn(*args, **kw)
-        sec[name] = sec.get(name, 0.0) + time.process_time() - clock
-        return out
-
-    ribbons = {f: inputs.ribbons(f) for f in range(max(0, t - 2), min(T, t + 3))}
-    rib = timed("warp", warp_ribbons, ribbons, t, inputs.cameras, inputs.path_indices,
-                visibility=inputs.visibility, head_motion=inputs.head_motion)
-    R, Th = inputs.head_pose(t)
-    fs = frame_strands(rib.points, rib.offsets, inputs.roots_world(t), dirs @ R.T,
-                       inputs.head_vertices @ R.T + Th, inputs.head_faces, GrowParams(),
-                       ribbon_confidence=rib.confidence)
-    sec["fields"] = sum(fs.seconds.get(k, 0.0) for k in ("grid", "direction", "distance"))
-    sec["grow"] = fs.seconds.get("grow", 0.0)
-    ok = fs.valid >= 2
-    mask = np.arange(fs.strands.shape[1])[None] < fs.valid[ok][:, None]
-    grown = resample_polylines(fs.strands[ok][mask], np.r_[0, np.cumsum(fs.valid[ok])], 32)
-    grown = resample_uniform(grown)
-    warp = make_warp(inputs.cameras, inputs.path_indices, head_motion=inputs.head_motion,
-                     visibility=inputs.visibility)
-    deltas = [d for d in (-3, -2, -1, 1, 2, 3) if 0 <= t + d < T]
-    warped = [timed("e_step", warp, grown, t, t + d, inputs.roots_world(t + d)[ok])
-              for d in deltas]
-    avg, _ = timed("e_step", e_step_average, np.stack([grown, *warped]),
-                   gaussian_weights([0, *deltas], 2.0))
-    timed("m_step", m_step, avg, fs.grid, fs.direction, inputs.roots_world(t)[ok], 0.1)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    total = sum(sec.values())
-    return [f"One frame at the paper's scale: `blender_rig` ({len(views)} views at "
-            f"{cap.view(views[0]).camera.width}×{cap.view(views[0]).camera.height}), frame {t}, "
-            f"{len(roots)} roots, {int(ok.sum())} strands grown, GT-made ribbons "
-            f"({rib.num_curves} isocurves after warping), paths + DIS flow, CPU seconds "
-            "(one numba thread; fields and growing: their wall seconds): the E-step is the "
-            "six warps of frame t's strands to t ± 1..3 "
-            "(as much prediction as warping the six neighbours to t) and their average, for "
-            "one EM iteration.", "",
-            "| warping | fields | growing | E-step (1 iteration) | M-step | total s | "
-            "E-step strands/s | peak MB |", "|---|---|---|---|---|---|---|---|",
-            _fmt_row(*[f"{sec.get(k, 0.0):.1f}" for k in STEPS], f"{total:.1f}",
-                     f"{len(deltas) * int(ok.sum()) / max(sec['e_step'], 1e-9):.0f}",
-                     f"{peak:.0f}")]

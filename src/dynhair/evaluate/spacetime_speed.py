@@ -70,7 +70,8 @@ def spacetime_cost(run) -> dict:
     return {"cpu_seconds": cpu, "wall_seconds": wall, "peak_rss_mb": peak, "stages": stages,
             "strands": summary.get("strands"), "frames": summary.get("frames"),
             "steps": summary.get("seconds", {}),
-            "em_iterations": len(summary.get("em", {}).get("energies", []))}
+            "em_iterations": summary.get("em", {}).get(
+                "iterations", len(summary.get("em", {}).get("energies", [])))}
 
 
 def former_source(commit: str, dest) -> Path:
@@ -131,8 +132,19 @@ def run_spacetime(capture, run, strands: int, frames: range, source=None,
 
 
 def measure_spacetime(capture, work, strands: int, frames: range, former: str | None = None,
-                      timeout: float = 3600.0) -> dict:
+                      warm_capture=None, timeout: float = 3600.0) -> dict:
     """§5 of today's code (and of ``former``'s, on the same upstream outputs) on one capture.
+
+    Parameters
+    ----------
+    capture, work : paths (runs go to ``work/run_<capture>_<strands>_<A>-<B>[_<former>]``).
+    strands, frames : the run's roots and capture frames.
+    former : a commit to compare with, or None.
+    warm_capture : a small capture (e.g. ``dynhair synth --preset tiny``) that each code runs
+        once first, so that neither pays for compiling its numba kernels in the timed run (a
+        former tree's cache starts empty; today's is stale after any change); None: no
+        warm-up.
+    timeout : seconds per run.
 
     Returns
     -------
@@ -140,25 +152,25 @@ def measure_spacetime(capture, work, strands: int, frames: range, former: str | 
     = CPU ms / (strands × frames)).
     """
     work = Path(work)
-    name = Path(capture).name
-    tag = f"{name}_{strands}_{frames.start}-{frames.stop}"
-    # a short run of each code first, so that neither pays for compiling its numba kernels
-    # (a former tree's cache starts empty; today's is stale after any change)
-    warm = range(frames.start, min(frames.stop, frames.start + 3))
+    tag = f"{Path(capture).name}_{strands}_{frames.start}-{frames.stop}"
+    src = former_source(former, work) if former else None
+    codes = {"today": None, **({former: src} if former else {})}
+    if warm_capture is not None:
+        from ..capture import load_capture
+
+        warm = range(0, min(3, load_capture(warm_capture).num_frames))
+        for name, tree in codes.items():
+            run_spacetime(warm_capture, work / f"warm_{name}", 50, warm, source=tree,
+                          timeout=timeout)
     out = {}
     today = work / f"run_{tag}"
-    run_spacetime(capture, work / f"warm_{name}", 50, warm, timeout=timeout)
-    out["today"] = run_spacetime(capture, today, strands, frames, timeout=timeout)
-    if former:
-        old = work / f"run_{tag}_{former}"
-        _link_upstream(today, old)
-        _link_upstream(today, work / f"warm_{name}_{former}")
-        src = former_source(former, work)
-        run_spacetime(capture, work / f"warm_{name}_{former}", 50, warm, source=src,
-                      timeout=timeout)
-        out[former] = run_spacetime(capture, old, strands, frames, source=src, timeout=timeout)
-    for cost in out.values():
-        cost["ms_per_strand_frame"] = 1000.0 * cost["cpu_seconds"] / (strands * len(frames))
+    for name, tree in codes.items():
+        run = today if tree is None else work / f"run_{tag}_{name}"
+        if tree is not None:
+            _link_upstream(today, run)
+        out[name] = run_spacetime(capture, run, strands, frames, source=tree, timeout=timeout)
+        out[name]["ms_per_strand_frame"] = (1000.0 * out[name]["cpu_seconds"]
+                                            / (strands * len(frames)))
     return out
 
 
