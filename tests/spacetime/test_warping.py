@@ -62,3 +62,62 @@ def test_sequence_ends_and_roundtrip(tmp_path):
     np.savez(tmp_path / "bad.npz", points=np.zeros((2, 3)))
     with pytest.raises(ValueError, match="missing"):
         load_ribbons(tmp_path / "bad.npz")
+
+
+class _ShiftFlow:
+    """A stand-in dense flow: every image point moves 0.5 px right per frame."""
+
+    direction = "flow"
+
+    def advect(self, points, t, t_prime):
+        return np.asarray(points, np.float64) + [0.5 * (t_prime - t), 0.0]
+
+
+def test_the_filter_counts_motion_paths_not_dense_flow_samples():
+    seq = swinging_sequence(n=4, k=14, frames=3)
+    cams = cameras()
+    seq[:, 3:] += [0.0, -0.13, 0.0]                # strand 3 has no motion path
+    paths = oracle_indices(cams, seq[:, :3])
+    both = [list(v) if isinstance(v, (list, tuple)) else [v] for v in paths]
+    both = [v + [_ShiftFlow()] for v in both]
+    ribbons = {t: _ribbons(seq, t, range(4)) for t in range(3)}
+    kw = dict(deltas=(-1, 1), whole_ribbon=False, return_stats=True)
+    _, by_paths = warp_ribbons(ribbons, 1, cams, both, **kw)
+    _, by_targets = warp_ribbons(ribbons, 1, cams, both, count="targets", **kw)
+    _, paths_alone = warp_ribbons(ribbons, 1, cams, paths, **kw)
+    assert by_paths.kept == paths_alone.kept == {-1: 3, 1: 3}    # the flow adds no path
+    assert by_targets.kept == {-1: 4, 1: 4}        # its samples pass the pathless isocurve
+    with pytest.raises(ValueError, match="count"):
+        warp_ribbons(ribbons, 1, cams, both, count="flows")
+
+
+def test_a_cache_computes_each_source_frames_visibility_once_with_the_same_result():
+    seq = swinging_sequence(n=4, k=10, frames=6)
+    cams = cameras()
+    idx = oracle_indices(cams, seq)
+    ribbons = {t: _ribbons(seq, t, range(4)) for t in range(6)}
+    calls = {"plain": [], "cached": []}
+
+    def counting(name):
+        def visibility(curves, frame):
+            calls[name].append(frame)
+            return np.ones((len(cams),) + curves.shape[:2], bool)
+        return visibility
+
+    cache = {}
+    for t in range(6):
+        window = {f: ribbons[f] for f in range(max(0, t - 2), min(6, t + 3))}
+        plain = warp_ribbons(window, t, cams, idx, visibility=counting("plain"))
+        cached = warp_ribbons(window, t, cams, idx, visibility=counting("cached"), cache=cache)
+        assert np.array_equal(plain.points, cached.points)
+        assert np.array_equal(plain.source, cached.source)
+        assert set(cache) <= set(range(t - 2, t + 3))          # pruned to the window
+    assert len(calls["plain"]) == 2 * 2 + 2 * 3 + 2 * 4         # once per (t, Δ)
+    assert sorted(calls["cached"]) == list(range(6))          # once per source frame
+    # another RibbonSet for a cached frame is not mistaken for the cached one
+    moved = {f: RibbonSet.from_curves(seq[f] + 0.001) for f in (4, 5)}
+    again = warp_ribbons({5: ribbons[5], 4: moved[4]}, 5, cams, idx, deltas=(-1,),
+                         visibility=counting("cached"), cache=cache)
+    fresh = warp_ribbons({5: ribbons[5], 4: moved[4]}, 5, cams, idx, deltas=(-1,),
+                         visibility=counting("plain"))
+    assert calls["cached"][-1] == 4 and np.array_equal(again.points, fresh.points)

@@ -16,8 +16,15 @@ call per Δ (isocurves resampled to a fixed number of points for that), and retu
 
 Which paths "intersect" an isocurve is :func:`~dynhair.predict.targets.collect_targets`'
 test: a path whose sample at t + Δ passes within ``radius`` (2 px) of the projected isocurve,
-counted once per (isocurve, path) over all views, and reaching frame t; ``predict_strands``
-returns that count as ``support``.
+counted once per (isocurve, path) over all views, and reaching frame t. Only *motion paths*
+(the :class:`~dynhair.motion.PathIndex` entries of a view) are counted: a dense flow in the
+list (:class:`~dynhair.motion.flow.DenseFlow`) gives a target every ``flow_spacing`` px of
+the isocurve, which would pass any isocurve longer than ~50 px (issue 28, item 2); the flow
+still takes part in the prediction of the isocurves that are kept.
+
+The visibility of a source frame's isocurves does not depend on the frame they are warped
+to: with a ``cache`` dict kept over the calls of a sequence, it is computed once per source
+frame instead of once per (t, Δ).
 """
 
 from __future__ import annotations
@@ -31,7 +38,8 @@ import numpy as np
 from ..static.ribbons import read_ribbons
 from ..strands import resample_polylines
 
-__all__ = ["RibbonSet", "load_ribbons", "save_ribbons", "warp_ribbons", "WarpStats"]
+__all__ = ["RibbonSet", "WarpStats", "load_ribbons", "motion_paths_only", "save_ribbons",
+           "warp_ribbons"]
 
 
 @dataclass(frozen=True)
@@ -173,11 +181,38 @@ class WarpStats:
     seconds: float
 
 
+def motion_paths_only(path_indices):
+    """``path_indices`` (``{view: [index, ...]}`` or a sequence of per-view lists) without the
+    dense flows (anything with an ``advect`` method): the motion paths alone, same layout."""
+    def paths(entry):
+        entry = list(entry) if isinstance(entry, (list, tuple)) else [entry]
+        return [i for i in entry if not hasattr(i, "advect")]
+
+    if isinstance(path_indices, Mapping):
+        return {v: paths(e) for v, e in path_indices.items()}
+    return [paths(e) for e in path_indices]
+
+
+def _source_curves(cache, frame: int, src: RibbonSet, points_per_curve: int, visibility):
+    """The resampled isocurves of ``src`` (frame ``frame``), their per-point confidence and
+    their visibility, from ``cache`` when it holds them for this very RibbonSet."""
+    hit = None if cache is None else cache.get(frame)
+    if hit is not None and hit[0] is src and hit[1] == points_per_curve:
+        return hit[2:]
+    sub = src.subset(src.counts >= 2)
+    curves = resample_polylines(sub.points, sub.offsets, points_per_curve)
+    conf = np.repeat(sub.curve_confidence()[:, None], points_per_curve, 1)
+    vis = None if visibility is None else visibility(curves, frame)
+    if cache is not None:
+        cache[frame] = (src, points_per_curve, sub, curves, conf, vis)
+    return sub, curves, conf, vis
+
+
 def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices,
                  params=None, deltas: Sequence[int] = (-2, -1, 1, 2), min_paths: int = 5,
                  whole_ribbon: bool = True, points_per_curve: int = 12,
                  visibility: Callable | None = None, head_motion: Callable | None = None,
-                 return_stats: bool = False):
+                 return_stats: bool = False, count: str = "paths", cache: dict | None = None):
     """Frame ``t``'s ribbons joined by those of ``t + Δ`` warped to ``t`` (§5.1).
 
     Parameters
@@ -212,6 +247,14 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
         ``Capture.head_motion_between``), passed on to ``predict_strands``.
     return_stats : bool
         Also return a :class:`WarpStats`.
+    count : ``"paths"`` or ``"targets"``
+        What ``min_paths`` counts: the intersecting motion paths (the paper, default), or
+        every target including a dense flow's samples (the filter before issue 28).
+    cache : dict or None
+        Kept by the caller over the frames of a sequence (``{}`` at the start): the
+        resampled isocurves of each source frame and their ``visibility``, computed once
+        per source frame (keyed by frame, valid while ``ribbons`` holds the same RibbonSet
+        object for it; entries farther than ``max |Δ|`` from ``t`` are dropped).
 
     Returns
     -------
@@ -237,6 +280,8 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
     if t not in ribbons:
         raise KeyError(f"warp_ribbons: no ribbons for frame {t} (frames given: "
                        f"{sorted(ribbons)})")
+    if count not in ("paths", "targets"):
+        raise ValueError(f"count must be 'paths' or 'targets', got {count!r}")
     if min_paths < 1 or points_per_curve < 2:
         raise ValueError(f"min_paths must be >= 1 and points_per_curve >= 2, got {min_paths}, "
                          f"{points_per_curve}")
@@ -245,19 +290,21 @@ def warp_ribbons(ribbons: Mapping[int, RibbonSet], t: int, cameras, path_indices
     own = ribbons[t]
     out = [replace(own, source=np.zeros(own.num_curves, np.int8))]
     tried, kept = {}, {}
+    if cache is not None:
+        reach = max([abs(int(d)) for d in deltas] or [0])
+        for f in [f for f in cache if abs(f - t) > reach]:
+            del cache[f]
+    filter_indices = motion_paths_only(path_indices) if count == "paths" else path_indices
     for d in deltas:
         src = ribbons.get(t + int(d))
         if d == 0 or src is None or src.num_curves == 0:
             continue
-        ok = src.counts >= 2
-        src = src.subset(ok)
-        curves = resample_polylines(src.points, src.offsets, points_per_curve)
-        conf = np.repeat(src.curve_confidence()[:, None], points_per_curve, 1)
-        vis = None if visibility is None else visibility(curves, t + int(d))
+        src, curves, conf, vis = _source_curves(cache, t + int(d), src, points_per_curve,
+                                                visibility)
         head = None if head_motion is None else head_motion(t + int(d), t)
-        # which isocurves have min_paths intersecting paths (cheap: the targets alone), so
-        # that only the ribbons that are kept are solved for (a third of them are not)
-        offsets = collect_view_targets(curves, t + int(d), t, cameras, path_indices, vis,
+        # which isocurves have min_paths intersecting motion paths (cheap: the targets
+        # alone), so that only the ribbons that are kept are solved for
+        offsets = collect_view_targets(curves, t + int(d), t, cameras, filter_indices, vis,
                                        params)[0]
         good = np.diff(offsets) >= max(min_paths, params.min_support)
         if whole_ribbon:
