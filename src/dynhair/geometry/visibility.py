@@ -51,7 +51,8 @@ STRAND_WIDTH_M = 2.1e-4         # FIBRE_WIDTH_M × FIBRE_WIDTH_SCALE: one fibre 
 def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
                     tolerance_m: float = VISIBILITY_TOLERANCE_M,
                     strand_width_m: float = STRAND_WIDTH_M,
-                    opacity: float = FIBRE_OPACITY) -> np.ndarray:
+                    opacity: float = FIBRE_OPACITY, fibres_per_strand: float = 1.0
+                    ) -> np.ndarray:
     """Which strand points a camera sees, from geometry alone (for captures without GT
     visibility, e.g. ones rendered by another program, and for reconstructed strands).
 
@@ -76,11 +77,19 @@ def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
         renderer's fibre, 70 µm drawn 3× wide). Reconstructed strands that stand for
         several fibres each cover proportionally more.
     opacity : float in [0, 1], opacity of one strand.
+    fibres_per_strand : float >= 1, how many fibres of the hair each strand stands for
+        (a subset of the roots, or reconstructed strands: the fibres of the head / N): the
+        strand is drawn that many times ``strand_width_m`` wide, so that it covers the
+        image area its fibres cover (the same opaque area, spread over a band instead of
+        scattered fibres). 1: one fibre per strand.
 
     Returns
     -------
     (N, K) bool.
     """
+    if not fibres_per_strand >= 1:
+        raise ValueError(f"fibres_per_strand must be >= 1, got {fibres_per_strand}")
+    strand_width_m = strand_width_m * float(fibres_per_strand)
     s = np.asarray(strands, np.float32)
     if s.ndim != 3 or s.shape[2] != 3:
         raise ValueError(f"strands must be (N, K, 3) world metres, got {s.shape}")
@@ -106,7 +115,7 @@ def hair_visibility(camera, strands, head_vertices=None, head_faces=None,
 
 
 def strand_visibility(cameras, strands, head_vertices=None, head_faces=None,
-                      **options) -> np.ndarray:
+                      hair_fibres: float | None = None, **options) -> np.ndarray:
     """:func:`hair_visibility` in every view: the ``visibility`` of
     :func:`dynhair.predict.predict.predict_strands`.
 
@@ -115,13 +124,22 @@ def strand_visibility(cameras, strands, head_vertices=None, head_faces=None,
     cameras : sequence of V Cameras (or ``{view: Camera}``, in its order).
     strands : (N, K, 3) float, world metres, one frame.
     head_vertices, head_faces : the head mesh at that frame (world metres), or None.
-    **options : ``tolerance_m``, ``strand_width_m``, ``opacity`` of :func:`hair_visibility`.
+    hair_fibres : float or None, how many fibres the whole hair has: with N < hair_fibres
+        strands, each occludes as ``hair_fibres / N`` fibres (``fibres_per_strand`` of
+        :func:`hair_visibility`). None: each strand is one fibre.
+    **options : ``tolerance_m``, ``strand_width_m``, ``opacity``, ``fibres_per_strand`` of
+        :func:`hair_visibility`.
 
     Returns
     -------
     (V, N, K) bool.
     """
     cams = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
+    if hair_fibres is not None:
+        if "fibres_per_strand" in options:
+            raise ValueError("give hair_fibres or fibres_per_strand, not both")
+        n = max(int(np.shape(strands)[0]), 1)
+        options["fibres_per_strand"] = max(float(hair_fibres) / n, 1.0)
     return np.stack([hair_visibility(c, strands, head_vertices, head_faces, **options)
                      for c in cams]) if cams else np.zeros((0,) + np.shape(strands)[:2], bool)
 
