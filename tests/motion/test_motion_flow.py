@@ -92,3 +92,32 @@ def test_prediction_moves_a_strand_with_the_flow():
 def test_only_consecutive_pairs():
     with pytest.raises(ValueError, match="consecutive"):
         DenseFlow(flows={}).flow(0, 2)
+
+
+def test_flows_stored_on_disk_are_read_by_a_later_flow_with_the_same_targets(tmp_path):
+    frames = _Frames(n=4)
+    first = DenseFlow(frames, cache_dir=tmp_path / "cam00")
+    uv = np.array([[[20.0, 20.0], [40.0, 30.0], [60.0, 40.0]]])
+    before = collect_targets(uv, None, 0, 3, [first], flow_spacing=5.0)
+    back = collect_targets(uv, None, 3, 1, [first], flow_spacing=5.0)
+    assert first.computed == 5 and first.read == 0
+    assert len(list((tmp_path / "cam00").glob("*.npz"))) == 5
+    assert not list((tmp_path / "cam00").glob(".*"))        # no temporary file left
+    reads = frames.reads
+    later = DenseFlow(frames, cache_dir=tmp_path / "cam00")  # another pass or process
+    again = collect_targets(uv, None, 0, 3, [later], flow_spacing=5.0)
+    again_back = collect_targets(uv, None, 3, 1, [later], flow_spacing=5.0)
+    assert later.computed == 0 and later.read == 5 and frames.reads == reads
+    for a, b in ((before, again), (back, again_back)):
+        assert np.array_equal(a.target, b.target) and np.array_equal(a.offsets, b.offsets)
+    # float16 storage: within a hundredth of a pixel of the float32 flow
+    plain = collect_targets(uv, None, 0, 3, [DenseFlow(frames)], flow_spacing=5.0)
+    assert np.abs(plain.target - before.target).max() < 0.01
+    # a damaged file is recomputed and replaced
+    victim = sorted((tmp_path / "cam00").glob("*.npz"))[0]
+    victim.write_bytes(b"not a flow")
+    fixer = DenseFlow(frames, cache_dir=tmp_path / "cam00")
+    fixer.advect(np.array([[20.0, 20.0]]), 0, 3)
+    fixer.advect(np.array([[20.0, 20.0]]), 3, 1)
+    assert fixer.computed == 1 and fixer.read == 4
+    assert DenseFlow(frames, cache_dir=tmp_path / "cam00")._read_cached((0, 1)) is not None

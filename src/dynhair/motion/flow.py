@@ -24,7 +24,9 @@ Example
 
 from __future__ import annotations
 
+import os
 from collections import OrderedDict
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -154,6 +156,13 @@ class DenseFlow:
         H × W × 8 bytes: 7.4 MB at 720p, so 16 take 118 MB a view), and as many grey frames.
     flows : optional ``{(t, t ± 1): (H, W, 2) float32}`` given flows (tests, or flows
         computed elsewhere); pairs not given are computed from ``source``.
+    cache_dir : folder or None. Given, every flow field computed is also written there
+        (``<preset>_<t>_<t'>.npz``, float16, written to a temporary name and renamed, so
+        that a reader never sees half a file), and a pair found there is read instead of
+        computed: later EM passes, and other processes sharing the folder, compute each
+        pair once. One folder per view (the file names do not say which view). With a
+        cache folder the flows are always float16-rounded (also when just computed), so
+        the targets are the same whether a pair was computed or read.
 
     Each ordered pair of consecutive frames is computed at most once while it stays cached
     (``t → t + 1`` for Δ > 0, ``t → t − 1`` for Δ < 0: DIS is not symmetric).
@@ -161,13 +170,43 @@ class DenseFlow:
 
     direction = "flow"
 
-    def __init__(self, source=None, preset: str = "medium", max_cached: int = 16, flows=None):
+    def __init__(self, source=None, preset: str = "medium", max_cached: int = 16, flows=None,
+                 cache_dir=None):
         self.source, self.preset, self.max_cached = source, preset, int(max_cached)
         self._given = dict(flows or {})
         self._flows: OrderedDict = OrderedDict()
         self._grey: OrderedDict = OrderedDict()
         self._dis = None
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        if self.cache_dir is not None:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.computed = 0                       # flow fields computed so far
+        self.read = 0                           # flow fields read from cache_dir so far
+
+    def _cache_path(self, key) -> Path:
+        return self.cache_dir / f"{self.preset}_{key[0]:06d}_{key[1]:06d}.npz"
+
+    def _read_cached(self, key) -> np.ndarray | None:
+        """The stored flow of ``key`` as float32, or None when there is none (or it is
+        unreadable: a file from an interrupted writer is recomputed and replaced)."""
+        path = self._cache_path(key)
+        if not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                f = d["flow"]
+        except (OSError, ValueError, KeyError):
+            return None
+        if f.ndim != 3 or f.shape[2] != 2:
+            return None
+        self.read += 1
+        return f.astype(np.float32)
+
+    def _write_cached(self, key, flow16: np.ndarray) -> None:
+        path = self._cache_path(key)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, flow=flow16)
+        os.replace(tmp, path)
 
     def _cache(self, store: OrderedDict, key, value):
         store[key] = value
@@ -194,10 +233,16 @@ class DenseFlow:
         if key in self._flows:
             self._flows.move_to_end(key)
             return self._flows[key]
-        if self._dis is None:
-            self._dis = make_dis(self.preset)
-        f = dis_flow(self._grey_frame(key[0]), self._grey_frame(key[1]), dis=self._dis)
-        self.computed += 1
+        f = None if self.cache_dir is None else self._read_cached(key)
+        if f is None:
+            if self._dis is None:
+                self._dis = make_dis(self.preset)
+            f = dis_flow(self._grey_frame(key[0]), self._grey_frame(key[1]), dis=self._dis)
+            self.computed += 1
+            if self.cache_dir is not None:
+                f16 = f.astype(np.float16)
+                self._write_cached(key, f16)
+                f = f16.astype(np.float32)
         return self._cache(self._flows, key, f)
 
     def advect(self, points, t: int, t_prime: int) -> np.ndarray:
