@@ -36,7 +36,7 @@ import numpy as np
 
 from ..motion.index import _lower_bound  # the path index's own binary search
 
-__all__ = ["PathTargets", "collect_targets", "sample_polylines"]
+__all__ = ["PathTargets", "collect_targets", "collect_targets_multi", "sample_polylines"]
 
 
 @dataclass(frozen=True)
@@ -149,11 +149,13 @@ def _slice_intervals(uv, seg_ok, use_seg, s, r, n_slices, horizontal):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _index_paths(uv, seg_ok, use_seg, t, delta, r, bucket, sx, ssample, sample_path,
+def _index_paths(uv, seg_ok, use_seg, t, deltas, r, bucket, sx, ssample, sample_path,
                  path_offsets, px, psl, n_frames, n_slices, horizontal):
     """The paths of one index within ``r`` of the used segments of every polyline at frame t
-    that reach t + delta: ``(keep (C,) bool, strand, path, anchor, target, close)`` over the
-    candidates (CSR by strand; ``keep`` marks the paths found).
+    that reach t + delta, for each of D ``deltas``: ``(keep (D, C) bool, strand, path,
+    anchor, target (D, C, 2), close)`` over the C candidates (CSR by strand; ``keep[d]``
+    marks the paths found for ``deltas[d]``; the search does not depend on delta, only the
+    lookup of the path's sample at t + delta does).
 
     Pass 1 counts the candidates, the samples at t in each strand's slice intervals
     (:func:`_slice_intervals`; a sample is the path at frame t, one per path and frame, so
@@ -174,11 +176,12 @@ def _index_paths(uv, seg_ok, use_seg, t, delta, r, bucket, sx, ssample, sample_p
             counts[s + 1] = c
     offsets = np.cumsum(counts)
     M = offsets[-1]
-    keep = np.zeros(M, np.bool_)
+    D = len(deltas)
+    keep = np.zeros((D, M), np.bool_)
     strand = np.empty(M, np.int64)
     path = np.empty(M, np.int64)
     anchor = np.empty((M, 2))
-    target = np.empty((M, 2))
+    target = np.empty((D, M, 2))
     close = np.empty((M, 2))
     r2 = r * r
     for s in numba.prange(N):
@@ -210,24 +213,27 @@ def _index_paths(uv, seg_ok, use_seg, t, delta, r, bucket, sx, ssample, sample_p
                     near = near or (d2 <= r2 and use_seg[s, j])
                     if d2 < best:
                         best, cx, cy = d2, tmp[0], tmp[1]
-                p = sample_path[smp]
-                s2 = smp + delta
-                if not near or s2 < path_offsets[p] or s2 >= path_offsets[p + 1]:
+                if not near:
                     continue
+                p = sample_path[smp]
                 w = m - 1
-                keep[w] = True
                 strand[w] = s
                 path[w] = p
                 anchor[w, 0] = qx
                 anchor[w, 1] = qy
-                if horizontal:
-                    target[w, 0] = px[s2]
-                    target[w, 1] = psl[s2]
-                else:
-                    target[w, 0] = psl[s2]
-                    target[w, 1] = px[s2]
                 close[w, 0] = cx
                 close[w, 1] = cy
+                for d in range(D):
+                    s2 = smp + deltas[d]
+                    if s2 < path_offsets[p] or s2 >= path_offsets[p + 1]:
+                        continue
+                    keep[d, w] = True
+                    if horizontal:
+                        target[d, w, 0] = px[s2]
+                        target[d, w, 1] = psl[s2]
+                    else:
+                        target[d, w, 0] = psl[s2]
+                        target[d, w, 1] = px[s2]
     return keep, strand, path, anchor, target, close
 
 
@@ -260,6 +266,24 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     -------
     PathTargets, targets grouped by strand (and, within a strand, by index then path).
     """
+    return collect_targets_multi(uv, segment_ok, t, [t_prime], indices, radius, spacing,
+                                 transport, select_slices, flow_spacing)[0]
+
+
+def collect_targets_multi(uv, segment_ok, t: int, t_primes, indices, radius: float = 2.0,
+                          spacing: float = 1.0, transport: bool = True,
+                          select_slices: bool = True,
+                          flow_spacing: float | None = None) -> list[PathTargets]:
+    """:func:`collect_targets` for several target frames at once: one path search at t.
+
+    Which paths cross a strand at t does not depend on t′; only where each of them is at
+    t′ (and whether it reaches t′) does. Same parameters as :func:`collect_targets`, with
+    ``t_primes`` a sequence of D frames instead of one.
+
+    Returns
+    -------
+    list of D PathTargets, the i-th the same as ``collect_targets(..., t, t_primes[i], ...)``.
+    """
     uv = np.asarray(uv, np.float64)
     if uv.ndim != 3 or uv.shape[2] != 2 or uv.shape[1] < 2:
         raise ValueError(f"projected strands must be (N, K >= 2, 2) pixels, got {uv.shape}")
@@ -271,21 +295,25 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
     if spacing <= 0 or radius <= 0 or (flow_spacing is not None and flow_spacing <= 0):
         raise ValueError(f"radius and spacing must be > 0 px, got {radius}, {spacing}")
     indices = list(indices) if isinstance(indices, (list, tuple)) else [indices]
-    delta = int(t_prime) - int(t)
+    t_primes = [int(tp) for tp in np.atleast_1d(t_primes)]
+    deltas = np.array([tp - int(t) for tp in t_primes], np.int64)
+    D = len(deltas)
     flows = [(k, f) for k, f in enumerate(indices) if hasattr(f, "advect")]
     indices = [(k, i) for k, i in enumerate(indices) if not hasattr(i, "advect")]
     directions = {index.paths.direction for _, index in indices}
     by_orientation = select_slices and directions == {"horizontal", "vertical"}
-    parts = []
+    parts = [[] for _ in range(D)]
     if flows:
         fx, fy, fs = sample_polylines(uv, seg_ok, flow_spacing or spacing)
+        flow_anchor = np.stack([fx, fy], axis=1)
     for k, flow in flows:
         # a dense flow: every sample of the visible polyline is its own target, the sample
         # advected to t' (it lies on the strand: nothing to transport)
-        moved = flow.advect(np.stack([fx, fy], axis=1), int(t), int(t_prime))
-        ok = np.isfinite(moved).all(axis=1)
-        anchor = np.stack([fx[ok], fy[ok]], axis=1)
-        parts.append((fs[ok], np.flatnonzero(ok) + (k << 40), anchor, moved[ok], anchor))
+        for d, tp in enumerate(t_primes):
+            moved = flow.advect(flow_anchor, int(t), tp)
+            ok = np.isfinite(moved).all(axis=1)
+            parts[d].append((fs[ok], np.flatnonzero(ok) + (k << 40), flow_anchor[ok],
+                             moved[ok], flow_anchor[ok]))
     d = np.diff(uv, axis=1)
     steep = np.abs(d[..., 1]) >= np.abs(d[..., 0])          # (N, K - 1) segments
     for k, index in indices:
@@ -298,11 +326,18 @@ def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float
             continue
         bucket, sx, ssample, sample_path, n_frames, n_slices, horizontal = index.arrays
         p = index.paths
-        keep, *found = _index_paths(
-            uv, seg_ok, np.ascontiguousarray(use), int(t), delta, float(radius), bucket, sx,
+        keep, strand, path, anchor, target, close = _index_paths(
+            uv, seg_ok, np.ascontiguousarray(use), int(t), deltas, float(radius), bucket, sx,
             ssample, sample_path, p.offsets, p.x, p.slice, n_frames, n_slices, horizontal)
-        strand, path, anchor, target, close = (a[keep] for a in found)
-        parts.append((strand, path + (k << 40), anchor, target, close))
+        for i in range(D):
+            kk = keep[i]
+            parts[i].append((strand[kk], path[kk] + (k << 40), anchor[kk], target[i][kk],
+                             close[kk]))
+    return [_group(pp, N, transport) for pp in parts]
+
+
+def _group(parts, N: int, transport: bool) -> PathTargets:
+    """One PathTargets from ``(strand, path, anchor, target, close)`` parts, by strand."""
     if not parts:
         z = np.zeros((0, 2))
         return PathTargets(np.zeros(N + 1, np.int64), z, z.copy(), np.zeros(0, np.int64))
