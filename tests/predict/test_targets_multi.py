@@ -49,3 +49,14 @@ def test_multi_frame_targets_equal_separate_calls(transport):
     # a frame beyond the paths' reach: no path reaches it
     far = collect_targets_multi(seq[t], seg_ok, t, [9], indices[:2])[0]
     assert far.counts.sum() == 0
+
+
+def test_path_counts_leave_out_the_dense_flow_samples():
+    seq = _strands(n=3)
+    rows = PathIndex.build(strand_crossing_paths(seq, W, H))
+    flow = DenseFlow(flows={(2, 3): np.full((H, W, 2), [0.5, 0.0], np.float32)})
+    both = collect_targets(seq[2], None, 2, 3, [rows, flow], flow_spacing=2.0)
+    paths = collect_targets(seq[2], None, 2, 3, [rows])
+    assert np.array_equal(both.path_counts, paths.counts)
+    assert (both.counts > both.path_counts).all()          # the flow adds samples, no paths
+    assert np.array_equal(paths.path_counts, paths.counts)

@@ -50,17 +50,30 @@ class PathTargets:
     anchor : (M, 2) float64, the path's image point at t, pixels.
     path : (M,) int64, path id (``+ index_number · 2**40`` for the second and later index;
         for a dense flow, the polyline sample's number).
+    from_flow : (M,) bool or None, which targets come from a dense flow (its samples along
+        the strand) rather than from a motion path; None: not recorded (all paths).
     """
 
     offsets: np.ndarray
     target: np.ndarray
     anchor: np.ndarray
     path: np.ndarray
+    from_flow: np.ndarray | None = None
 
     @property
     def counts(self) -> np.ndarray:
-        """(N,) int64 supporting paths per strand."""
+        """(N,) int64 targets per strand (motion paths and dense-flow samples)."""
         return np.diff(self.offsets)
+
+    @property
+    def path_counts(self) -> np.ndarray:
+        """(N,) int64 motion paths per strand (the targets not from a dense flow): what
+        §5.1's "intersecting motion paths" counts."""
+        if self.from_flow is None:
+            return self.counts
+        n = len(self.offsets) - 1
+        strand = np.repeat(np.arange(n), self.counts)
+        return np.bincount(strand[~self.from_flow], minlength=n).astype(np.int64)
 
 
 def sample_polylines(uv, segment_ok, spacing: float):
@@ -313,7 +326,7 @@ def collect_targets_multi(uv, segment_ok, t: int, t_primes, indices, radius: flo
             moved = flow.advect(flow_anchor, int(t), tp)
             ok = np.isfinite(moved).all(axis=1)
             parts[d].append((fs[ok], np.flatnonzero(ok) + (k << 40), flow_anchor[ok],
-                             moved[ok], flow_anchor[ok]))
+                             moved[ok], flow_anchor[ok], np.ones(int(ok.sum()), bool)))
     d = np.diff(uv, axis=1)
     steep = np.abs(d[..., 1]) >= np.abs(d[..., 0])          # (N, K - 1) segments
     for k, index in indices:
@@ -332,19 +345,21 @@ def collect_targets_multi(uv, segment_ok, t: int, t_primes, indices, radius: flo
         for i in range(D):
             kk = keep[i]
             parts[i].append((strand[kk], path[kk] + (k << 40), anchor[kk], target[i][kk],
-                             close[kk]))
+                             close[kk], np.zeros(int(kk.sum()), bool)))
     return [_group(pp, N, transport) for pp in parts]
 
 
 def _group(parts, N: int, transport: bool) -> PathTargets:
-    """One PathTargets from ``(strand, path, anchor, target, close)`` parts, by strand."""
+    """One PathTargets from ``(strand, path, anchor, target, close, from_flow)`` parts, by
+    strand."""
     if not parts:
         z = np.zeros((0, 2))
-        return PathTargets(np.zeros(N + 1, np.int64), z, z.copy(), np.zeros(0, np.int64))
-    strand, path, anchor, target, close = (np.concatenate([p[i] for p in parts])
-                                           for i in range(5))
+        return PathTargets(np.zeros(N + 1, np.int64), z, z.copy(), np.zeros(0, np.int64),
+                           np.zeros(0, bool))
+    strand, path, anchor, target, close, from_flow = (np.concatenate([p[i] for p in parts])
+                                                      for i in range(6))
     if transport:
         target = target + (close - anchor)
     order = np.argsort(strand, kind="stable")
     offsets = np.searchsorted(strand[order], np.arange(N + 1)).astype(np.int64)
-    return PathTargets(offsets, target[order], anchor[order], path[order])
+    return PathTargets(offsets, target[order], anchor[order], path[order], from_flow[order])
