@@ -83,3 +83,19 @@ def test_head_occupancy_fills_a_closed_mesh():
     occ = head_occupancy(g, m.vertices, m.faces)
     r = np.linalg.norm(g.centers(), axis=-1)
     assert occ[r < 0.025].all() and not occ[r > 0.035].any()
+
+
+def test_both_smoother_weightings_give_the_same_harmonic_field():
+    from dynhair.spacetime.fields import solve_laplace
+
+    rng = np.random.default_rng(3)
+    shape = (24, 20, 18)
+    fixed = rng.random(shape) < 0.03
+    fixed[0] = True
+    region = ~fixed
+    values = rng.normal(size=shape + (2,))
+    local = solve_laplace(shape, region, fixed, values, tol=1e-8)
+    diagonal = solve_laplace(shape, region, fixed, values, tol=1e-8, weighting="diagonal")
+    assert np.abs(local - diagonal).max() < 1e-5
+    with pytest.raises(ValueError, match="weighting"):
+        solve_laplace(shape, region, fixed, values, weighting="exact")
