@@ -23,7 +23,12 @@ all strands (``prange``), without a Python loop or an intermediate array per sam
 A dense flow (:class:`dynhair.motion.flow.DenseFlow`) in the list of indexes adds, for
 samples every ``≤ flow_spacing`` px of the visible polyline, the sample itself as anchor
 and where the flow takes it at t′ as target (no radius test, no transport: the sample lies
-on the strand).
+on the strand). ``PathTargets.from_flow`` marks those targets and ``path_counts`` counts
+the motion paths alone.
+
+:func:`collect_targets_multi` does the search once for several t′ (only the lookup of each
+path's sample at t′ depends on it): the E-step's warps of frame t to t ± 1..3 and the
+support tests share one search.
 """
 
 from __future__ import annotations
