@@ -110,6 +110,9 @@ class SequenceInputs:
     hull : ``hull(t) -> HairHull`` (:class:`dynhair.spacetime.hull.HairHull`, the frame's
         hair masks) or None.
     first_frame : int, the capture's frame number of the first frame.
+    hair_fibres : float or None, how many fibres the whole hair has: a subset of N strands
+        then occludes as the whole hair (each drawn ``hair_fibres / N`` fibres wide,
+        :func:`dynhair.geometry.visibility.strand_visibility`); None: one fibre each.
     """
 
     num_frames: int
@@ -125,6 +128,7 @@ class SequenceInputs:
     hull: Callable | None = None
     first_frame: int = 0
     extra: dict = field(default_factory=dict)
+    hair_fibres: float | None = None
 
     def head_motion(self, t_from: int, t_to: int):
         """(R, T) moving a point on the head from frame ``t_from`` to ``t_to``, world."""
@@ -145,7 +149,8 @@ class SequenceInputs:
         if self.head_vertices is not None:
             R, T = self.head_pose(t)
             head = self.head_vertices @ R.T + T
-        return strand_visibility(self.cameras, strands, head, self.head_faces)
+        return strand_visibility(self.cameras, strands, head, self.head_faces,
+                                 hair_fibres=self.hair_fibres)
 
 
 

@@ -97,6 +97,10 @@ class SpacetimeConfig:
     hull_dilate_px, hull_min_views : the hull's mask dilation (pixels) and the views that
         must see a point as hair (:meth:`dynhair.spacetime.hull.HairHull.from_views`).
     visibility_refresh_m, warm_start : as :class:`~dynhair.spacetime.sequence.SpacetimeParams`.
+    hair_fibres : how many fibres the whole hair has, so that the strands grown (a subset)
+        occlude as the whole hair in the warps' visibility
+        (:attr:`~dynhair.spacetime.sequence.SequenceInputs.hair_fibres`); 0: one fibre per
+        strand.
     motion : §4.2 target source of the warps and the E-step: ``"paths"`` (the §4.1 motion
         paths of the ``paths`` stage, the paper's), ``"flow"`` (each view's DIS flow,
         :class:`dynhair.motion.flow.DenseFlow`) or ``"both"``.
@@ -118,6 +122,7 @@ class SpacetimeConfig:
     hull_min_views: int = 3
     visibility_refresh_m: float = 0.001
     warm_start: bool = True
+    hair_fibres: int = 0
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
@@ -162,14 +167,25 @@ def _path_indices(ctx, views, motion: str = "both"):
     from .motion import read_view_paths
 
     cap = ctx.capture()
+    flows = flow_cache_dir(ctx)
     out = []
     for v in views:
         sources = ([PathIndex.build(p) for p in read_view_paths(ctx.run_dir, v)]
                    if motion in ("paths", "both") else [])
         if motion in ("flow", "both"):
-            sources.append(DenseFlow(cap.view(v).source))
+            sources.append(DenseFlow(cap.view(v).source, cache_dir=flows / v))
         out.append(sources)
     return out
+
+
+def flow_cache_dir(ctx) -> Path:
+    """Where §5's items share each view's DIS flows (``RUN/.spacetime_flows/<capture
+    fingerprint>/<view>``): every E-step item needs the flows of its window in every pass, so
+    each pair is computed once per run and read after (3.6 ms against 44 ms at 640×480). It is
+    a cache, not a result: the final ``spacetime`` item removes it (float16 flows of a long
+    720p capture would take ~3.7 MB per view·frame·direction)."""
+    return (Path(ctx.run_dir) / ".spacetime_flows"
+            / (getattr(ctx, "capture_fingerprint", "") or "capture")[:16])
 
 
 def spacetime_roots(ctx, config: SpacetimeConfig):
@@ -230,7 +246,8 @@ def spacetime_inputs(ctx, config: SpacetimeConfig, *, roots=None,
                           (_path_indices(ctx, views, config.motion) if path_indices is None
                            else path_indices), head_v,
                           head.faces, cap.fps,
-                          hull=hull if config.hull else None, first_frame=frames.start)
+                          hull=hull if config.hull else None, first_frame=frames.start,
+                          hair_fibres=float(config.hair_fibres) or None)
 
 
 _INPUTS_CACHE: dict = {}
@@ -396,6 +413,7 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
     summary["peak_rss_mb"] = max(peak, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     summary["config"] = json.loads(json.dumps(asdict(config), default=str))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    shutil.rmtree(run / ".spacetime_flows", ignore_errors=True)    # §5 is done with them
 
 
 def spacetime_stages(ribbons: str = "real", config: SpacetimeConfig | None = None,
