@@ -40,7 +40,8 @@ import numpy as np
 from ..geometry.triangulate import triangulate_points
 
 __all__ = ["PredictionSample", "evaluate_prediction", "format_prediction_table",
-           "prediction_sample", "prediction_speed", "share_of_no_motion",
+           "prediction_sample", "prediction_speed", "prediction_speed_frame", "share_of_no_motion",
+           "solver_convergence",
            "strand_crossing_paths", "target_sources", "with_flow"]
 
 METHODS = ("paths", "zero", "dis")  # and "oracle" on request: ~10× the cost of "paths"
@@ -435,31 +436,17 @@ def share_of_no_motion(result: dict, method: str, delta: int, subset: str = "poi
 
 
 # ----------------------------------------------------------------------------- speed
-def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
-                     size=(640, 480), seed: int = 0, threads: int | None = 1,
-                     params=None, path_fraction: float = 0.02) -> dict:
-    """Strands predicted per second for a synthetic frame (oracle paths from every strand).
-
-    A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere, the
-    "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
-    vertical axis plus a per-strand sway; the paths of each view are
-    :func:`strand_crossing_paths` of the strands it sees (visibility from
-    :func:`dynhair.geometry.visibility.hair_visibility`), which is also the visibility passed
-    to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
-    strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
-    targets per strand over 12 views at 10 000 strands, the order of the real captures'
-    ~50 over 8 views). Times
-    :func:`dynhair.predict.predict.predict_strands` from 0 to 1 (after a warm-up call).
+def prediction_speed_frame(n_strands: int = 10000, points: int = 25, views: int = 12,
+                           size=(640, 480), seed: int = 0, path_fraction: float = 0.02) -> dict:
+    """The synthetic frame :func:`prediction_speed` times (its docstring says how it is made).
 
     Returns
     -------
-    ``{"strands", "points", "views", "threads", "seconds", "strands_per_second",
-    "per_core", "targets_per_strand"}``.
+    ``{"f0": (N, K, 3), "f1": (N, K, 3)`` float64 strands at frames 0 and 1 (metres),
+    ``"cameras"``: [Camera] × views, ``"paths"``: [PathIndex] × views, ``"visibility"``:
+    (views, N, K) bool at frame 0}.
     """
-    import numba as nb
-
     from dynhair.geometry.visibility import hair_visibility
-    from dynhair.predict.predict import PredictionParams, predict_strands
 
     from ..capture import Camera
     from ..motion import MotionPaths, PathIndex
@@ -492,25 +479,128 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
                          mp.t[keep], mp.x[keep], mp.confidence[keep], mp.direction, w, h,
                          mp.num_frames)
         idx.append(PathIndex.build(mp))
-    vis = np.stack(vis)
+    return {"f0": f0, "f1": f1, "cameras": cams, "paths": idx, "visibility": np.stack(vis)}
+
+
+def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
+                     size=(640, 480), seed: int = 0, threads: int | None = 1,
+                     params=None, path_fraction: float = 0.02) -> dict:
+    """Strands predicted per second for a synthetic frame (oracle paths from every strand).
+
+    A hair-like cloud of ``n_strands`` strands (0.25 m long, hanging from a 9 cm sphere, the
+    "head") is seen by ``views`` cameras on a ring; frame 1 is frame 0 rotated 3° about the
+    vertical axis plus a per-strand sway; the paths of each view are
+    :func:`strand_crossing_paths` of the strands it sees (visibility from
+    :func:`dynhair.geometry.visibility.hair_visibility`), which is also the visibility passed
+    to the prediction; a seeded ``path_fraction`` of those paths is kept (every visible
+    strand crosses every row it spans — far denser than traced paths: 0.02 gives ~73
+    targets per strand over 12 views at 10 000 strands, the order of the real captures'
+    ~50 over 8 views; :func:`prediction_speed_frame`). Times
+    :func:`dynhair.predict.predict.predict_strands` from 0 to 1 (after a warm-up call).
+
+    Returns
+    -------
+    ``{"strands", "points", "views", "threads", "seconds", "strands_per_second",
+    "per_core", "targets_per_strand", "error_mm", "zero_error_mm", "iterations_mean",
+    "iterations_p90"}`` (iterations: the solver's linear solves per strand with targets).
+    """
+    import numba as nb
+
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
+    fr = prediction_speed_frame(n_strands, points, views, size, seed, path_fraction)
+    f0, f1, cams, idx, vis = fr["f0"], fr["f1"], fr["cameras"], fr["paths"], fr["visibility"]
     params = params or PredictionParams()
     old = nb.get_num_threads()
+    info: dict = {}
     try:
         if threads:
             nb.set_num_threads(min(threads, nb.config.NUMBA_NUM_THREADS))
         predict_strands(f0[:50], 0, 1, cams, idx, vis[:, :50], params)     # compile / warm up
         clock = time.perf_counter()
-        pred, sup = predict_strands(f0, 0, 1, cams, idx, vis, params)
+        pred, sup = _predict_with_info(predict_strands, f0, cams, idx, vis, params, info)
         sec = time.perf_counter() - clock
         used = nb.get_num_threads()
     finally:
         nb.set_num_threads(old)
     err0 = np.linalg.norm(f0 - f1, axis=2).mean() * 1000
     err = np.linalg.norm(pred - f1, axis=2).mean() * 1000
+    it = info.get("iterations")
+    it = it[sup > 0] if it is not None and (sup > 0).any() else None
     return {"strands": n_strands, "points": points, "views": views, "threads": used,
             "seconds": sec, "strands_per_second": n_strands / sec,
             "per_core": n_strands / sec / used, "targets_per_strand": float(sup.mean()),
-            "error_mm": float(err), "zero_error_mm": float(err0)}
+            "error_mm": float(err), "zero_error_mm": float(err0),
+            "iterations_mean": None if it is None else float(it.mean()),
+            "iterations_p90": None if it is None else float(np.percentile(it, 90))}
+
+
+def _predict_with_info(predict, f0, cams, idx, vis, params, info):
+    """``predict(f0, 0, 1, ...)`` with ``solver_info=info`` where ``predict`` takes it (a
+    former commit's does not: scripts/prediction_baseline.py swaps it in)."""
+    try:
+        return predict(f0, 0, 1, cams, idx, vis, params, solver_info=info)
+    except TypeError as e:
+        if "solver_info" not in str(e):
+            raise
+        return predict(f0, 0, 1, cams, idx, vis, params)
+
+
+def solver_convergence(n_strands: int = 2000, views: int = 8, params=None, noise_mm: float = 0.5,
+                       warm_iterations=(1, 2, 3, 5), seed: int = 0) -> dict:
+    """How the §4.2 solver converges on the frame of :func:`prediction_speed`.
+
+    Cold start (``start=None``): the per-strand energy and step histories, whether the energy
+    fell at every accepted step, and the linear solves used. Warm start: from the cold
+    solution plus ``noise_mm`` Gaussian noise per coordinate, the mean error to frame 1 with
+    ``max_iterations`` = each of ``warm_iterations``, against the cold start's. The solver
+    alone (coherence and length restoring off), so the figures are the solver's.
+
+    Returns
+    -------
+    dict: ``"iterations_mean"``, ``"iterations_p90"``, ``"converged_share"`` (stopped before
+    ``max_iterations``), ``"monotone_share"`` (strands whose energy never rose),
+    ``"energy_ratio"`` (mean E after accepted step k / E at the start, per k),
+    ``"step_px"`` (median step of accepted step k, px), ``"cold_error_mm"``,
+    ``"zero_error_mm"``, ``"warm"`` ({iterations: {"error_mm", "iterations_mean"}}).
+    """
+    from dataclasses import replace
+
+    from dynhair.predict.predict import PredictionParams, predict_strands
+
+    fr = prediction_speed_frame(n_strands, 25, views, seed=seed)
+    f0, f1, cams, idx, vis = fr["f0"], fr["f1"], fr["cameras"], fr["paths"], fr["visibility"]
+    params = replace(params or PredictionParams(), coherence_sigma=0.0, restore_lengths=False)
+    info: dict = {}
+    cold, sup = predict_strands(f0, 0, 1, cams, idx, vis, params, solver_info=info)
+    has = sup > 0
+    it = info["iterations"][has]
+    E, step = info["energy"][has], info["step"][has]
+    st = info["stage"][has]
+    dE = np.diff(E, axis=1)
+    same = st[:, 1:] == st[:, :-1]                   # within one robust stage (one energy)
+    monotone = ~np.any((dE > 0) & same, axis=1)      # NaN compares False
+    ratio = E / E[:, :1]
+    err = lambda p: float(np.linalg.norm(np.asarray(p, np.float64)[has] - f1[has], axis=2).mean() * 1000)  # noqa: E731
+    rng = np.random.default_rng(seed + 1)
+    start = cold + rng.normal(0, noise_mm / 1000, cold.shape)
+    warm = {}
+    for k in warm_iterations:
+        wi: dict = {}
+        p, _ = predict_strands(f0, 0, 1, cams, idx, vis, replace(params, max_iterations=int(k)),
+                               start=start, solver_info=wi)
+        warm[int(k)] = {"error_mm": err(p), "iterations_mean": float(wi["iterations"][has].mean())}
+    cols = E.shape[1]
+    return {"strands": int(has.sum()), "iterations_mean": float(it.mean()),
+            "iterations_p90": float(np.percentile(it, 90)),
+            "converged_share": float((it < params.max_iterations).mean()),
+            "monotone_share": float(monotone.mean()),
+            "energy_ratio": [float(np.nanmean(ratio[:, k])) if np.isfinite(ratio[:, k]).any()
+                             else None for k in range(cols)],
+            "step_px": [float(np.nanmedian(step[:, k])) if np.isfinite(step[:, k]).any()
+                        else None for k in range(step.shape[1])],
+            "cold_error_mm": err(cold), "start_error_mm": err(start),
+            "zero_error_mm": err(f0), "warm": warm}
 
 
 # ----------------------------------------------------------------------------- one picture

@@ -206,6 +206,7 @@ class PredictionParams:
     damping: float = 1e-3
     max_iterations: int = 10
     tolerance_px: float = 1e-3
+    energy_tolerance: float = 1e-3
     min_support: int = 1
     coherence_sigma: float = 0.008
     coherence_saturation: float = 20.0
@@ -220,7 +221,8 @@ class PredictionParams:
                 "robust": self.robust_px, "robust_factor": self.robust_factor,
                 "density_cap": self.density_cap,
                 "rotate": self.rotate, "edge_length": self.edge_length,
-                "max_iter": self.max_iterations, "tol": self.tolerance_px}
+                "max_iter": self.max_iterations, "tol": self.tolerance_px,
+                "ftol": self.energy_tolerance}
 
 
 def _roots(fix_root, strands):
@@ -409,7 +411,7 @@ def _views(cameras, path_indices):
 
 def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibility=None,
                     params: PredictionParams = PredictionParams(), fix_root=False,
-                    head_motion=None):
+                    head_motion=None, start=None, solver_info: dict | None = None):
     """Multi-view prediction of 3D strands from frame t to t′ (§4.2), all strands at once.
 
     Parameters
@@ -433,6 +435,13 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         the strands moved with the head and E_stay holds them there (instead of at ξ_t),
         and particles seen by fewer than ``params.min_views_located`` views move with the
         head.
+    start : (N, K, 3) float world metres or None: where the solve starts (a warm start, e.g.
+        the EM's current estimate of the strands at t′); None: the strands moved with the
+        head if ``head_motion`` is given, else ξ_t (the prior, as before). The energy (and
+        so the prior ``E_stay`` pulls towards) does not depend on it.
+    solver_info : a dict or None; given, it receives the solver's ``"iterations"`` (N,)
+        (linear solves per strand), ``"energy"`` (N, max_iterations + 1) and ``"step"``
+        (N, max_iterations) histories (:func:`dynhair.predict.solve.solve_strands`).
 
     Returns
     -------
@@ -451,8 +460,15 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     view = view[keep]
     scale = _pixels_per_metre(s, cams, offsets, view)
     fixed, roots = _roots(fix_root, s)
-    out, _ = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots, fixed,
-                           prior=rigid, **params.solver_kwargs())
+    if start is not None:
+        start = _check_strands(start, 3, "start")
+        if start.shape != s.shape:
+            raise ValueError(f"start must be shaped like the strands {s.shape}, got {start.shape}")
+    out, iters, hist = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots,
+                                     fixed, prior=rigid, start=start, history=True,
+                                     **params.solver_kwargs())
+    if solver_info is not None:
+        solver_info.update(iterations=iters, **hist)
     if params.coherence_sigma > 0:
         weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
         out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),
