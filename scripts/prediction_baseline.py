@@ -1,7 +1,7 @@
 """§4.2 prediction today against the code of a former commit: speed and accuracy, side by side.
 
 The former code is not kept in the tree: ``src/dynhair/predict/*.py`` of ``--commit``
-(default ``ea95bd9``, before the batched target kernel and the solver changes) is read with
+(default ``26c334a``, the solver before the Levenberg–Marquardt one: fixed μ, no energy test) is read with
 ``git show`` into a temporary package and called on the very same inputs as today's.
 
     python scripts/prediction_baseline.py speed [--strands 10000] [--views 8]
@@ -40,7 +40,8 @@ def load_baseline(commit: str):
     for name in FILES:
         text = subprocess.run(["git", "show", f"{commit}:src/dynhair/predict/{name}.py"],
                               check=True, capture_output=True, text=True).stdout
-        (pkg / f"{name}.py").write_text(text)
+        # the package's own modules stay relative; what it imports from dynhair is today's
+        (pkg / f"{name}.py").write_text(text.replace("from ..", "from dynhair."))
     sys.path.insert(0, str(root))
     return importlib.import_module("baseline_predict.predict")
 
@@ -182,7 +183,7 @@ def main():
     rp.add_argument("out", type=Path)
     rp.add_argument("pairs", nargs="+", metavar="CAPTURE:RUN")
     for p in (sp, ac, rp):
-        p.add_argument("--commit", default="ea95bd9")
+        p.add_argument("--commit", default="26c334a")
     args = ap.parse_args()
     old = load_baseline(args.commit)
     if args.what == "speed":
@@ -191,8 +192,13 @@ def main():
         report(old, args.out, [tuple(Path(x) for x in p.split(":", 1)) for p in args.pairs],
                args.commit)
     else:
-        changes = {k: type(getattr(old.PredictionParams(), k))(v)
-                   for k, v in (x.split("=", 1) for x in args.set)}
+        from dynhair.predict.predict import PredictionParams
+
+        def parse(k, v):
+            kind = type(getattr(PredictionParams(), k))
+            return v.lower() in ("1", "true", "yes") if kind is bool else kind(v)
+
+        changes = {k: parse(k, v) for k, v in (x.split("=", 1) for x in args.set)}
         print(accuracy(old, args.capture, args.run, args.strands, changes, not args.no_before,
                        args.frames))
 
