@@ -440,8 +440,8 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         head if ``head_motion`` is given, else ξ_t (the prior, as before). The energy (and
         so the prior ``E_stay`` pulls towards) does not depend on it.
     solver_info : a dict or None; given, it receives the solver's ``"iterations"`` (N,)
-        (linear solves per strand), ``"energy"`` (N, max_iterations + 1) and ``"step"``
-        (N, max_iterations) histories (:func:`dynhair.predict.solve.solve_strands`).
+        (linear solves per strand), and the ``"energy"``, ``"step"`` and
+        ``"stage"`` histories of :func:`dynhair.predict.solve.solve_strands`.
 
     Returns
     -------

@@ -719,10 +719,11 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
             nrm, nrm_t = nrm_t, nrm
             decrease = E - Et
             E = Et
-            energy[s_i, accepted + 1] = E
-            step[s_i, accepted] = move
-            stages[s_i, accepted + 1] = stage
-            accepted += 1
+            if accepted + 1 < energy.shape[1]:
+                energy[s_i, accepted + 1] = E
+                step[s_i, accepted] = move
+                stages[s_i, accepted + 1] = stage
+                accepted += 1
             mu = max(damping, 0.1 * mu)
             if move < tol or decrease <= ftol * E:
                 if not _anneal(robust, robust_factor, dist, dist_t, c):
@@ -782,9 +783,11 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
         strands moved with the head); None = ``rest``.
     start : (N, K, D) float or None, where the iterations start (a warm start, e.g. the
         previous EM iteration's estimate of the strands at t′); None = ``prior``.
-    history : also return ``{"energy": (N, max_iter + 1), "step": (N, max_iter)}``: the
-        energy at the start and after each accepted step (px², NaN after the last) and each
-        accepted step's largest particle move (px, NaN after the last).
+    history : also return ``{"energy": (N, H), "step": (N, H - 1), "stage": (N, H)}``,
+        H = 2 max_iter + 1: the energy at the start and after each accepted step (px², NaN
+        after the last), each accepted step's largest particle move (px; 0 where only the
+        robust stage changed) and the robust stage of each energy (the energy is one
+        function within a stage; -1 after the last).
 
     Returns
     -------
@@ -817,9 +820,11 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
             raise ValueError(f"{name} contains NaN or inf")
     out = np.empty_like(rest)
     iters = np.zeros(N, np.int64)
-    energy = np.full((N, max(int(max_iter), 0) + 1), np.nan)
-    stages = np.full((N, max(int(max_iter), 0) + 1), -1, np.int64)
-    step = np.full((N, max(int(max_iter), 1)), np.nan)
+    # each accepted step, and each change of robust stage, takes one entry
+    length = 2 * max(int(max_iter), 0) + 1
+    energy = np.full((N, length), np.nan)
+    stages = np.full((N, length), -1, np.int64)
+    step = np.full((N, length - 1), np.nan)
     counts = np.diff(offsets)
     path_weight = np.full(N, float(alpha_path))
     if density_cap > 0:
