@@ -154,7 +154,8 @@ class PredictionParams:
         strand's targets to its current estimate, per iteration.
     density_cap : a strand with M targets (over all views) weighs each
         ``α_Φ · min(1, density_cap · K / M)``; 0 = α_Φ each (the paper's literal sum).
-    damping : Levenberg–Marquardt μ.
+    damping : Levenberg–Marquardt μ at the start of each solve and its floor (×10 after a
+        step that does not lower the energy, ÷10 after one that does; docs/prediction_solver.md).
     max_iterations : ICP / Gauss–Newton iterations at most (10). Measured (Δ = −1, 1, 3, root
         on the head, 4 frames × 2000 strands): 10 instead of 30 left the error within ±0.3
         points of the no-motion share on the shake and the coherent wind and lowered it by ~1
@@ -162,6 +163,10 @@ class PredictionParams:
         still moved by more than ``tolerance_px`` after 30 iterations; the extra iterations
         did not make them better.
     tolerance_px : stop when no particle moves more than this, px.
+    energy_tolerance : stop when an accepted step lowers the energy by at most this share
+        of it (1e-3). max_iterations 10 → 20 and 1e-3 → 1e-2 moved blender_shake by < 0.05
+        points of the no-motion share (docs/prediction_solver.md), so 10 / 1e-3 are kept:
+        on the prediction-speed frame they use 8.7 solves per strand on average.
     min_support : fewest paths a strand needs to be moved (else it stays).
     coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
         all strands over 3D neighbours with a Gaussian of this σ, weighted by support
