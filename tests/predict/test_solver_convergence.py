@@ -119,3 +119,20 @@ def test_predict_strands_start_must_match_and_reports_solver_info():
         assert "start" in str(e)
     else:
         raise AssertionError("a start of the wrong shape was accepted")
+
+
+def test_kabsch_rotation_energy_is_monotone_and_stops_on_its_decrease():
+    # R re-fitted (Kabsch) at every trial point, PredictionParams' default: the energy is a
+    # function of X alone, every accepted step lowers it, and the relative-decrease test stops
+    # the solve before max_iter
+    strand, moved, target = _rotated_strand_targets()
+    out, iters, hist = solve_strands(strand, np.array([0, len(target)]),
+                                     np.zeros(len(target), np.int64), target, alpha_len=100,
+                                     alpha_lap=100, alpha_stay=0.1, robust=0.5, density_cap=0.25,
+                                     max_iter=30, ftol=1e-3, kabsch=True, history=True)
+    E, stage = hist["energy"][0], hist["stage"][0]
+    n = int(np.isfinite(E).sum())
+    assert 2 < n and iters[0] < 30
+    same = stage[1:n] == stage[:n - 1]
+    assert np.all(np.diff(E[:n])[same] < 0)
+    assert np.abs(out[0] - moved).mean() < 0.5

@@ -143,6 +143,12 @@ class PredictionParams:
         (:mod:`dynhair.predict.targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
         (module docstring; False: the regularisers are on the displacement field X − ξ_t).
+    kabsch : with ``rotate``, R is re-fitted to the estimate by Kabsch at every trial point
+        (True, as 26c334a did at every iteration) rather than solved for with X (False: the
+        rotation that minimises E_len + E_Δ, which charges nothing for bending that a
+        rotation of the edges explains). Measured, 1000 strands, % of no motion over
+        Δ = ±1..3: blender_shake 45.76 → 44.24 (26c334a 44.37), standard 32.66 → 32.40
+        (26c334a 32.35); docs/prediction_solver.md.
     edge_length : E_len pulls each edge to its rest *length* along its current direction
         (a linearised inextensibility constraint) instead of to the rotated rest edge
         (False). With perfect paths of the strand alone it recovers the sliding of a
@@ -204,6 +210,7 @@ class PredictionParams:
     flow_spacing: float | None = 10.0
     transport: bool = True
     rotate: bool = True
+    kabsch: bool = True
     edge_length: bool = False
     robust_px: float = 0.5
     robust_factor: float = 2.0
@@ -225,7 +232,7 @@ class PredictionParams:
                 "damping": self.damping,
                 "robust": self.robust_px, "robust_factor": self.robust_factor,
                 "density_cap": self.density_cap,
-                "rotate": self.rotate, "edge_length": self.edge_length,
+                "rotate": self.rotate, "kabsch": self.kabsch, "edge_length": self.edge_length,
                 "max_iter": self.max_iterations, "tol": self.tolerance_px,
                 "ftol": self.energy_tolerance}
 

@@ -396,7 +396,8 @@ def _add_rotation_coupling(B, C, bo, J, w, v, c, rows, coefs, nr):
 
 @numba.njit(cache=True, nogil=True)
 def _assemble(rest, X, prior, R, m0, m1, view, target, cam, seg, par, nrm, dist, weight, c,
-              wl, wd, ws, nr, edge_length, ab, b, B, C, bo, uv, jac, Y, e0, rot, g, G, J):
+              wl, wd, ws, nr, rotate, edge_length, ab, b, B, C, bo, uv, jac, Y, e0, rot, g, G,
+              J):
     """The Gauss–Newton normal equations of the energy at (X, R), unknowns (X, ω) with
     ``R ← exp([ω]×) R`` (``nr`` = 0, 1 or 3 rotation unknowns): the banded X–X block
     (lower ``ab``) and ``b``, the X–ω block ``B`` (n, nr), the ω–ω block ``C`` and ``bo``.
@@ -449,7 +450,7 @@ def _assemble(rest, X, prior, R, m0, m1, view, target, cam, seg, par, nrm, dist,
     for i in range(K - 1):
         for cc in range(D):
             e0[cc] = rest[i + 1, cc] - rest[i, cc]
-        _rotate(R, e0, D, nr > 0, rot)
+        _rotate(R, e0, D, rotate, rot)
         coupled = nr > 0 and not edge_length
         if edge_length:
             # inextensible: the edge keeps its current direction and its rest length
@@ -478,7 +479,7 @@ def _assemble(rest, X, prior, R, m0, m1, view, target, cam, seg, par, nrm, dist,
     for i in range(1, K - 1):
         for cc in range(D):
             Y[cc] = 2.0 * rest[i, cc] - rest[i - 1, cc] - rest[i + 1, cc]
-        _rotate(R, Y, D, nr > 0, rot)
+        _rotate(R, Y, D, rotate, rot)
         if nr > 0:
             _rotation_jacobian(rot, D, J)
         for cc in range(D):
@@ -602,7 +603,7 @@ _MU_MAX = 1e10     # × the floor: no step lowers the energy any more (converged
 @numba.njit(cache=True, parallel=True, nogil=True)
 def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, path_weight,
            alpha_len, alpha_lap, alpha_stay, damping, robust, robust_factor, rotate, edge_length,
-           max_iter, tol, ftol, out, iters, energy, step, stages):
+           kabsch, max_iter, tol, ftol, out, iters, energy, step, stages):
     N, K, D = rest.shape
     n = K * D
     bw = 3 * D - 1
@@ -637,7 +638,7 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
         R = np.eye(D)
         Rt = np.eye(D)
         Xt = np.empty((K, D))
-        nr = (3 if D == 3 else 1) if rotate else 0
+        nr = (3 if D == 3 else 1) if rotate and not kabsch else 0
         B0 = np.empty((n, 3))
         B = np.empty((n, 3))
         AB = np.empty((n, 3))
@@ -682,7 +683,7 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
         accepted = 0
         while it < max_iter:
             _assemble(rest[s_i], X, prior[s_i], R, m0, m1, view, target, cam, seg, par, nrm,
-                      dist, path_weight[s_i], c, wl, wd, ws, nr, edge_length, ab0, b0, B0, C0,
+                      dist, path_weight[s_i], c, wl, wd, ws, nr, rotate, edge_length, ab0, b0, B0, C0,
                       bo0, uv, jac, Y, e0, rot, g, G, J)
             Et = np.inf
             while it < max_iter and mu <= damping * _MU_MAX:
@@ -694,6 +695,9 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
                             Xt[i, cc] = b[i * D + cc]
                     if nr > 0:
                         _rotate_by(om, D, R, Rt)
+                    elif rotate:       # R of the trial point: Kabsch, warm-started from R
+                        Rt[:] = R
+                        _best_rotation(rest[s_i], Xt, D, Rt)
                     _closest_points(Xt, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg_t,
                                     par_t, dist_t, nrm_t)
                     Et = (_data_energy(dist_t, path_weight[s_i], c)
@@ -747,7 +751,7 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
                   alpha_path=300.0, alpha_len=1.0, alpha_lap=1.0, damping=1e-3, robust=0.0,
                   robust_factor=2.0, rotate=True, max_iter=30, tol=1e-3, density_cap=0.0,
                   alpha_stay=0.0, edge_length=False, prior=None, start=None, ftol=0.0,
-                  history=False):
+                  history=False, kabsch=False):
     """Minimise eq. 4 for a batch of strands (see the module docstring).
 
     Parameters
@@ -770,7 +774,11 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
     robust : floor of the Cauchy scale c, pixels (0: plain least squares).
     robust_factor : c = max(robust, robust_factor × median target distance at ``start``)
         per strand, then fixed for the call.
-    rotate : rotate the rest edges / Laplacians by the best rigid rotation of X.
+    rotate : rotate the rest edges / Laplacians by a rotation R of the rest shape.
+    kabsch : with ``rotate``: R is the Kabsch fit of the rest shape to X, re-fitted at every
+        trial point (the energy is a function of X alone; the Gauss–Newton model holds R
+        fixed, so it converges linearly). False: R is an unknown of the solve (3 angles, a
+        Schur complement), the rotation minimising the shape terms.
     edge_length : the length term is ``(|X(i+1) − X(i)| − |ξ(i+1) − ξ(i)|)²`` (each edge's
         rest length along its current direction) rather than to the rotated rest edge.
     max_iter : int, linear solves at most (accepted and rejected steps).
@@ -831,8 +839,8 @@ def solve_strands(rest, offsets, view, target, cameras=None, scale=None, roots=N
         path_weight *= np.minimum(1.0, density_cap * K / np.maximum(counts, 1))
     _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, path_weight,
            float(alpha_len), float(alpha_lap), float(alpha_stay), float(damping), float(robust),
-           float(robust_factor), bool(rotate), bool(edge_length), int(max_iter), float(tol),
-           float(ftol), out, iters, energy, step, stages)
+           float(robust_factor), bool(rotate), bool(edge_length), bool(kabsch),
+           int(max_iter), float(tol), float(ftol), out, iters, energy, step, stages)
     if history:
         return out, iters, {"energy": energy, "step": step, "stage": stages}
     return out, iters
