@@ -95,7 +95,7 @@ def speed(old, strands: int, views: int) -> dict:
 
 
 def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before: bool = True,
-             frames=None) -> dict:
+             frames=None, deltas=(-3, -2, -1, 1, 2, 3)) -> dict:
     """% of the no-motion error (mean point error, root on the head) per Δ, before/after
     (``changes``: PredictionParams fields set for today's code)."""
     from dynhair.capture import load_capture
@@ -112,7 +112,8 @@ def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before:
         with using(mod):
             clock = time.process_time()
             res = evaluate_prediction(cap, paths, max_strands=strands, methods=("paths", "zero"),
-                                      roots="head", params=params, frames=frames)
+                                      roots="head", params=params, frames=frames,
+                                      deltas=deltas)
             out[f"cpu_s_{name}"] = time.process_time() - clock
         out[name] = {d: round(100 * share_of_no_motion(res, "paths", d), 2) for d in res["deltas"]}
         out[f"{name}_mm"] = {d: round(res["methods"]["paths"]["point"][d]["mean"], 3)
@@ -178,6 +179,8 @@ def main():
     ac.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a PredictionParams field for today's code (repeatable)")
     ac.add_argument("--frames", type=lambda s: [int(x) for x in s.split(",")], default=None)
+    ac.add_argument("--deltas", type=lambda s: [int(x) for x in s.split(",")],
+                    default=[-3, -2, -1, 1, 2, 3], help="Δ to score (a 6-frame capture: -2,-1,1,2)")
     ac.add_argument("--no-before", action="store_true", help="score today's code only")
     rp = sub.add_parser("report")
     rp.add_argument("out", type=Path)
@@ -200,7 +203,7 @@ def main():
 
         changes = {k: parse(k, v) for k, v in (x.split("=", 1) for x in args.set)}
         print(accuracy(old, args.capture, args.run, args.strands, changes, not args.no_before,
-                       args.frames))
+                       args.frames, tuple(args.deltas)))
 
 
 if __name__ == "__main__":
