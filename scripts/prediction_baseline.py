@@ -73,9 +73,24 @@ def speed(old, strands: int, views: int) -> dict:
         for name, mod in (("before", old), ("after", today)):
             fn = new_predict if mod is today else mod.predict_strands
             fn(s[:50], t, tp, cams, idx, vis[:, :50], mod.PredictionParams(), **kw)   # warm
-            clock = time.process_time()
-            res = fn(s, t, tp, cams, idx, vis, mod.PredictionParams(), **kw)
-            timings[name] = time.process_time() - clock
+            solves = []
+            inner = mod.solve_strands
+
+            def counted(*a, _inner=inner, _solves=solves, **k):
+                res = _inner(*a, **k)
+                _solves.append(np.asarray(res[1]))       # linear solves per strand
+                return res
+
+            mod.solve_strands = counted
+            try:
+                clock = time.process_time()
+                res = fn(s, t, tp, cams, idx, vis, mod.PredictionParams(), **kw)
+                timings[name] = time.process_time() - clock
+            finally:
+                mod.solve_strands = inner
+            it = np.concatenate(solves)
+            it = it[it > 0]                              # strands with targets
+            timings[f"{name}_solves"] = (float(it.mean()), float(np.percentile(it, 90)))
             timings[f"{name}_out"] = res[0]
             out = res
         return out
@@ -90,6 +105,8 @@ def speed(old, strands: int, views: int) -> dict:
             "cpu_s_before": timings["before"], "cpu_s_after": timings["after"],
             "strands_per_s_before": strands / timings["before"],
             "strands_per_s_after": strands / timings["after"],
+            "solves_mean_p90_before": timings["before_solves"],
+            "solves_mean_p90_after": timings["after_solves"],
             "error_mm_after": r["error_mm"], "zero_error_mm": r["zero_error_mm"],
             "max_change_mm": 1000 * float(diff.max()), "mean_change_mm": 1000 * float(diff.mean())}
 
