@@ -170,9 +170,10 @@ class PredictionParams:
         did not make them better.
     tolerance_px : stop when no particle moves more than this, px.
     energy_tolerance : stop when an accepted step lowers the energy by at most this share
-        of it (1e-3). max_iterations 10 → 20 and 1e-3 → 1e-2 moved blender_shake by < 0.05
-        points of the no-motion share (docs/prediction_solver.md), so 10 / 1e-3 are kept:
-        on the prediction-speed frame they use 8.7 solves per strand on average.
+        of it (1e-3). With ``kabsch``, 10 / 1e-3 use 9.1 solves per strand on average on
+        the prediction-speed frame (40 % stop before 10); running to convergence
+        (max_iterations 40, 1e-5) took blender_shake from 44.24 to 44.51 % of the no-motion
+        error (docs/prediction_solver.md), so 10 / 1e-3 are kept.
     min_support : fewest paths a strand needs to be moved (else it stays).
     coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
         all strands over 3D neighbours with a Gaussian of this σ, weighted by support

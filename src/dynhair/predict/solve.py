@@ -26,7 +26,9 @@ E_len) is, with ``ξ`` the strand at t, ``X`` the unknown strand at t′, ``s`` 
       + s² μ ‖X − X_current‖²            (Levenberg–Marquardt damping; 0 at convergence)
 
 ``R`` is the rotation best aligning ξ to the current estimate (Kabsch; identity with
-``rotate=False``), re-estimated every iteration; see :mod:`dynhair.predict.predict` for the
+``rotate=False``), re-fitted at every trial point (``kabsch=True``), or an unknown solved
+for with X (``kabsch=False``: 3 angles bordering the banded system, a Schur complement);
+see :mod:`dynhair.predict.predict` for the
 weights ``w_φ``, the residual along the normal and the no-motion prior.
 """
 
