@@ -282,12 +282,61 @@ def _median(x, work):
     return 0.5 * (lo + hi)
 
 
+_CHUNK = 4         # segments per bounding box of the exact closest-point search
+
+
 @numba.njit(cache=True, nogil=True)
-def _closest_points(X, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg, par, dist, nrm):
+def _chunk_boxes(q, K, boxes):
+    """boxes[c] = (x min, x max, y min, y max) of the points of segments
+    ``c·_CHUNK … (c+1)·_CHUNK − 1`` of polyline q (K, 2)."""
+    for c in range(boxes.shape[0]):
+        i0 = c * _CHUNK
+        i1 = min(i0 + _CHUNK, K - 1)
+        boxes[c, 0] = boxes[c, 1] = q[i0, 0]
+        boxes[c, 2] = boxes[c, 3] = q[i0, 1]
+        for i in range(i0 + 1, i1 + 1):
+            boxes[c, 0] = min(boxes[c, 0], q[i, 0])
+            boxes[c, 1] = max(boxes[c, 1], q[i, 0])
+            boxes[c, 2] = min(boxes[c, 2], q[i, 1])
+            boxes[c, 3] = max(boxes[c, 3], q[i, 1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_exact(q, K, px, py, boxes, guess, out):
+    """Closest point of (px, py) on polyline q (K, 2) over every segment, as
+    :func:`_closest_on_polyline` with ``near < 0``, but a chunk of ``_CHUNK`` segments is
+    scanned only if its bounding box (:func:`_chunk_boxes`) is nearer than the best so far,
+    starting with the chunk of segment ``guess`` (≥ 0; e.g. the previous estimate's)."""
+    nb = boxes.shape[0]
+    first = min(max(guess, 0), K - 2) // _CHUNK
+    best = np.inf
+    bj = 0
+    ba = 0.0
+    for t in range(nb):
+        c = (first + t) % nb
+        if t > 0:
+            dx = max(boxes[c, 0] - px, 0.0, px - boxes[c, 1])
+            dy = max(boxes[c, 2] - py, 0.0, py - boxes[c, 3])
+            if dx * dx + dy * dy >= best:
+                continue
+        for j in range(c * _CHUNK, min(c * _CHUNK + _CHUNK, K - 1)):
+            d2, a = _segment_d2(q, j, px, py)
+            if d2 < best or (d2 == best and j < bj):
+                best, bj, ba = d2, j, a
+    out[0] = bj
+    out[1] = ba
+    out[2] = math.sqrt(best)
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_points(X, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg, par, dist, nrm,
+                    boxes, guess):
     """Targets ``m0:m1`` of one strand against its estimate X (K, D): for each, the closest
     point on the projected polyline over every segment (``seg``, ``par``), the unit normal
     of its residual (``nrm``) and its distance (``dist``: to that point; past either end of
-    the strand, to the end segment's line, as if extended)."""
+    the strand, to the end segment's line, as if extended). ``guess`` (M,): a segment per
+    target to start the (exact, bounding-box pruned) search from; ``boxes`` ((K − 2) //
+    _CHUNK + 1, 4) work space."""
     cur_view = -1
     for m in range(m0, m1):
         v = view[m]
@@ -296,14 +345,16 @@ def _closest_points(X, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg, par
                 project_packed(X[i], cam, v, uv, jac, False)
                 q[i, 0] = uv[0]
                 q[i, 1] = uv[1]
+            _chunk_boxes(q, K, boxes)
             cur_view = v
         elif D == 2 and cur_view == -1:
             for i in range(K):
                 q[i, 0] = X[i, 0]
                 q[i, 1] = X[i, 1]
+            _chunk_boxes(q, K, boxes)
             cur_view = 0
         k = m - m0
-        _closest_on_polyline(q, K, target[m, 0], target[m, 1], cp, -1)
+        _closest_exact(q, K, target[m, 0], target[m, 1], boxes, guess[k], cp)
         j = int(cp[0])
         a = cp[1]
         ex = q[j + 1, 0] - q[j, 0]
@@ -667,7 +718,10 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
         par_t = np.empty(M)
         dist_t = np.empty(M)
         nrm_t = np.empty((M, 2))
-        _closest_points(X, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg, par, dist, nrm)
+        boxes = np.empty(((K - 2) // _CHUNK + 1, 4))
+        seg[:] = 0
+        _closest_points(X, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg, par, dist, nrm,
+                        boxes, seg)
         # the robust scale, fixed for the call: the energy is one function of X
         c = 0.0
         if robust > 0.0:
@@ -701,7 +755,7 @@ def _solve(rest, start, prior, offsets, view, target, cam, scale, roots, fixed, 
                         Rt[:] = R
                         _best_rotation(rest[s_i], Xt, D, Rt)
                     _closest_points(Xt, K, D, m0, m1, view, target, cam, q, uv, jac, cp, seg_t,
-                                    par_t, dist_t, nrm_t)
+                                    par_t, dist_t, nrm_t, boxes, seg)
                     Et = (_data_energy(dist_t, path_weight[s_i], c)
                           + _shape_energy(rest[s_i], Xt, prior[s_i], Rt, D, rotate, edge_length,
                                           wl, wd, ws, e0, rot))
