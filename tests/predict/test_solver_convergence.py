@@ -136,3 +136,19 @@ def test_kabsch_rotation_energy_is_monotone_and_stops_on_its_decrease():
     same = stage[1:n] == stage[:n - 1]
     assert np.all(np.diff(E[:n])[same] < 0)
     assert np.abs(out[0] - moved).mean() < 0.5
+
+
+def test_pruned_closest_point_search_equals_the_scan_of_every_segment():
+    from dynhair.predict.solve import _CHUNK, _chunk_boxes, _closest_exact, _closest_on_polyline
+
+    rng = np.random.default_rng(4)
+    for K in (2, 3, 5, 9, 25):
+        q = np.cumsum(rng.normal(0, 3, (K, 2)), 0)            # a wiggly polyline, pixels
+        boxes = np.empty(((K - 2) // _CHUNK + 1, 4))
+        _chunk_boxes(q, K, boxes)
+        for _ in range(50):
+            p = q[rng.integers(K)] + rng.normal(0, 6, 2)
+            full, pruned = np.empty(3), np.empty(3)
+            _closest_on_polyline(q, K, p[0], p[1], full, -1)
+            _closest_exact(q, K, p[0], p[1], boxes, int(rng.integers(K - 1)), pruned)
+            assert pruned[0] == full[0] and pruned[1] == full[1] and pruned[2] == full[2]
