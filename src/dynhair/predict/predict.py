@@ -147,7 +147,7 @@ class PredictionParams:
         (True, as 26c334a did at every iteration) rather than solved for with X (False: the
         rotation that minimises E_len + E_Δ, which charges nothing for bending that a
         rotation of the edges explains). Measured, 1000 strands, % of no motion over
-        Δ = ±1..3: blender_shake 45.76 → 44.24 (26c334a 44.37), standard 32.66 → 32.40
+        Δ = ±1..3: blender_shake 45.76 → 44.24 (26c334a 44.37), standard 32.66 → 32.38
         (26c334a 32.35); docs/prediction_solver.md.
     edge_length : E_len pulls each edge to its rest *length* along its current direction
         (a linearised inextensibility constraint) instead of to the rotated rest edge
