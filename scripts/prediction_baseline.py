@@ -1,7 +1,7 @@
 """§4.2 prediction today against the code of a former commit: speed and accuracy, side by side.
 
 The former code is not kept in the tree: ``src/dynhair/predict/*.py`` of ``--commit``
-(default ``ea95bd9``, before the batched target kernel and the solver changes) is read with
+(default ``26c334a``, the solver before the Levenberg–Marquardt one: fixed μ, no energy test) is read with
 ``git show`` into a temporary package and called on the very same inputs as today's.
 
     python scripts/prediction_baseline.py speed [--strands 10000] [--views 8]
@@ -40,7 +40,8 @@ def load_baseline(commit: str):
     for name in FILES:
         text = subprocess.run(["git", "show", f"{commit}:src/dynhair/predict/{name}.py"],
                               check=True, capture_output=True, text=True).stdout
-        (pkg / f"{name}.py").write_text(text)
+        # the package's own modules stay relative; what it imports from dynhair is today's
+        (pkg / f"{name}.py").write_text(text.replace("from ..", "from dynhair."))
     sys.path.insert(0, str(root))
     return importlib.import_module("baseline_predict.predict")
 
@@ -72,9 +73,24 @@ def speed(old, strands: int, views: int) -> dict:
         for name, mod in (("before", old), ("after", today)):
             fn = new_predict if mod is today else mod.predict_strands
             fn(s[:50], t, tp, cams, idx, vis[:, :50], mod.PredictionParams(), **kw)   # warm
-            clock = time.process_time()
-            res = fn(s, t, tp, cams, idx, vis, mod.PredictionParams(), **kw)
-            timings[name] = time.process_time() - clock
+            solves = []
+            inner = mod.solve_strands
+
+            def counted(*a, _inner=inner, _solves=solves, **k):
+                res = _inner(*a, **k)
+                _solves.append(np.asarray(res[1]))       # linear solves per strand
+                return res
+
+            mod.solve_strands = counted
+            try:
+                clock = time.process_time()
+                res = fn(s, t, tp, cams, idx, vis, mod.PredictionParams(), **kw)
+                timings[name] = time.process_time() - clock
+            finally:
+                mod.solve_strands = inner
+            it = np.concatenate(solves)
+            it = it[it > 0]                              # strands with targets
+            timings[f"{name}_solves"] = (float(it.mean()), float(np.percentile(it, 90)))
             timings[f"{name}_out"] = res[0]
             out = res
         return out
@@ -89,12 +105,14 @@ def speed(old, strands: int, views: int) -> dict:
             "cpu_s_before": timings["before"], "cpu_s_after": timings["after"],
             "strands_per_s_before": strands / timings["before"],
             "strands_per_s_after": strands / timings["after"],
+            "solves_mean_p90_before": timings["before_solves"],
+            "solves_mean_p90_after": timings["after_solves"],
             "error_mm_after": r["error_mm"], "zero_error_mm": r["zero_error_mm"],
             "max_change_mm": 1000 * float(diff.max()), "mean_change_mm": 1000 * float(diff.mean())}
 
 
 def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before: bool = True,
-             frames=None) -> dict:
+             frames=None, deltas=(-3, -2, -1, 1, 2, 3)) -> dict:
     """% of the no-motion error (mean point error, root on the head) per Δ, before/after
     (``changes``: PredictionParams fields set for today's code)."""
     from dynhair.capture import load_capture
@@ -111,7 +129,8 @@ def accuracy(old, capture: Path, run: Path, strands: int, changes: dict, before:
         with using(mod):
             clock = time.process_time()
             res = evaluate_prediction(cap, paths, max_strands=strands, methods=("paths", "zero"),
-                                      roots="head", params=params, frames=frames)
+                                      roots="head", params=params, frames=frames,
+                                      deltas=deltas)
             out[f"cpu_s_{name}"] = time.process_time() - clock
         out[name] = {d: round(100 * share_of_no_motion(res, "paths", d), 2) for d in res["deltas"]}
         out[f"{name}_mm"] = {d: round(res["methods"]["paths"]["point"][d]["mean"], 3)
@@ -177,12 +196,14 @@ def main():
     ac.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a PredictionParams field for today's code (repeatable)")
     ac.add_argument("--frames", type=lambda s: [int(x) for x in s.split(",")], default=None)
+    ac.add_argument("--deltas", type=lambda s: [int(x) for x in s.split(",")],
+                    default=[-3, -2, -1, 1, 2, 3], help="Δ to score (a 6-frame capture: -2,-1,1,2)")
     ac.add_argument("--no-before", action="store_true", help="score today's code only")
     rp = sub.add_parser("report")
     rp.add_argument("out", type=Path)
     rp.add_argument("pairs", nargs="+", metavar="CAPTURE:RUN")
     for p in (sp, ac, rp):
-        p.add_argument("--commit", default="ea95bd9")
+        p.add_argument("--commit", default="26c334a")
     args = ap.parse_args()
     old = load_baseline(args.commit)
     if args.what == "speed":
@@ -191,10 +212,15 @@ def main():
         report(old, args.out, [tuple(Path(x) for x in p.split(":", 1)) for p in args.pairs],
                args.commit)
     else:
-        changes = {k: type(getattr(old.PredictionParams(), k))(v)
-                   for k, v in (x.split("=", 1) for x in args.set)}
+        from dynhair.predict.predict import PredictionParams
+
+        def parse(k, v):
+            kind = type(getattr(PredictionParams(), k))
+            return v.lower() in ("1", "true", "yes") if kind is bool else kind(v)
+
+        changes = {k: parse(k, v) for k, v in (x.split("=", 1) for x in args.set)}
         print(accuracy(old, args.capture, args.run, args.strands, changes, not args.no_before,
-                       args.frames))
+                       args.frames, tuple(args.deltas)))
 
 
 if __name__ == "__main__":

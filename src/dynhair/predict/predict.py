@@ -143,6 +143,12 @@ class PredictionParams:
         (:mod:`dynhair.predict.targets`).
     rotate : rotate the rest edges / Laplacians by the strand's best rigid rotation
         (module docstring; False: the regularisers are on the displacement field X − ξ_t).
+    kabsch : with ``rotate``, R is re-fitted to the estimate by Kabsch at every trial point
+        (True, as 26c334a did at every iteration) rather than solved for with X (False: the
+        rotation that minimises E_len + E_Δ, which charges nothing for bending that a
+        rotation of the edges explains). Measured, 1000 strands, % of no motion over
+        Δ = ±1..3: blender_shake 45.76 → 44.24 (26c334a 44.37), standard 32.66 → 32.38
+        (26c334a 32.35); docs/prediction_solver.md.
     edge_length : E_len pulls each edge to its rest *length* along its current direction
         (a linearised inextensibility constraint) instead of to the rotated rest edge
         (False). With perfect paths of the strand alone it recovers the sliding of a
@@ -154,7 +160,8 @@ class PredictionParams:
         strand's targets to its current estimate, per iteration.
     density_cap : a strand with M targets (over all views) weighs each
         ``α_Φ · min(1, density_cap · K / M)``; 0 = α_Φ each (the paper's literal sum).
-    damping : Levenberg–Marquardt μ.
+    damping : Levenberg–Marquardt μ at the start of each solve and its floor (×10 after a
+        step that does not lower the energy, ÷10 after one that does; docs/prediction_solver.md).
     max_iterations : ICP / Gauss–Newton iterations at most (10). Measured (Δ = −1, 1, 3, root
         on the head, 4 frames × 2000 strands): 10 instead of 30 left the error within ±0.3
         points of the no-motion share on the shake and the coherent wind and lowered it by ~1
@@ -162,6 +169,11 @@ class PredictionParams:
         still moved by more than ``tolerance_px`` after 30 iterations; the extra iterations
         did not make them better.
     tolerance_px : stop when no particle moves more than this, px.
+    energy_tolerance : stop when an accepted step lowers the energy by at most this share
+        of it (1e-3). With ``kabsch``, 10 / 1e-3 use 9.1 solves per strand on average on
+        the prediction-speed frame (40 % stop before 10); running to convergence
+        (max_iterations 40, 1e-5) took blender_shake from 44.24 to 44.51 % of the no-motion
+        error (docs/prediction_solver.md), so 10 / 1e-3 are kept.
     min_support : fewest paths a strand needs to be moved (else it stays).
     coherence_sigma : metres; > 0: after the per-strand solve, average the displacements of
         all strands over 3D neighbours with a Gaussian of this σ, weighted by support
@@ -199,6 +211,7 @@ class PredictionParams:
     flow_spacing: float | None = 10.0
     transport: bool = True
     rotate: bool = True
+    kabsch: bool = True
     edge_length: bool = False
     robust_px: float = 0.5
     robust_factor: float = 2.0
@@ -206,6 +219,7 @@ class PredictionParams:
     damping: float = 1e-3
     max_iterations: int = 10
     tolerance_px: float = 1e-3
+    energy_tolerance: float = 1e-3
     min_support: int = 1
     coherence_sigma: float = 0.008
     coherence_saturation: float = 20.0
@@ -219,8 +233,9 @@ class PredictionParams:
                 "damping": self.damping,
                 "robust": self.robust_px, "robust_factor": self.robust_factor,
                 "density_cap": self.density_cap,
-                "rotate": self.rotate, "edge_length": self.edge_length,
-                "max_iter": self.max_iterations, "tol": self.tolerance_px}
+                "rotate": self.rotate, "kabsch": self.kabsch, "edge_length": self.edge_length,
+                "max_iter": self.max_iterations, "tol": self.tolerance_px,
+                "ftol": self.energy_tolerance}
 
 
 def _roots(fix_root, strands):
@@ -409,7 +424,7 @@ def _views(cameras, path_indices):
 
 def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibility=None,
                     params: PredictionParams = PredictionParams(), fix_root=False,
-                    head_motion=None):
+                    head_motion=None, start=None, solver_info: dict | None = None):
     """Multi-view prediction of 3D strands from frame t to t′ (§4.2), all strands at once.
 
     Parameters
@@ -433,6 +448,13 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
         the strands moved with the head and E_stay holds them there (instead of at ξ_t),
         and particles seen by fewer than ``params.min_views_located`` views move with the
         head.
+    start : (N, K, 3) float world metres or None: where the solve starts (a warm start, e.g.
+        the EM's current estimate of the strands at t′); None: the strands moved with the
+        head if ``head_motion`` is given, else ξ_t (the prior, as before). The energy (and
+        so the prior ``E_stay`` pulls towards) does not depend on it.
+    solver_info : a dict or None; given, it receives the solver's ``"iterations"`` (N,)
+        (linear solves per strand), and the ``"energy"``, ``"step"`` and
+        ``"stage"`` histories of :func:`dynhair.predict.solve.solve_strands`.
 
     Returns
     -------
@@ -451,8 +473,15 @@ def predict_strands(strands, t: int, t_prime: int, cameras, path_indices, visibi
     view = view[keep]
     scale = _pixels_per_metre(s, cams, offsets, view)
     fixed, roots = _roots(fix_root, s)
-    out, _ = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots, fixed,
-                           prior=rigid, **params.solver_kwargs())
+    if start is not None:
+        start = _check_strands(start, 3, "start")
+        if start.shape != s.shape:
+            raise ValueError(f"start must be shaped like the strands {s.shape}, got {start.shape}")
+    out, iters, hist = solve_strands(s, offsets, view, target, pack_cameras(cams), scale, roots,
+                                     fixed, prior=rigid, start=start, history=True,
+                                     **params.solver_kwargs())
+    if solver_info is not None:
+        solver_info.update(iterations=iters, **hist)
     if params.coherence_sigma > 0:
         weight = np.minimum(support / max(params.coherence_saturation, 1e-9), 1.0)
         out = smooth_strand_motion(s, out, np.repeat(weight[:, None], s.shape[1], 1),
