@@ -25,6 +25,7 @@ Example
 from __future__ import annotations
 
 import os
+import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -182,6 +183,10 @@ class DenseFlow:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.computed = 0                       # flow fields computed so far
         self.read = 0                           # flow fields read from cache_dir so far
+        # one flow at a time: §5's frame items share a view's DenseFlow between the
+        # executor's threads, and neither OpenCV's DIS object nor a video decoder may be
+        # used by two threads at once (two did: a segfault in the demo)
+        self._lock = threading.Lock()
 
     def _cache_path(self, key) -> Path:
         return self.cache_dir / f"{self.preset}_{key[0]:06d}_{key[1]:06d}.npz"
@@ -230,6 +235,10 @@ class DenseFlow:
             raise ValueError(f"flow between consecutive frames only, got {key}")
         if key in self._given:
             return self._given[key]
+        with self._lock:
+            return self._flow(key)
+
+    def _flow(self, key) -> np.ndarray:
         if key in self._flows:
             self._flows.move_to_end(key)
             return self._flows[key]
