@@ -97,6 +97,11 @@ class EMParams:
         frame of t + ``deltas`` moved less than this (mean point displacement, metres) in
         the previous iteration, after ``min_iterations``: what the iterations lower is the
         E-step spread and the change, not eq. 7 (module docstring).
+    warp_iterations : §4.2 solver iterations of each E-step warp (the prediction's own
+        default is 10). The warps start from frame t's current strands (a warm start, the
+        converging solver of :mod:`dynhair.predict.solve`), so a few suffice: on the demo
+        (2500 strands, frame 8, pass 1) 3 instead of 10 moved the E-step's result by 0.034 mm
+        on average and took 40 % less CPU.
     """
 
     deltas: tuple = (-3, -2, -1, 0, 1, 2, 3)
@@ -107,6 +112,7 @@ class EMParams:
     min_iterations: int = 6
     tolerance: float = 0.01
     stop_change_m: float = 0.0005
+    warp_iterations: int = 3
 
     def __post_init__(self):
         if 0 not in self.deltas:

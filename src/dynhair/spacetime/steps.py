@@ -364,22 +364,20 @@ def _warp(predict_strands, inputs, src: EMFrame, ok, t_from: int, t_to: int, roo
 
     vis = None if src.visibility is None or not params.visibility else src.visibility[:, ok]
     head = inputs.head_motion(t_from, t_to)
-    kwargs = {}
-    if params.warm_start and _accepts_start(predict_strands) and own.valid[ok].all():
-        kwargs["start"] = np.asarray(own.strands[ok], np.float64)
-    out, _ = predict_strands(np.asarray(src.strands[ok], np.float64), t_from, t_to,
-                             inputs.cameras, inputs.path_indices, vis, PredictionParams(),
+    strands = np.asarray(src.strands[ok], np.float64)
+    start = None
+    if params.warm_start:
+        # frame t's current strands where it has them, else the source moved with the head
+        # (where the solve would start anyway)
+        R, T = head
+        start = strands @ np.asarray(R).T + np.asarray(T)
+        mine = own.valid[ok]
+        start[mine] = own.strands[ok][mine]
+        start[:, 0] = roots_to[ok]
+    out, _ = predict_strands(strands, t_from, t_to, inputs.cameras, inputs.path_indices, vis,
+                             PredictionParams(max_iterations=params.em.warp_iterations),
                              fix_root=np.asarray(roots_to[ok], np.float64), head_motion=head,
-                             **kwargs)
+                             start=start)
     res = resample_uniform(out)
     res[:, 0] = roots_to[ok]
     return res
-
-
-def _accepts_start(func) -> bool:
-    import inspect
-
-    try:
-        return "start" in inspect.signature(func).parameters
-    except (TypeError, ValueError):
-        return False
