@@ -432,9 +432,16 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
             tiny = work / "strands" / "tiny"
             if not (tiny / "capture.json").exists():
                 make_capture(tiny, preset="tiny", seed=0, progress=False)
-            pick = {"synthetic standard": (std, 300 if quick else 2000, range(0, 6))}
+            # the unseen 8-view capture: 8 views at 512×384, 8 frames, 2000 roots
+            std8 = work / "strands" / "standard_8x512"
+            if not (std8 / "capture.json").exists():
+                make_capture(std8, preset="standard", seed=0, progress=False,
+                             **(dict(views=2, width=160, height=120, frames=4) if quick else
+                                dict(views=8, width=512, height=384, frames=8)))
+            pick = {"synthetic standard, 8 views 512×384": (std8, 300 if quick else 2000,
+                                                            range(0, 4 if quick else 8))}
             if rig is not None:
-                pick["blender_rig"] = (rig, 300 if quick else 1000, range(0, 3))
+                pick["blender_rig"] = (rig, 300 if quick else 500, range(0, 3))
             blocks["## §5 speed against the former code"] = former_section(
                 work, quick, pick, tiny)
     if only is None:
