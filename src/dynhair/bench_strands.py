@@ -163,10 +163,12 @@ def former_section(work: Path, quick: bool, captures: dict, warm: Path,
                                     warm_capture=warm)
         except Exception as e:                        # say why, keep the other rows
             rows.append(_row(label, strands, len(frames), f"not run: {str(e)[:200]}", "", "",
-                             "", ""))
+                             "", "", ""))
             continue
         old, new = res[former], res["today"]
         rows.append(_row(label, strands, len(frames),
+                         f"{old['cpu_seconds'] / len(frames):.1f} / "
+                         f"{new['cpu_seconds'] / len(frames):.1f}",
                          f"{old['ms_per_strand_frame']:.1f}", f"{new['ms_per_strand_frame']:.1f}",
                          f"{old['ms_per_strand_frame'] / new['ms_per_strand_frame']:.1f}×",
                          f"{old['em_iterations']} / {new['em_iterations']}",
@@ -178,6 +180,6 @@ def former_section(work: Path, quick: bool, captures: dict, warm: Path,
             "warm-up run on a tiny capture that compiles its kernels; CPU ms per strand·frame "
             "of the §5 stages from the runs' manifests "
             "(`dynhair.evaluate.spacetime_speed.measure_spacetime`).", "",
-            f"| capture | strands | frames | {former} ms per strand·frame | today | speed-up | "
-            f"EM iterations {former} / today | peak MB {former} / today |",
-            "|---|---|---|---|---|---|---|---|", *rows, ""]
+            f"| capture | strands | frames | CPU s per frame {former} / today | {former} ms "
+            f"per strand·frame | today | speed-up | EM iterations {former} / today | peak MB "
+            f"{former} / today |", "|---|---|---|---|---|---|---|---|---|", *rows, ""]
