@@ -126,6 +126,22 @@ def _small_spd_solve(S, r, x):
     return True
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rodrigues(ux, uy, uz, w, R0, R):
+    """R (3, 3) ← rot(u, w) R0: the rotation by ``w`` radians about the unit axis u
+    (Rodrigues) times R0. R may be R0 (each column is read before it is written)."""
+    cw, sw = math.cos(w), math.sin(w)
+    t = 1.0 - cw
+    m00, m01, m02 = cw + ux * ux * t, ux * uy * t - uz * sw, ux * uz * t + uy * sw
+    m10, m11, m12 = uy * ux * t + uz * sw, cw + uy * uy * t, uy * uz * t - ux * sw
+    m20, m21, m22 = uz * ux * t - uy * sw, uz * uy * t + ux * sw, cw + uz * uz * t
+    for c in range(3):
+        r0, r1, r2 = R0[0, c], R0[1, c], R0[2, c]
+        R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
+        R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
+        R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
+
+
 @numba.njit(cache=True, nogil=True)
 def _best_rotation(rest, X, D, R):
     """R (D, D) ← the rotation best aligning the centred rest shape to the centred X.
@@ -178,18 +194,7 @@ def _best_rotation(rest, X, D, R):
         w = math.sqrt(ox * ox + oy * oy + oz * oz)
         if w < 1e-6:
             break
-        # R ← rot(ω) R (Rodrigues)
-        ux, uy, uz = ox / w, oy / w, oz / w
-        cw, sw = math.cos(w), math.sin(w)
-        t = 1.0 - cw
-        m00, m01, m02 = cw + ux * ux * t, ux * uy * t - uz * sw, ux * uz * t + uy * sw
-        m10, m11, m12 = uy * ux * t + uz * sw, cw + uy * uy * t, uy * uz * t - ux * sw
-        m20, m21, m22 = uz * ux * t - uy * sw, uz * uy * t + ux * sw, cw + uz * uz * t
-        for c in range(3):
-            r0, r1, r2 = R[0, c], R[1, c], R[2, c]
-            R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
-            R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
-            R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
+        _rodrigues(ox / w, oy / w, oz / w, w, R, R)     # R ← rot(ω) R
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -627,17 +632,7 @@ def _rotate_by(om, D, R0, R):
     if w < 1e-15:
         R[:] = R0
         return
-    ux, uy, uz = om[0] / w, om[1] / w, om[2] / w
-    cw, sw = math.cos(w), math.sin(w)
-    t = 1.0 - cw
-    m00, m01, m02 = cw + ux * ux * t, ux * uy * t - uz * sw, ux * uz * t + uy * sw
-    m10, m11, m12 = uy * ux * t + uz * sw, cw + uy * uy * t, uy * uz * t - ux * sw
-    m20, m21, m22 = uz * ux * t - uy * sw, uz * uy * t + ux * sw, cw + uz * uz * t
-    for c in range(3):
-        r0, r1, r2 = R0[0, c], R0[1, c], R0[2, c]
-        R[0, c] = m00 * r0 + m01 * r1 + m02 * r2
-        R[1, c] = m10 * r0 + m11 * r1 + m12 * r2
-        R[2, c] = m20 * r0 + m21 * r1 + m22 * r2
+    _rodrigues(om[0] / w, om[1] / w, om[2] / w, w, R0, R)
 
 
 @numba.njit(cache=True, nogil=True)
