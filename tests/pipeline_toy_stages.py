@@ -139,14 +139,15 @@ def toy_stages(seed: int = 0, scale: float = 1.0) -> list[Stage]:
     ]
 
 
-def window_stages(seed: int = 0, weight: float = 0.5, passes: int = 3) -> list[Stage]:
-    """:func:`toy_stages` plus a windowed, a sequence and an iterated stage (see the module docstring)."""
+def window_stages(seed: int = 0, weight: float = 0.5, passes: int = 3, prune: bool = False) -> list[Stage]:
+    """:func:`toy_stages` plus a windowed, a sequence and an iterated stage (see the module docstring);
+    ``prune``: ``relax`` keeps the files of its last two passes only (``Stage.prune_passes``)."""
     return toy_stages(seed) + [
         Stage("smooth", smooth, None, inputs=("frame_mean",), outputs=("smooth.npy", "window.json"),
               granularity="frame", window=1),
         Stage("seq_bound", seq_bound, None, inputs=("smooth",), outputs=("bound.npy",), granularity="sequence"),
         Stage("relax", relax, RelaxConfig(weight), inputs=("smooth", "seq_bound"), outputs=("x.npy",),
-              granularity="frame", window=1, passes=passes),
+              granularity="frame", window=1, passes=passes, prune_passes=prune),
         Stage("relax_total", relax_total, None, inputs=("relax",), outputs=("total.npy",), granularity="capture"),
     ]
 

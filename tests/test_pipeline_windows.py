@@ -227,3 +227,53 @@ def test_a_sequence_item_iterates_and_downstream_reads_its_last_pass(capture, tm
     assert [float(np.load(run_dir / "count_up" / f"p{p:02d}_sequence" / "n.npy")) for p in (1, 2, 3)] == [
         bound, bound + 1, bound + 2]
     assert float(np.load(run_dir / "read_count" / "f000007" / "n.npy")) == bound + 2
+
+
+def _relax_files(run_dir):
+    """({pass: frames whose relax item still holds x.npy}, names of the pruned items)."""
+    held, pruned = {}, set()
+    for d in (run_dir / "relax").iterdir():
+        if not d.is_dir() or d.name.startswith("."):
+            continue
+        marker = json.loads((d / MARKER_NAME).read_text())
+        if marker.get("pruned"):
+            pruned.add(d.name)
+            assert [p.name for p in d.iterdir()] == [MARKER_NAME]     # nothing but the marker
+        else:
+            held.setdefault(int(d.name[1:3]), set()).add(int(d.name[-6:]))
+    return held, pruned
+
+
+def test_pruned_passes_keep_two_on_disk_and_give_the_same_result(capture, tmp_path, call_log):
+    run_dir = tmp_path / "run"
+    s = run(capture, run_dir, toy.window_stages(passes=4, prune=True))
+    assert s["relax"].computed == 4 * T
+    held, pruned = _relax_files(run_dir)
+    assert held == {4: set(range(T))}          # pass p − 1 is deleted once pass p is complete
+    assert pruned == {f"p{p:02d}_f{t:06d}" for p in (1, 2, 3) for t in range(T)}
+    noise = np.stack([np.stack([np.load(run_dir / "noise" / f"cam{v:02d}_f{t:06d}" / "x.npy")
+                                for t in range(T)]) for v in range(V)])
+    ref = toy.relax_reference(noise, passes=4)
+    np.testing.assert_allclose(np.load(run_dir / "relax_total" / "capture" / "total.npy"),
+                               ref[3].sum(axis=0), rtol=1e-5, atol=1e-6)
+    call_log()
+    again = run(capture, run_dir, toy.window_stages(passes=4, prune=True))
+    assert call_log() == {} and again["relax"].skipped == 4 * T      # pruned passes count as done
+    run(capture, run_dir, toy.window_stages(passes=5, prune=True))   # one more: reads pass 4
+    assert call_log()["relax"] == frames(range(T), "p05_")
+    assert _relax_files(run_dir)[0] == {5: set(range(T))}
+
+
+def test_an_item_that_reads_a_pruned_pass_restarts_the_passes(capture, tmp_path, call_log):
+    run_dir = tmp_path / "run"
+    run(capture, run_dir, toy.window_stages(passes=4, prune=True))
+    total = np.load(run_dir / "relax_total" / "capture" / "total.npy")
+    (run_dir / "relax" / "p04_f000005" / "x.npy").unlink()        # lost: pass 3 is pruned
+    call_log()
+    run(capture, run_dir, toy.window_stages(passes=4, prune=True))
+    calls = call_log()["relax"]
+    assert calls == {f"p{p:02d}_f{t:06d}" for p in range(1, 5) for t in range(T)}
+    np.testing.assert_array_equal(np.load(run_dir / "relax_total" / "capture" / "total.npy"), total)
+    run(capture, run_dir, toy.window_stages(passes=3, prune=True))  # fewer: pass 3 was pruned
+    assert call_log()["relax"] == {f"p{p:02d}_f{t:06d}" for p in range(1, 4) for t in range(T)}
+    assert _relax_files(run_dir)[0] == {3: set(range(T))}

@@ -33,6 +33,8 @@ Examples
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.sparse as sp
 from scipy import ndimage
@@ -46,6 +48,28 @@ __all__ = [
     "known_voxels",
     "solve_laplace",
 ]
+
+_AMG_RNG_LOCK = threading.Lock()
+
+
+def _amg_solver(a_mat):
+    """pyamg's smoothed-aggregation hierarchy of ``a_mat``, the same on every run.
+
+    pyamg weights each prolongation smoother by a spectral radius it estimates from
+    ``np.random.rand`` vectors of NumPy's global (unseeded) RNG, so two builds of the same
+    matrix solve to values that differ within ``tol``: a Dask worker and a local thread
+    gave direction fields one float16 step apart. The global RNG is seeded for the build
+    and restored after it, under a lock (items of a stage run in threads side by side)."""
+    import pyamg
+
+    with _AMG_RNG_LOCK:
+        state = np.random.get_state()
+        np.random.seed(0)
+        try:
+            return pyamg.smoothed_aggregation_solver(a_mat, symmetry="symmetric",
+                                                     max_coarse=500)
+        finally:
+            np.random.set_state(state)
 
 
 def _check_points(points, name="points") -> np.ndarray:
@@ -145,8 +169,6 @@ def solve_laplace(shape, region, fixed, fixed_values, x0=None, *, tol: float = 1
     ----------
     Xu et al. 2014 §5.1 (direction diffusion, after Fu et al. 2007) and §5.2 (interior distance).
     """
-    import pyamg
-
     shape = tuple(int(s) for s in shape)
     reg = np.asarray(region, bool).reshape(-1)
     fix = np.asarray(fixed, bool).reshape(-1)
@@ -183,7 +205,7 @@ def solve_laplace(shape, region, fixed, fixed_values, x0=None, *, tol: float = 1
     a_mat = sp.csr_matrix((np.full(len(rows), -1.0), (rows, cols)), shape=(r, r))
     a_mat = (a_mat + sp.diags(degree + eps)).tocsr()
     rhs += eps * guess
-    ml = pyamg.smoothed_aggregation_solver(a_mat, symmetry="symmetric", max_coarse=500)
+    ml = _amg_solver(a_mat)
     out = np.empty((r, c))
     for ch in range(c):
         out[:, ch] = ml.solve(rhs[:, ch], x0=guess[:, ch].copy(), tol=tol, maxiter=maxiter,
