@@ -116,3 +116,22 @@ def test_streaming_reads_frames_from_any_array_like_and_fills_missing_strands():
                             EMParams(max_iterations=1, min_iterations=1))
     assert res.valid[2, 1] and np.isfinite(out[2, 1]).all()
     assert np.linalg.norm(out[2, 1] - gt[2, 1], axis=1).mean() < 0.004
+
+
+def test_summary_counts_the_em_iterations_that_ran_not_the_copied_passes():
+    from dynhair.spacetime.sequence import sequence_summary
+
+    def entry(change, converged):
+        return {"energy": 1.0 + change, "direction": 0.5, "data": 0.5, "spread": 0.1,
+                "start": 2.0, "change": change, "converged": converged, "refreshed": False}
+
+    # frame 0 copies its input from pass 3, frame 1 from pass 4; 5 passes in all
+    histories = [[entry(3e-3, False), entry(1e-4, False)] + [entry(0.0, True)] * 3,
+                 [entry(3e-3, False), entry(4e-4, False), entry(2e-4, False)]
+                 + [entry(0.0, True)] * 2]
+    valid = [np.ones(4, bool)] * 2
+    s = sequence_summary({"e_step": 2.0}, histories, [{}, {}], 1.0, valid, 8)["em"]
+    assert (s["iterations"], s["passes"]) == (3, 5)
+    assert len(s["energies"]) == len(s["changes"]) == len(s["terms"]) == 3
+    assert s["terms"][2]["converged_frames"] == 1
+    assert np.isclose(s["changes"][0], 3e-3)

@@ -349,11 +349,18 @@ def sequence_summary(seconds: dict, histories: list, warp: list, grown: float, v
     grown : share of strands that grew ≥ 2 points.
     valid : per frame, (N,) bool of the final strands.
     points : K.
+
+    ``em``'s lists (``energies``, ``changes``, ``terms``) hold one entry per EM iteration
+    that ran, ``iterations`` of them: up to the last pass in which some frame was not a
+    copy of its input (a frame whose window has converged copies it); ``passes`` counts
+    the passes, copies included (``EMParams.max_iterations``).
     """
     T = len(histories)
-    n_it = max((len(h) for h in histories), default=0)
-    per_it = [[h[i] for h in histories if len(h) > i] for i in range(n_it)]
-    moving = [i for i, hs in enumerate(per_it) if not all(e["converged"] for e in hs)]
+    passes = max((len(h) for h in histories), default=0)
+    per_pass = [[h[i] for h in histories if len(h) > i] for i in range(passes)]
+    # the iterations that ran: up to the last pass in which a frame was not a copy
+    moving = [i for i, hs in enumerate(per_pass) if not all(e["converged"] for e in hs)]
+    per_it = per_pass[:(max(moving) + 1) if moving else 0]
     warp_sum: dict = {}
     for w in warp:
         for d, (tried, kept) in w.items():
@@ -371,7 +378,6 @@ def sequence_summary(seconds: dict, histories: list, warp: list, grown: float, v
             "em": {"energies": [t["energy"] for t in terms],
                    "changes": [float(np.mean([e["change"] for e in hs])) for hs in per_it],
                    "terms": terms,
-                   "iterations": (max(moving) + 1) if moving else 0,
-                   "passes": n_it},
+                   "iterations": len(per_it), "passes": passes},
             "warp": warp_sum, "frames": T, "strands": n, "points": points,
             "grown": grown, "valid": float(np.mean([v.mean() for v in valid])) if valid else 0.0}
