@@ -1,6 +1,6 @@
 """§5 over a real Dask cluster on this machine: a scheduler and two workers (subprocesses),
 one worker SIGKILLed while the EM passes run; the run completes and its strands equal a
-local run's to 1 µm (slow: a tiny synthetic capture, ~4 min on a loaded 2-core machine)."""
+local run's bit for bit (slow: a tiny synthetic capture, ~4 min on a loaded 2-core machine)."""
 
 import os
 import shutil
@@ -109,9 +109,7 @@ def test_two_dask_workers_one_killed_mid_em_give_the_local_strands(tmp_path):
         log.close()
     a = open_dynamic_strands(cluster_run / "strands.zarr")
     b = open_dynamic_strands(local / "strands.zarr")
-    # equal to float32 rounding: the grown strands of a Dask worker and of a local thread
-    # differ by up to ~1e-8 m (a source of ulp-level differences in spacetime_grow's warped
-    # ribbons and direction field remains to be found), not bit for bit
-    assert np.allclose(np.asarray(a.positions), np.asarray(b.positions), atol=1e-6, rtol=0,
-                       equal_nan=True)
+    # bit for bit: nothing in §5 depends on the worker, its thread counts or the order
+    # in which the items ran
+    assert np.array_equal(np.asarray(a.positions), np.asarray(b.positions), equal_nan=True)
     assert np.array_equal(np.asarray(a.valid), np.asarray(b.valid))

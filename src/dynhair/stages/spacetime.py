@@ -235,24 +235,42 @@ def spacetime_inputs(ctx, config: SpacetimeConfig, *, roots=None,
 
 _INPUTS_CACHE: dict = {}
 _INPUTS_LOCK = threading.Lock()
+_THREAD_FLOWS = threading.local()
+
+
+def _thread_flows(ctx, views, key) -> list:
+    """This thread's DIS flow of every view (:class:`dynhair.motion.flow.DenseFlow`), kept
+    for its next items: a flow object (its ``cv2.DISOpticalFlow`` and its caches) is not
+    thread-safe, and two frame items calling one from two threads crashed OpenCV."""
+    from dynhair.motion.flow import DenseFlow
+
+    held = getattr(_THREAD_FLOWS, "held", None)
+    if held is None or held[0] != key:
+        cap = ctx.capture()
+        _THREAD_FLOWS.held = held = (key, [DenseFlow(cap.view(v).source) for v in views])
+    return held[1]
 
 
 def _cached_inputs(ctx, config: SpacetimeConfig, paths: bool = True) -> SequenceInputs:
-    """:func:`spacetime_inputs` of this item: the roots and the path indices (with their
-    flows' cache) are kept per process for the items that follow (a worker runs many
-    frames); the ribbons and hull callables read through this item's ``ctx``."""
+    """:func:`spacetime_inputs` of this item: the roots and the path indices are kept per
+    process for the items that follow (a worker runs many frames; both are read-only), the
+    DIS flows (with their cache) per thread; the ribbons and hull callables read through
+    this item's ``ctx``."""
     key = (str(ctx.run_dir), tuple(sorted((k, u.key) for k, u in ctx.upstream.items()
                                           if k in ("scalp_roots", "paths"))),
            repr(config), paths)
+    views = ctx.capture().view_names
     with _INPUTS_LOCK:
         if key not in _INPUTS_CACHE:
             if len(_INPUTS_CACHE) >= 2:
                 _INPUTS_CACHE.pop(next(iter(_INPUTS_CACHE)))
-            views = ctx.capture().view_names
-            _INPUTS_CACHE[key] = (spacetime_roots(ctx, config),
-                                  _path_indices(ctx, views, config.motion) if paths else [])
+            indices = (_path_indices(ctx, views, "paths") if paths and config.motion != "flow"
+                       else [[] for _ in views])
+            _INPUTS_CACHE[key] = (spacetime_roots(ctx, config), indices)
         roots, indices = _INPUTS_CACHE[key]
-    return spacetime_inputs(ctx, config, roots=roots, path_indices=indices)
+    if paths and config.motion != "paths":
+        indices = [[*p, f] for p, f in zip(indices, _thread_flows(ctx, views, key))]
+    return spacetime_inputs(ctx, config, roots=roots, path_indices=indices if paths else [])
 
 
 def _one_blas_thread(func):
