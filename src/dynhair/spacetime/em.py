@@ -96,7 +96,12 @@ class EMParams:
         ``reconstruct_sequence`` and the pipeline run) stops iterating frame t once every
         frame of t + ``deltas`` moved less than this (mean point displacement, metres) in
         the previous iteration, after ``min_iterations``: what the iterations lower is the
-        E-step spread and the change, not eq. 7 (module docstring).
+        E-step spread and the change, not eq. 7 (module docstring). 1 mm: the change
+        falls to a floor of 0.36–0.5 mm per iteration (the warps' noise: it does not
+        converge to 0), and iterations on that floor drift. ``dynhair synth --preset tiny
+        --frames 8``, GT ribbons, 500 strands: stopping at 0.5 mm ran 9 iterations (F1
+        0.33, jitter 6.48× GT, identity 76 %), 1 mm stops after ``min_iterations`` = 6
+        (0.34, 6.00×, 81 %, as 26c334a's eq. 7 stop), exactly 9 gave 0.32, 6.14×, 76 %.
     """
 
     deltas: tuple = (-3, -2, -1, 0, 1, 2, 3)
@@ -106,7 +111,7 @@ class EMParams:
     max_iterations: int = 15
     min_iterations: int = 6
     tolerance: float = 0.01
-    stop_change_m: float = 0.0005
+    stop_change_m: float = 0.001
 
     def __post_init__(self):
         if 0 not in self.deltas:
