@@ -74,11 +74,12 @@ def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
 
 def _upstream(capture: Path, run: Path, frames: range) -> None:
     """The stages §5 reads (GT-made ribbons), run on ``frames`` of ``capture``."""
-    from .stages import default_stages, run_stages
+    from .pipeline import run_pipeline
+    from .stages import default_stages
 
-    run_stages(capture, run, default_stages(ribbons="gt"),
-               only=["paths", "gt_ribbons", "scalp_roots", "head_tracking", "hair_masks"],
-               progress=False, frames=frames)
+    run_pipeline(capture, run, default_stages(ribbons="gt"),
+                 only=["paths", "gt_ribbons", "scalp_roots", "head_tracking", "hair_masks"],
+                 progress=False, frames=frames)
 
 
 def _paper_scale_rows(work: Path, captures: dict, strands: int, em_iterations: float):
