@@ -43,8 +43,8 @@ def test_former_source_is_that_commits_tree(tmp_path):
                                check=True, capture_output=True, text=True).stdout.split()[0]
     except (OSError, subprocess.CalledProcessError, IndexError):
         pytest.skip("not a git checkout")
-    src = former_source("HEAD", tmp_path)
+    src = former_source("HEAD", tmp_path / "former")              # the folder is made
     assert (src / "dynhair" / "evaluate" / "spacetime_speed.py").is_file()
-    assert former_source("HEAD", tmp_path) == src                  # kept, not extracted again
+    assert former_source("HEAD", tmp_path / "former") == src      # kept, not extracted again
     with pytest.raises(RuntimeError, match="git archive"):
-        former_source("no-such-commit-" + first[:6], tmp_path)
+        former_source("no-such-commit-" + first[:6], tmp_path / "former")

@@ -80,6 +80,7 @@ def former_source(commit: str, dest) -> Path:
     out = Path(dest) / commit
     if (out / "src" / "dynhair" / "__init__.py").is_file():
         return out / "src"
+    Path(dest).mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{commit}.", dir=Path(dest)))
     try:
         data = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", commit, "src"],
