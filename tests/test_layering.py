@@ -12,7 +12,7 @@ this test) — and checked against the floors below (bottom up; nothing imports 
    ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
 4. ``stages``: the stage adapters, the only place besides ``cli`` that imports ``pipeline``;
-5. ``bench``, ``report``, ``cli``.
+5. ``bench`` (and its §5 sections, ``bench_strands``), ``report``, ``cli``.
 
 ``report`` only reads what stages and evaluations wrote: it imports no algorithm.
 """
@@ -51,7 +51,8 @@ ALLOWED: dict[str, set[str]] = {
     "figures": _BASE | _ALGORITHMS,
     "pipeline": {"capture"},
     "stages": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline"},
-    "bench": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
+    "bench": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages", "bench_strands"},
+    "bench_strands": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "report": {"capture", "strands", "stages"},
     "cli": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline", "stages",
                                    "bench", "report"},

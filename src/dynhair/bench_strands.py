@@ -74,19 +74,18 @@ def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
 
 def _upstream(capture: Path, run: Path, frames: range) -> None:
     """The stages §5 reads (GT-made ribbons), run on ``frames`` of ``capture``."""
-    from .pipeline import run_pipeline
-    from .stages import default_stages
+    from .stages import default_stages, run_stages
 
-    run_pipeline(capture, run, default_stages(ribbons="gt"),
-                 only=["paths", "gt_ribbons", "scalp_roots", "head_tracking", "hair_masks"],
-                 progress=False, frames=frames)
+    run_stages(capture, run, default_stages(ribbons="gt"),
+               only=["paths", "gt_ribbons", "scalp_roots", "head_tracking", "hair_masks"],
+               progress=False, frames=frames)
 
 
 def _paper_scale_rows(work: Path, captures: dict, strands: int, em_iterations: float):
     """One frame of §5 at ``strands`` roots on each capture, each step in CPU seconds."""
     from .capture import load_capture
-    from .evaluate.spacetime_speed import one_frame_cost, run_inputs
-    from .stages.spacetime import SpacetimeConfig
+    from .evaluate.spacetime_speed import one_frame_cost
+    from .stages.spacetime import SpacetimeConfig, run_folder_inputs
 
     rows = []
     for label, cap in captures.items():
@@ -95,7 +94,7 @@ def _paper_scale_rows(work: Path, captures: dict, strands: int, em_iterations: f
         run = work / "strands" / f"paper_{Path(cap).name}"
         _upstream(cap, run, frames)
         cfg = SpacetimeConfig(strands=strands, ribbons="gt_ribbons")
-        inputs = run_inputs(cap, run, frames, cfg)
+        inputs = run_folder_inputs(cap, run, frames, cfg)
         res = one_frame_cost(inputs, frames.start + len(frames) // 2, cfg.params(),
                              em_iterations)
         s = res["seconds"]

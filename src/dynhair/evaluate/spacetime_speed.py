@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime", "one_frame_cost",
-           "run_inputs"]
+__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime",
+           "one_frame_cost"]
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -187,7 +187,8 @@ def one_frame_cost(inputs, t: int, params, em_iterations: float) -> dict:
 
     Parameters
     ----------
-    inputs : SequenceInputs (frames ``t − 3 … t + 3`` must exist, ribbons of t ± 2).
+    inputs : SequenceInputs (frames ``t − 3 … t + 3`` must exist, ribbons of t ± 2;
+        :func:`dynhair.stages.spacetime.run_folder_inputs` of a run folder).
     t : int, the capture's frame number.
     params : SpacetimeParams.
     em_iterations : EM iterations a run spends per frame (e.g. the mean of a small run's
@@ -235,32 +236,3 @@ def one_frame_cost(inputs, t: int, params, em_iterations: float) -> dict:
             "em_iterations": float(em_iterations),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
-
-class _RunFolder:
-    """What :func:`dynhair.stages.spacetime.spacetime_inputs` reads of a stage context, for a
-    finished run folder outside the runner: the capture, the run folder, its frames and the
-    upstream items' folders (``RUN/<stage>/<item>``)."""
-
-    def __init__(self, capture, run, frames: range):
-        from ..capture import load_capture
-
-        self._cap = load_capture(capture)
-        self.run_dir = Path(run)
-        self.frame_range = frames
-
-    def capture(self):
-        return self._cap
-
-    def input(self, stage: str, item=None) -> Path:
-        from ..pipeline.stage import Item
-
-        return self.run_dir / stage / (item or Item()).name
-
-
-def run_inputs(capture, run, frames: range, config=None):
-    """The §5 :class:`~dynhair.spacetime.sequence.SequenceInputs` of a run folder whose
-    upstream stages (``paths``, the ribbons stage of ``config``, ``head_tracking``,
-    ``scalp_roots``, ``hair_masks``) are done, as the spacetime stages build them."""
-    from ..stages.spacetime import SpacetimeConfig, spacetime_inputs
-
-    return spacetime_inputs(_RunFolder(capture, run, frames), config or SpacetimeConfig())

@@ -74,7 +74,7 @@ def stage_names(stages=None) -> list[str]:
 
 
 def run_stages(capture, run, stages=None, *, executor=None, only=None, force: bool = False,
-               progress: bool = True) -> RunSummary:
+               progress: bool = True, frames: range | None = None) -> RunSummary:
     """Run ``stages`` (default :func:`default_stages`) over a capture into ``run``, resuming.
 
     Parameters
@@ -86,13 +86,15 @@ def run_stages(capture, run, stages=None, *, executor=None, only=None, force: bo
     only : names of the stages to run (plus the stages they need), or None for all.
     force : recompute the selected stages even if cached.
     progress : show progress bars.
+    frames : the capture's frames to run (``dynhair run --frames A:B``), or None for all.
 
     Returns
     -------
     RunSummary
     """
     return run_pipeline(capture, run, default_stages() if stages is None else stages,
-                        executor=executor, only=only, force=force, progress=progress)
+                        executor=executor, only=only, force=force, progress=progress,
+                        frames=frames)
 
 
 def has_stage_output(run, stage: str) -> bool:

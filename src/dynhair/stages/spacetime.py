@@ -597,4 +597,30 @@ def strands_report_section(capture, run_dir, report_dir, view: str | None = None
     return "\n".join(lines)
 
 
-__all__ += ["strands_report_section"]
+__all__ += ["strands_report_section", "run_folder_inputs"]
+
+
+class _RunFolder:
+    """What :func:`dynhair.stages.spacetime.spacetime_inputs` reads of a stage context, for a
+    finished run folder outside the runner: the capture, the run folder, its frames and the
+    upstream items' folders (``RUN/<stage>/<item>``)."""
+
+    def __init__(self, capture, run, frames: range):
+        from dynhair.capture import load_capture
+
+        self._cap = load_capture(capture)
+        self.run_dir = Path(run)
+        self.frame_range = frames
+
+    def capture(self):
+        return self._cap
+
+    def input(self, stage: str, item=None) -> Path:
+        return self.run_dir / stage / (item or Item()).name
+
+
+def run_folder_inputs(capture, run, frames: range, config=None) -> SequenceInputs:
+    """The §5 :class:`~dynhair.spacetime.sequence.SequenceInputs` of a run folder whose
+    upstream stages (``paths``, the ribbons stage of ``config``, ``head_tracking``,
+    ``scalp_roots``, ``hair_masks``) are done, as the spacetime stages build them."""
+    return spacetime_inputs(_RunFolder(capture, run, frames), config or SpacetimeConfig())
