@@ -39,12 +39,14 @@ PAPER_STRANDS = 30000          # the paper's lower count, from 1280×720 views
 PAPER_PIXELS = 1280 * 720
 
 # CPU seconds on one core: per frame (independent of the strands) and per strand·frame (per EM
-# iteration for the E/M part), each as a + b · views. Measured with `dynhair bench --only
-# strands` (BENCHMARKS.md, "§5 speed"); update them when §5's cost changes.
+# iteration for the E/M part), each as a + b · views. Fitted to `dynhair bench --only
+# strands_former` (25 Dec 2026, GT-made ribbons, one numba thread): 8 views at 512×384
+# (2000 strands × 8 frames) 17.3 s per frame and 1.27 ms per strand·iteration, the 21-view
+# blender_rig at 640×480 (500 × 3) 38.9 s and 3.07 ms. Update them when §5's cost changes.
 COST_MODEL = {
-    "frame_s": (2.0, 1.2),            # ribbon warps + fields, per frame
-    "grow_ms": (0.05, 0.0),           # growing, per strand·frame
-    "em_ms": (0.04, 0.035),           # E-step + M-step, per strand·frame and EM iteration
+    "frame_s": (4.0, 1.66),           # ribbon warps + fields, per frame
+    "grow_ms": (0.01, 0.0),           # growing, per strand·frame
+    "em_ms": (0.17, 0.138),           # E-step + M-step, per strand·frame and EM iteration
 }
 
 
@@ -74,14 +76,14 @@ def _line(key: str, views: int) -> float:
 
 
 def estimate_spacetime_seconds(strands: int, frames: int, views: int,
-                               em_iterations: int = 4, workers: int = 1) -> dict:
+                               em_iterations: int = 6, workers: int = 1) -> dict:
     """§5's CPU seconds from :data:`COST_MODEL`.
 
     Parameters
     ----------
     strands, frames, views : the run's sizes.
-    em_iterations : EM iterations expected (the EM stops when it has converged; this is a
-        typical count, not the maximum).
+    em_iterations : EM iterations expected (``EMParams.min_iterations``, 6: the EM stops
+        there when its frames have settled, as they did in every run measured).
     workers : processes or Dask workers sharing the frames (wall ≈ CPU / workers).
 
     Returns
