@@ -561,7 +561,7 @@ def demo(
     executor = make_executor(None, None, processes=False)
     try:
         # the whole pipeline, as `dynhair run` does: §5 on the §3 ribbons from the images,
-        # every root; the evaluation scores the strands' coverage of the hair masks too
+        # the default strand count; the evaluation scores the strands' coverage of the hair masks too
         stages = default_stages(ribbons="real", spacetime=_demo_spacetime(strands))
         summary = run_pipeline(capture, run_dir, [*stages, *evaluation_stages(strands=True)],
                                executor=executor)
