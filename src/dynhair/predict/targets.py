@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..motion.index import _lower_bound  # the path index's own binary search
+from ..motion.index import _lower_bound, _positions  # the path index's own search and lookup
 
 __all__ = ["PathTargets", "collect_targets", "collect_targets_multi", "sample_polylines"]
 
@@ -170,10 +170,11 @@ def _slice_intervals(uv, seg_ok, use_seg, s, r, n_slices, horizontal):
 def _index_paths(uv, seg_ok, use_seg, t, deltas, r, bucket, sx, ssample, sample_path,
                  path_offsets, px, psl, n_frames, n_slices, horizontal):
     """The paths of one index within ``r`` of the used segments of every polyline at frame t
-    that reach t + delta, for each of D ``deltas``: ``(keep (D, C) bool, strand, path,
-    anchor, target (D, C, 2), close)`` over the C candidates (CSR by strand; ``keep[d]``
-    marks the paths found for ``deltas[d]``; the search does not depend on delta, only the
-    lookup of the path's sample at t + delta does).
+    that reach t + delta, for each of D ``deltas``: ``(strand, path, anchor, target (C, D,
+    2), close)`` over the C candidates (CSR by strand; ``target[:, d]`` is finite for the
+    paths found for ``deltas[d]``, NaN elsewhere; the search does not depend on delta, only
+    the lookup of the path's sample at t + delta does: the index's own
+    :func:`~dynhair.motion.index._positions`).
 
     Pass 1 counts the candidates, the samples at t in each strand's slice intervals
     (:func:`_slice_intervals`; a sample is the path at frame t, one per path and frame, so
@@ -194,12 +195,10 @@ def _index_paths(uv, seg_ok, use_seg, t, deltas, r, bucket, sx, ssample, sample_
             counts[s + 1] = c
     offsets = np.cumsum(counts)
     M = offsets[-1]
-    D = len(deltas)
-    keep = np.zeros((D, M), np.bool_)
     strand = np.empty(M, np.int64)
     path = np.empty(M, np.int64)
     anchor = np.empty((M, 2))
-    target = np.empty((D, M, 2))
+    target = np.full((M, len(deltas), 2), np.nan)
     close = np.empty((M, 2))
     r2 = r * r
     for s in numba.prange(N):
@@ -233,26 +232,16 @@ def _index_paths(uv, seg_ok, use_seg, t, deltas, r, bucket, sx, ssample, sample_
                         best, cx, cy = d2, tmp[0], tmp[1]
                 if not near:
                     continue
-                p = sample_path[smp]
                 w = m - 1
                 strand[w] = s
-                path[w] = p
+                path[w] = sample_path[smp]
                 anchor[w, 0] = qx
                 anchor[w, 1] = qy
                 close[w, 0] = cx
                 close[w, 1] = cy
-                for d in range(D):
-                    s2 = smp + deltas[d]
-                    if s2 < path_offsets[p] or s2 >= path_offsets[p + 1]:
-                        continue
-                    keep[d, w] = True
-                    if horizontal:
-                        target[d, w, 0] = px[s2]
-                        target[d, w, 1] = psl[s2]
-                    else:
-                        target[d, w, 0] = psl[s2]
-                        target[d, w, 1] = px[s2]
-    return keep, strand, path, anchor, target, close
+                _positions(smp, deltas, sample_path, path_offsets, px, psl, horizontal, target,
+                           w)
+    return strand, path, anchor, target, close
 
 
 def collect_targets(uv, segment_ok, t: int, t_prime: int, indices, radius: float = 2.0,
@@ -344,12 +333,12 @@ def collect_targets_multi(uv, segment_ok, t: int, t_primes, indices, radius: flo
             continue
         bucket, sx, ssample, sample_path, n_frames, n_slices, horizontal = index.arrays
         p = index.paths
-        keep, strand, path, anchor, target, close = _index_paths(
+        strand, path, anchor, target, close = _index_paths(
             uv, seg_ok, np.ascontiguousarray(use), int(t), deltas, float(radius), bucket, sx,
             ssample, sample_path, p.offsets, p.x, p.slice, n_frames, n_slices, horizontal)
         for i in range(D):
-            kk = keep[i]
-            parts[i].append((strand[kk], path[kk] + (k << 40), anchor[kk], target[i][kk],
+            kk = ~np.isnan(target[:, i, 0])            # the path reaches t + deltas[i]
+            parts[i].append((strand[kk], path[kk] + (k << 40), anchor[kk], target[kk, i],
                              close[kk], np.zeros(int(kk.sum()), bool)))
     return [_group(pp, N, transport) for pp in parts]
 
