@@ -121,3 +121,23 @@ def test_flows_stored_on_disk_are_read_by_a_later_flow_with_the_same_targets(tmp
     fixer.advect(np.array([[20.0, 20.0]]), 3, 1)
     assert fixer.computed == 1 and fixer.read == 4
     assert DenseFlow(frames, cache_dir=tmp_path / "cam00")._read_cached((0, 1)) is not None
+
+
+def test_threads_with_their_own_flows_share_one_cache_folder(tmp_path):
+    """§5's items keep one DenseFlow per thread over one cache folder: writers of the same
+    pair at the same moment must not take each other's temporary file."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    frames = _Frames(n=6)
+    pts = np.array([[20.0, 20.0], [50.0, 35.0]])
+
+    def advect(_):
+        flow = DenseFlow(frames, cache_dir=tmp_path / "cam00")
+        return flow.advect(pts, 0, 5), flow.advect(pts, 5, 0)
+
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(advect, range(8)))
+    for fwd, back in results[1:]:
+        assert np.array_equal(fwd, results[0][0]) and np.array_equal(back, results[0][1])
+    assert len(list((tmp_path / "cam00").glob("*.npz"))) == 10
+    assert not list((tmp_path / "cam00").glob(".*"))

@@ -209,7 +209,9 @@ class DenseFlow:
 
     def _write_cached(self, key, flow16: np.ndarray) -> None:
         path = self._cache_path(key)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        # a name of this writer's own: other processes *and* other threads' DenseFlows
+        # (§5's items keep one per thread) may write the same pair at the same moment
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.{threading.get_ident()}.tmp.npz")
         np.savez(tmp, flow=flow16)
         os.replace(tmp, path)
 
