@@ -39,8 +39,15 @@ import numpy as np
 
 from .em import EMParams
 from .frame import GrowParams
-from .lengths import preferred_lengths, trim_strands
-from .steps import EMFrame, GrownFrame, em_frame_pass, grow_frame, initial_strands, resample_valid
+from .lengths import preferred_lengths
+from .steps import (
+    EMFrame,
+    GrownFrame,
+    corrected_strands,
+    em_frame_pass,
+    grow_frame,
+    initial_strands,
+)
 from .warping import RibbonSet
 
 __all__ = ["SpacetimeParams", "SequenceInputs", "reconstruct_sequence", "sequence_summary",
@@ -153,8 +160,6 @@ class SequenceInputs:
                                  hair_fibres=self.hair_fibres)
 
 
-
-
 def _write_state(path: Path, state: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(state, indent=1))
@@ -245,9 +250,9 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
         say(f"frame {t}: {int((grown.valid >= 2).sum())}/{len(grown.valid)} strands grown")
     # 2. preferred lengths; 3. S_0
     clock = time.perf_counter()
-    pref = preferred_lengths(np.stack([GrownFrame.load(work / "grow" / f"f{t:06d}.npz",
-                                                       strands=False, field=False).lengths
-                                       for t in frames]))
+    summaries = [GrownFrame.load(work / "grow" / f"f{t:06d}.npz", strands=False, field=False)
+                 for t in frames]               # lengths, valid counts and warp counts only
+    pref = preferred_lengths(np.stack([g.lengths for g in summaries]))
     for t in frames:
         path = work / "em" / f"p00_f{t:06d}.npz"
         if not path.exists():
@@ -295,21 +300,15 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
                                             for t in frames]))
 
         def base_frame(t):
-            b = GrownFrame.load(work / "base" / f"f{t:06d}.npz")
-            trimmed, v = trim_strands(b.strands, b.valid, bpref)
-            s = resample_valid(trimmed, v, int(params.points))
-            return s, np.isfinite(s).all(axis=(1, 2))
+            return corrected_strands(GrownFrame.load(work / "base" / f"f{t:06d}.npz"), bpref,
+                                     params.points)
 
         write_store(baseline_path, [lambda t=t: base_frame(t) for t in frames],
                     inputs.roots_head, inputs.fps, {**attrs, "what": "per_frame"})
     add({"write": time.perf_counter() - clock})
-    grown_share = float(np.mean([(GrownFrame.load(work / "grow" / f"f{t:06d}.npz",
-                                                  strands=False, field=False).valid >= 2).mean()
-                                 for t in frames]))
-    warp = [GrownFrame.load(work / "grow" / f"f{t:06d}.npz", strands=False, field=False).warp
-            for t in frames]
-    return sequence_summary(secs, [e.history for e in last], warp, grown_share,
-                            [e.valid for e in last], int(params.points))
+    grown_share = float(np.mean([(g.valid >= 2).mean() for g in summaries]))
+    return sequence_summary(secs, [e.history for e in last], [g.warp for g in summaries],
+                            grown_share, [e.valid for e in last], int(params.points))
 
 
 def write_store(path, frames: list, roots_head, fps: float, attrs: dict,

@@ -46,7 +46,8 @@ from .frame import frame_strands
 from .grid import VoxelGrid
 from .lengths import strand_lengths, trim_strands
 
-__all__ = ["GrownFrame", "EMFrame", "grow_frame", "initial_strands", "em_frame_pass",
+__all__ = ["GrownFrame", "EMFrame", "grow_frame", "corrected_strands", "initial_strands",
+           "em_frame_pass",
            "pack_visibility", "unpack_visibility", "resample_valid"]
 
 
@@ -257,12 +258,18 @@ def _visibility(inputs, strands, valid, t) -> np.ndarray:
     return out
 
 
-def initial_strands(inputs, t: int, grown: GrownFrame, preferred, params) -> EMFrame:
-    """S_0 of frame t (§5.2–§5.3): grown strands trimmed to ``preferred`` (N,) metres,
-    resampled to ``params.points`` points by arc length, and their visibility at t."""
+def corrected_strands(grown: GrownFrame, preferred, points: int):
+    """§5.2's length correction of one frame: the grown strands trimmed to ``preferred``
+    (N,) metres and resampled to ``points`` points by arc length. Returns (N, points, 3)
+    float32 (NaN where a strand has < 2 points) and (N,) bool valid."""
     trimmed, v = trim_strands(grown.strands, grown.valid, preferred)
-    s0 = resample_valid(trimmed, v, int(params.points))
-    valid = np.isfinite(s0).all(axis=(1, 2))
+    s = resample_valid(trimmed, v, int(points))
+    return s, np.isfinite(s).all(axis=(1, 2))
+
+
+def initial_strands(inputs, t: int, grown: GrownFrame, preferred, params) -> EMFrame:
+    """S_0 of frame t (§5.2–§5.3): :func:`corrected_strands` and their visibility at t."""
+    s0, valid = corrected_strands(grown, preferred, params.points)
     vis = _visibility(inputs, s0, valid, t) if params.visibility else None
     return EMFrame(s0, valid, vis)
 

@@ -257,10 +257,10 @@ _THREAD_FLOWS = threading.local()
 
 def _thread_flows(ctx, views, key) -> list:
     """This thread's DIS flow of every view (:class:`dynhair.motion.flow.DenseFlow`), kept
-    for its next items: a flow object (its ``cv2.DISOpticalFlow`` and its caches) is not
-    thread-safe, and two frame items calling one from two threads crashed OpenCV. The
-    threads (and processes, and Dask workers) share the flows through
-    :func:`flow_cache_dir`."""
+    for its next items: one shared object computes one flow at a time (its lock: OpenCV's
+    DIS and the frame decoder are not thread-safe, and two frame items calling one from two
+    threads crashed), so each thread has its own and computes side by side. The threads
+    (and processes, and Dask workers) share the flows through :func:`flow_cache_dir`."""
     from dynhair.motion.flow import DenseFlow
 
     held = getattr(_THREAD_FLOWS, "held", None)
@@ -383,9 +383,8 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
     import time
 
     from dynhair.pipeline.runner import read_manifest
-    from dynhair.spacetime.lengths import trim_strands
     from dynhair.spacetime.sequence import sequence_summary, write_store
-    from dynhair.spacetime.steps import EMFrame, GrownFrame, resample_valid
+    from dynhair.spacetime.steps import EMFrame, GrownFrame, corrected_strands
 
     clock = time.perf_counter()
     run = Path(ctx.run_dir)
@@ -411,10 +410,8 @@ def spacetime_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) -> None
             pref = z["baseline"]
 
         def base(i):
-            b = GrownFrame.load(grow_dirs[i] / BASELINE)
-            trimmed, v = trim_strands(b.strands, b.valid, pref)
-            s = resample_valid(trimmed, v, config.points)
-            return s, np.isfinite(s).all(axis=(1, 2))
+            return corrected_strands(GrownFrame.load(grow_dirs[i] / BASELINE), pref,
+                                     config.points)
 
         write_store(run / STRAND_STORES[1], [lambda i=i: base(i) for i in range(len(frames))],
                     roots, cap.fps, {**attrs, "what": "per_frame"}, fresh=True)
