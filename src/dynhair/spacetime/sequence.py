@@ -233,6 +233,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     # 1. per frame: warp the neighbours' ribbons, fields, grow
     reach = max([abs(int(d)) for d in params.warp_deltas] or [0])
     window: dict[int, RibbonSet] = {}
+    warp_cache: dict = {}              # each source frame's isocurves and visibility, once
     for t in frames:
         path = work / "grow" / f"f{t:06d}.npz"
         if path.exists():
@@ -242,7 +243,7 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
         for f in range(max(t0, t - reach), min(t0 + T, t + reach + 1)):
             if f not in window:
                 window[f] = inputs.ribbons(f)
-        grown, base, times = grow_frame(inputs, t, params, window)
+        grown, base, times = grow_frame(inputs, t, params, window, warp_cache)
         if base is not None:
             base.save(work / "base" / f"f{t:06d}.npz")
         grown.save(path)

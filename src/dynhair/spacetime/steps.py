@@ -145,7 +145,8 @@ class GrownFrame:
             return cls(pos, valid, z["lengths"], grid, direction, warp)
 
 
-def grow_frame(inputs, t: int, params, ribbons: dict) -> tuple[GrownFrame, GrownFrame | None, dict]:
+def grow_frame(inputs, t: int, params, ribbons: dict,
+               warp_cache: dict | None = None) -> tuple[GrownFrame, GrownFrame | None, dict]:
     """§5.1–§5.2 of frame ``t``: warp the neighbours' ribbons to t, the fields, the strands.
 
     Parameters
@@ -154,6 +155,10 @@ def grow_frame(inputs, t: int, params, ribbons: dict) -> tuple[GrownFrame, Grown
     t : int, the capture's frame number.
     params : SpacetimeParams.
     ribbons : ``{frame: RibbonSet}`` holding t and whichever of t ± 1 … reach exist.
+    warp_cache : dict or None, kept by a caller that grows the frames of a sequence in
+        order with the same RibbonSets: each source frame's resampled isocurves and their
+        visibility are then computed once, not once per frame they are warped to
+        (``cache`` of :func:`dynhair.spacetime.warping.warp_ribbons`).
 
     Returns
     -------
@@ -175,7 +180,8 @@ def grow_frame(inputs, t: int, params, ribbons: dict) -> tuple[GrownFrame, Grown
                                   deltas=params.warp_deltas, min_paths=params.warp_min_paths,
                                   whole_ribbon=params.warp_whole_ribbon,
                                   points_per_curve=params.warp_points, visibility=vis,
-                                  head_motion=inputs.head_motion, return_stats=True)
+                                  head_motion=inputs.head_motion, return_stats=True,
+                                  cache=warp_cache)
         warp = {str(d): [int(n), int(stats.kept[d])] for d, n in stats.tried.items()}
     else:
         rib = ribbons[t]
