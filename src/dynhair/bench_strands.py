@@ -25,13 +25,6 @@ def _row(*cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
-def _em_iterations(summary: dict) -> float:
-    """EM iterations that ran (the mean over frames where the summary has it)."""
-    em = summary.get("em", {})
-    return float(em.get("mean_iterations") or em.get("iterations")
-                 or len(em.get("energies", [])))
-
-
 def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
     """Run §5 on every capture (GT-made ribbons; the images' on ``real_on``) and score it."""
     from .evaluate.temporal import evaluate_sequence
@@ -62,7 +55,7 @@ def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
                                  f"{100 * r['motion']['share']:.0f} %"))
             sp = summary.get("seconds_per_frame", {})
             total = sum(sp.get(k, 0.0) for k in STEPS)
-            it = _em_iterations(summary)
+            it = float(summary["em"]["iterations"])
             iterations.append(it)
             strands = summary.get("strands", n)
             secs.append(_row(name, ribbons, strands,
@@ -134,7 +127,7 @@ def spacetime_section(work: Path, quick: bool, sources: dict, rig: Path | None) 
             "motion / no motion |", "|---|---|---|---|---|---|---|---|", *rows, "",
             "Wall seconds per frame of each §5 step on this shared machine (the E- and M-step "
             "summed over the EM iterations), ms per strand·frame over those steps, the EM "
-            "iterations a frame ran (mean) and the peak memory of a §5 item:", "",
+            "iterations run (the last in which a frame still moved) and the peak memory of a §5 item:", "",
             "| capture | ribbons | strands | warping | fields | growing | E-step | M-step | "
             "total s/frame | ms per strand·frame | EM iterations | peak MB |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|", *secs, "",

@@ -70,8 +70,7 @@ def spacetime_cost(run) -> dict:
     return {"cpu_seconds": cpu, "wall_seconds": wall, "peak_rss_mb": peak, "stages": stages,
             "strands": summary.get("strands"), "frames": summary.get("frames"),
             "steps": summary.get("seconds", {}),
-            "em_iterations": summary.get("em", {}).get(
-                "iterations", len(summary.get("em", {}).get("energies", [])))}
+            "em_iterations": summary.get("em", {}).get("iterations")}
 
 
 def former_source(commit: str, dest) -> Path:
