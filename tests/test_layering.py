@@ -12,7 +12,8 @@ this test) — and checked against the floors below (bottom up; nothing imports 
    ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
 4. ``stages``: the stage adapters, the only place besides ``cli`` that imports ``pipeline``;
-5. ``bench`` (and its §5 sections, ``bench_strands``), ``report``, ``cli``.
+5. ``bench`` (and its §3 and §5 sections, ``bench_static`` and ``bench_strands``), ``report``,
+   ``cli``.
 
 ``report`` only reads what stages and evaluations wrote: it imports no algorithm.
 """
@@ -51,7 +52,9 @@ ALLOWED: dict[str, set[str]] = {
     "figures": _BASE | _ALGORITHMS,
     "pipeline": {"capture"},
     "stages": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline"},
-    "bench": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages", "bench_strands"},
+    "bench": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages", "bench_strands",
+                                    "bench_static"},
+    "bench_static": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "bench_strands": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "report": {"capture", "strands", "stages"},
     "cli": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline", "stages",

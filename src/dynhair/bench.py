@@ -17,9 +17,15 @@ Sections:
 * §4.2 prediction on the synthetic shake and wind captures and both Blender captures, on
   the paths, on paths + DIS flow targets and on the flow alone, beside the DIS warp and the
   oracle;
-* §3 directed ribbons from the images (and their ceiling on GT stand-in points), §5 strands
-  from GT-made and from real ribbons, final beside the per-frame baseline, on the synthetic
-  standard and wind presets and on the Cycles captures.
+* §4.2 prediction of today's code beside a former commit's (speed and accuracy;
+  :mod:`dynhair.evaluate.prediction_former`);
+* §3 directed ribbons from the images (and their ceiling on GT stand-in points) with the CPU
+  seconds of each §3 step, and the §3 depth ladder (:mod:`dynhair.bench_static`);
+* §5 strands from GT-made and from real ribbons on the synthetic standard and wind presets and
+  on the Cycles captures, and §5's speed beside a former commit's (:mod:`dynhair.bench_strands`).
+
+Each ``## `` section of BENCHMARKS.md comes from one name of :data:`SECTIONS`, and ``dynhair
+bench --only NAME`` regenerates it alone.
 """
 
 from __future__ import annotations
@@ -323,8 +329,9 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
             "targets per strand).", ""]
 
 
-SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "ribbons",
-            "strands", "strands_former")
+SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "prediction_former",
+            "ribbons", "depth_ladder", "strands", "strands_former")
+FORMER_PREDICT = "ea95bd9"       # the §4.2 solver before the Levenberg–Marquardt one
 
 
 def _splice(old_text: str, new_lines: list[str], heading: str) -> str:
@@ -417,13 +424,25 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
     if "prediction" in want:
         blocks["## Strand prediction along motion paths (§4.2)"] = \
             _prediction_section(work, quick, bdev, bshake)
-    if "ribbons" in want:
-        blocks["## Directed hair ribbons (§3)"] = _ribbons_section(work, quick, cycles)
+    if "prediction_former" in want:
+        blocks["## §4.2 prediction against the former code"] = _prediction_former_section(
+            work, quick, bshake)
+    rig = (bdev.parent / "blender_rig") if bdev is not None else None
+    rig = rig if rig is not None and (rig / "capture.json").exists() else None
+    if want & {"ribbons", "depth_ladder"}:
+        from .bench_static import depth_ladder_section, ribbons_section
+
+        synth = _strand_captures(work, quick, frames=1)
+        blender = {**cycles, **({"blender_rig": rig} if rig is not None else {})}
+        if "ribbons" in want:
+            blocks["## Directed hair ribbons (§3)"] = ribbons_section(work, synth, blender, quick)
+        if "depth_ladder" in want:
+            blocks["## §3 depth ladder"] = depth_ladder_section(
+                {**{k: (v, "gt") for k, v in synth.items()},
+                 **{k: (v, "gtproj") for k, v in blender.items()}}, quick)
     if want & {"strands", "strands_former"}:
         from .bench_strands import former_section, spacetime_section
 
-        rig = (bdev.parent / "blender_rig") if bdev is not None else None
-        rig = rig if rig is not None and (rig / "capture.json").exists() else None
         std = _strand_captures(work, quick)["standard"]
         if "strands" in want:
             blocks["## Spacetime strands (§5)"] = spacetime_section(
@@ -489,95 +508,44 @@ def _strand_captures(work: Path, quick: bool, frames: int | None = None) -> dict
     return out
 
 
-def _has_painted_masks(capture_path) -> bool:
-    """Whether the capture has painted hair masks for the GMM classifier to learn from."""
+def _prediction_former_section(work: Path, quick: bool, blender_shake=None,
+                               former: str = FORMER_PREDICT) -> list[str]:
+    """§4.2 prediction of today's code beside ``former``'s: speed on a synthetic frame,
+    accuracy on a synthetic 8-view capture and on ``blender_shake`` (their ``paths`` stage)."""
     from .capture import load_capture
+    from .evaluate.prediction_former import (
+        former_accuracy,
+        former_speed,
+        former_tables,
+        load_former_predict,
+    )
+    from .stages import run_stages
+    from .stages.motion import read_view_paths
+    from .synth import make_capture
 
-    return bool(load_capture(capture_path).masks)
-
-
-def _fmt_row(*cells) -> str:
-    return "| " + " | ".join(str(c) for c in cells) + " |"
-
-
-def _ribbons_section(work: Path, quick: bool, blender: dict) -> list[str]:
-    """§3: oriented points and directed ribbons from the images, against GT; the ceiling of
-    linking on GT stand-in points; seconds per frame·view of each step."""
-    from .capture import load_capture
-    from .evaluate.ribbons import ribbons_bench
-    from .stages import read_item_count, read_item_seconds, run_stages
-    from .stages.preprocess import preprocess_stages
-    from .stages.ribbons import evaluate_run_ribbons, ribbons_stages
-    from .stages.static import HairOrientationConfig, mvs_stages
-    from .static.mvs import MVSParams
-
-    synth = _strand_captures(work, quick, frames=1)
-    captures = {**synth, **blender}
-    # the two ablations of the cost, side by side on the standard capture
-    ablations = {"standard, orientation term only": 1.0, "standard, photometric term only": 0.0}
-    runs = [(name, cap, None) for name, cap in captures.items()]
-    runs[1:1] = [(label, synth["standard"], alpha) for label, alpha in ablations.items()]
-    rows, speed = [], []
-    for name, cap, alpha in runs:
-        run = work / "ribbons" / f"run_{name.replace(', ', '_').replace(' ', '_')}"
-        stages = None if alpha is None else [
-            *preprocess_stages(), *mvs_stages(HairOrientationConfig(), MVSParams(alpha=alpha)),
-            *ribbons_stages()]
-        if not _has_painted_masks(cap):
-            rows.append(_fmt_row(name, "not run: no painted masks to train the hair "
-                                 "classifier on", *[""] * 7))
+    old = load_former_predict(former, work / "former")
+    speed = former_speed(old, strands=500 if quick else 10000, views=8)
+    std = work / "prediction_former" / "std"
+    if not (std / "capture.json").exists():
+        make_capture(std, preset="tiny" if quick else "standard", seed=0, progress=False,
+                     **(dict(frames=5) if quick else dict(views=8, frames=8, width=320,
+                                                           height=240)))
+    accuracy = {}
+    for name, cap in (("std", std), ("blender_shake", blender_shake)):
+        if cap is None or (quick and name != "std"):
             continue
-        try:
-            run_stages(cap, run, stages, only=["ribbons"], progress=False)
-        except Exception as e:
-            rows.append(_fmt_row(name, f"not run: {' '.join(str(e).split())[:200]}",
-                                 *[""] * 7))
-            continue
-        scored = evaluate_run_ribbons(cap, run)[:3 if quick else 4]
-        for kind in ("points", "ribbons"):
-            r = [s[kind] for s in scored if s.get(kind)]
-            if not r:
-                continue
-            m = {k: float(np.mean([x[k] for x in r])) for k in r[0] if isinstance(r[0][k], float)}
-            rows.append(_fmt_row(name, kind, len(scored), f"{m['p@3mm']:.3f}",
-                                 f"{m['located_r@3mm']:.3f}", f"{m['r@3mm']:.3f}",
-                                 f"{m.get('signed_p@3mm', float('nan')):.3f}",
-                                 f"{100 * m['direction_right']:.1f} %" if "direction_right" in m
-                                 else "", f"{m['p@2mm']:.2f} / {m['p@4mm']:.2f}"))
-        per = {s: read_item_seconds(run, s) / read_item_count(run, s)
-               for s in ("hair_orientation", "hair_depth", "hair_points", "ribbons")}
-        views = len(load_capture(cap).view_names)
-        speed.append(_fmt_row(name, f"{per['hair_orientation']:.2f}", f"{per['hair_depth']:.2f}",
-                              f"{per['hair_points'] / views:.2f}", f"{per['ribbons'] / views:.2f}"))
-    ceiling = ribbons_bench(captures, frames=(0,),
-                            max_strands=2000 if quick else None)
-    ceil_rows = [_fmt_row(r["capture"], f"{r['ribbons']['p@3mm']:.3f}",
-                          f"{r['ribbons']['located_r@3mm']:.3f}",
-                          f"{100 * r['ribbons']['direction_right']:.1f} %",
-                          f"{r['seconds']:.1f}") for r in ceiling]
-    return ["## Directed hair ribbons (§3) against ground truth", "",
-            "`dynhair run` up to the `ribbons` stage (depth maps per view: line stereo, or "
-            "the slanted-patch stereo where views are 30° apart or closer, directions lifted; "
-            "fused "
-            "oriented points, linked isocurves, direction of growth by minimum cut), scored at "
-            "3 mm / 30° (HairGS protocol, tangents unsigned unless *signed*) on up to four "
-            "frames: precision, recall of the GT hair that two or more views see (*located*), "
-            "recall of all GT hair; signed precision and the share of matched ribbon length "
-            "whose direction of growth is right; *orientation / photometric term only*: the "
-            "two ablations of the stereo cost. Synthetic captures: the issue's 12 views × "
-            "640×480, one frame; a capture without painted masks to train the hair classifier "
-            "on is reported as such. Bar (issue 16): precision ≥ 0.85, located recall ≥ 0.5, "
-            "direction right ≥ 90 %.", "",
-            "| capture | what | frames | precision | located recall | recall (all) | signed "
-            "precision | direction right | precision 2 mm / 4 mm |",
-            "|---|---|---|---|---|---|---|---|---|", *rows, "",
-            "Ceiling of linking and direction: the same linking and minimum cut on GT stand-in "
-            "points (the GT hair two views see, with 1 mm noise and unsigned tangents; "
-            "`dynhair.evaluate.ribbons.ribbons_bench`), frame 0:", "",
-            "| capture | precision | located recall | direction right | seconds |",
-            "|---|---|---|---|---|", *ceil_rows, "",
-            "Seconds per frame·view of each step (summed over the stage's items as computed, "
-            "one numba thread per item; the machine is shared):", "",
-            "| capture | orientation | line stereo | fusion | ribbons |", "|---|---|---|---|---|",
-            *speed, ""]
-
+        run = work / "prediction_former" / f"run_{name}"
+        run_stages(cap, run, only=["paths"], progress=False)
+        c = load_capture(cap)
+        deltas = (-1, 1) if quick else (-3, -2, -1, 1, 2, 3)
+        accuracy[name] = former_accuracy(old, c, {v: read_view_paths(run, v)
+                                                  for v in c.view_names},
+                                         strands=100 if quick else 1000, deltas=deltas)
+    return ["## §4.2 prediction against the former code (speed and accuracy)", "",
+            f"`dynhair bench --only prediction_former` "
+            "(`dynhair.evaluate.prediction_former`; NUMBA_NUM_THREADS=1 for the CPU seconds): "
+            f"`predict_strands` of commit {former} (its `src/dynhair/predict/` from `git "
+            "archive`, imported beside today's) and of today, on the same inputs. *std*: "
+            "`dynhair synth --preset standard --views 8 --frames 8 --set width=320 --set "
+            "height=240`, its motion paths by `dynhair run CAPTURE -o RUN --stages paths`.", "",
+            *former_tables(speed, accuracy, former)]

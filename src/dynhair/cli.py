@@ -604,7 +604,8 @@ def bench(
     workdir: Path | None = typer.Option(None, help="Keep the benchmark captures and runs here."),
     only: str | None = typer.Option(None, help="Rerun only these sections (comma-separated: "
                                     "capture, simulation, preprocess, motion, prediction, "
-                                    "ribbons, strands), replacing them in the existing file."),
+                                    "prediction_former, ribbons, depth_ladder, strands, "
+                                    "strands_former), replacing them in the existing file."),
 ):
     """Measure accuracy against ground truth and speed; write BENCHMARKS.md."""
     from dynhair.bench import run_benchmarks
