@@ -331,6 +331,14 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
 
 SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "prediction_former",
             "ribbons", "depth_ladder", "strands", "strands_former")
+#: the heading (prefix) of the BENCHMARKS.md section each name of SECTIONS writes
+HEADINGS = {"capture": "## Synthetic capture", "simulation": "## Simulation stability",
+            "preprocess": "## §3 preprocessing", "motion": "## Motion paths (§4.1)",
+            "prediction": "## Strand prediction along motion paths (§4.2)",
+            "prediction_former": "## §4.2 prediction against the former code",
+            "ribbons": "## Directed hair ribbons (§3)", "depth_ladder": "## §3 depth ladder",
+            "strands": "## Spacetime strands (§5)",
+            "strands_former": "## §5 speed against the former code"}
 FORMER_PREDICT = "ea95bd9"       # the §4.2 solver before the Levenberg–Marquardt one
 
 
@@ -463,6 +471,10 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
                 pick["blender_rig"] = (rig, 300 if quick else 500, range(0, 3))
             blocks["## §5 speed against the former code"] = former_section(
                 work, quick, pick, tiny)
+    # each section names the command that regenerates it, under its heading
+    named = {h: n for n, h in HEADINGS.items()}
+    blocks = {h: [b[0], "", f"*Regenerate: `dynhair bench --only {named[h]}`.*", *b[1:]]
+              for h, b in blocks.items()}
     if only is None:
         text = "\n".join([*header, *[ln for b in blocks.values() for ln in b]])
     else:

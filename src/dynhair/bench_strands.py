@@ -31,7 +31,7 @@ def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
     from .stages import default_stages, run_stages
     from .stages.spacetime import SpacetimeConfig, read_spacetime_summary, read_strands
 
-    rows, secs, iterations = [], [], []
+    rows, secs, iterations, em_rows = [], [], [], []
     for name, cap in sources.items():
         for ribbons in ("gt", "real"):
             if ribbons == "real" and name != real_on:
@@ -57,12 +57,28 @@ def _quality_runs(work: Path, sources: dict, n: int, real_on: str | None):
             total = sum(sp.get(k, 0.0) for k in STEPS)
             it = float(summary["em"]["iterations"])
             iterations.append(it)
+            em_rows += em_terms_rows(f"{name}, {ribbons}", summary["em"])
             strands = summary.get("strands", n)
             secs.append(_row(name, ribbons, strands,
                              *[f"{sp.get(k, float('nan')):.2f}" for k in STEPS],
                              f"{total:.2f}", f"{1000 * total / max(strands, 1):.1f}",
                              f"{it:.1f}", f"{summary.get('peak_rss_mb', float('nan')):.0f}"))
-    return rows, secs, iterations
+    return rows, secs, iterations, em_rows
+
+
+def em_terms_rows(label: str, em: dict) -> list[str]:
+    """Table rows of one run's §5.3 EM per iteration (the spacetime summary's ``em``: eq. 7
+    energy, m², summed over frames, as the M-step left it; the E-step spread, m²; the mean
+    point change, mm)."""
+    terms = em.get("terms") or []
+    changes = em.get("changes") or []
+
+    def seq(values, fmt):
+        return ", ".join(fmt.format(v) for v in values) or "–"
+
+    return [_row(label, len(terms), seq([t["energy"] for t in terms], "{:.5f}"),
+                 seq([t["spread"] for t in terms], "{:.3g}"),
+                 seq([1000 * c for c in changes], "{:.2f}"))]
 
 
 def _upstream(capture: Path, run: Path, frames: range) -> None:
@@ -106,7 +122,7 @@ def spacetime_section(work: Path, quick: bool, sources: dict, rig: Path | None) 
     ``sources``: name → capture of the quality runs (the synthetic standard capture, whose
     §3 ribbons are also scored, and the Cycles captures); ``rig``: ``blender_rig`` or None."""
     n = 300 if quick else 1000
-    rows, secs, its = _quality_runs(work, sources, n, "standard")
+    rows, secs, its, em_rows = _quality_runs(work, sources, n, "standard")
     em_its = float(np.mean(its)) if its else 6.0
     big = {"synthetic standard": sources["standard"]}
     if rig is not None:
@@ -131,6 +147,13 @@ def spacetime_section(work: Path, quick: bool, sources: dict, rig: Path | None) 
             "| capture | ribbons | strands | warping | fields | growing | E-step | M-step | "
             "total s/frame | ms per strand·frame | EM iterations | peak MB |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|", *secs, "",
+            "§5.3 EM in those runs, per iteration: eq. 7's energy (m², summed over the frames, "
+            "as the M-step left it), the E-step spread (how far the warped neighbours lie from "
+            "their average, m²) and the mean point change (mm). The M-step lowers eq. 7 for "
+            "one E-step average; the next E-step replaces that average, so eq. 7 need not fall "
+            "from one iteration to the next; the spread is what the iterations remove.", "",
+            "| run | iterations | eq. 7 energy | E-step spread | mean change mm |",
+            "|---|---|---|---|---|", *em_rows, "",
             f"One frame at the paper's scale ({2000 if quick else 30000} roots, GT-made "
             "ribbons, paths + DIS flow), CPU seconds of each step "
             "(`dynhair.evaluate.spacetime_speed.one_frame_cost`: one process, one numba "
