@@ -44,7 +44,7 @@ def test_every_benchmarks_section_names_its_command_or_says_it_is_a_one_off():
 def test_static_cpu_row_reads_the_manifests(tmp_path):
     import json
 
-    from dynhair.bench_static import STATIC_STAGES, static_cpu_row, stage_cpu_seconds
+    from dynhair.bench_static import STATIC_STAGES, stage_cpu_seconds, static_cpu_row
 
     per_item = {"hair_orientation": (1.0, 4), "hair_depth": (3.0, 4), "hair_points": (8.0, 1),
                 "ribbons": (4.0, 1)}

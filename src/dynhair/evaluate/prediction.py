@@ -537,7 +537,7 @@ def prediction_speed(n_strands: int = 10000, points: int = 25, views: int = 12,
 
 def _predict_with_info(predict, f0, cams, idx, vis, params, info):
     """``predict(f0, 0, 1, ...)`` with ``solver_info=info`` where ``predict`` takes it (a
-    former commit's does not: scripts/prediction_baseline.py swaps it in)."""
+    former commit's does not: :mod:`dynhair.evaluate.prediction_former` swaps it in)."""
     try:
         return predict(f0, 0, 1, cams, idx, vis, params, solver_info=info)
     except TypeError as e:
