@@ -14,6 +14,8 @@ def test_splice_replaces_only_its_block_and_appends_new_ones():
                                     "c1"]
     assert _splice(OLD, ["## C three", "C"], "## C").endswith("## C three\nC")
     assert _splice(OLD, ["## D", "d"], "## D").endswith("c1\n## D\nd")
+    # no lines: the block is dropped (a one-off section a rerun supersedes), or nothing happens
+    assert "B two" not in _splice(OLD, [], "## B two") and _splice(OLD, [], "## D") == OLD
 
 
 def test_only_checks_its_arguments(tmp_path):
@@ -28,9 +30,9 @@ def test_every_benchmarks_section_names_its_command_or_says_it_is_a_one_off():
     ``dynhair bench --only NAME`` under its heading, or says it is a one-off measurement."""
     from pathlib import Path
 
-    from dynhair.bench import HEADINGS, SECTIONS
+    from dynhair.bench import HEADINGS, SECTIONS, SUPERSEDED
 
-    assert set(HEADINGS) == set(SECTIONS)
+    assert set(HEADINGS) == set(SECTIONS) and set(SUPERSEDED) <= set(SECTIONS)
     text = (Path(__file__).resolve().parents[1] / "BENCHMARKS.md").read_text()
     for block in text.split("\n## ")[1:]:
         heading = "## " + block.split("\n", 1)[0]

@@ -339,6 +339,9 @@ HEADINGS = {"capture": "## Synthetic capture", "simulation": "## Simulation stab
             "ribbons": "## Directed hair ribbons (§3)", "depth_ladder": "## §3 depth ladder",
             "strands": "## Spacetime strands (§5)",
             "strands_former": "## §5 speed against the former code"}
+#: one-off sections of BENCHMARKS.md that a section's rerun replaces (dropped from the file)
+SUPERSEDED = {"ribbons": ("## §3 speed per frame·view (issue 23)",
+                          "## §3 ribbons with the issue 23 default")}
 FORMER_PREDICT = "ea95bd9"       # the §4.2 solver before the Levenberg–Marquardt one
 
 
@@ -441,7 +444,8 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
         from .bench_static import depth_ladder_section, ribbons_section
 
         synth = _strand_captures(work, quick, frames=1)
-        blender = {**cycles, **({"blender_rig": rig} if rig is not None else {})}
+        # the 21-view rig only in a full run (the quick smoke run keeps to small captures)
+        blender = {**cycles, **({"blender_rig": rig} if rig is not None and not quick else {})}
         if "ribbons" in want:
             blocks["## Directed hair ribbons (§3)"] = ribbons_section(work, synth, blender, quick)
         if "depth_ladder" in want:
@@ -489,6 +493,8 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
                           *old_lines[first:]])
         for heading, lines in blocks.items():
             text = _splice(text, lines, heading)
+            for gone in SUPERSEDED.get(named[heading], ()):
+                text = _splice(text, [], gone)
     out_path.write_text(text)
     if tmp is not None:
         tmp.cleanup()
