@@ -5,6 +5,9 @@
     dynhair info CAPTURE [--check-frames all|first]
                                               check a capture folder (every frame's header
                                               by default) and describe it
+    dynhair new-capture VIDEOS --cameras cameras.json -o CAPTURE
+        [--head head.obj --scalp scalp.json | --template-head] [--board 6x4 --square 0.012]
+        [--masks DIR] [--fps F]              a capture folder from per-view videos
     dynhair run CAPTURE -o RUN                run the reconstruction into RUN/: §3, §4, §5,
                                               ending in RUN/strands.zarr
         [--ribbons real|gt|none] [--frames A:B] [--strands N] [--baseline]
@@ -99,9 +102,56 @@ def info(
     capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json."),
     check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    head_fit: bool = typer.Option(True, help="Say how well the head fits the painted views "
+                                  "(silhouette rim distance, about 0.3 s per painted mask)."),
 ):
     """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
     typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
+    if head_fit:
+        from dynhair.capture import load_capture
+        from dynhair.capture.head_fit import head_fit_line
+
+        line = head_fit_line(load_capture(capture, check_frames="first"))
+        if line:
+            typer.echo(f"  {'head fit':<13}{line}")
+
+
+@app.command("new-capture")
+def new_capture(
+    videos: Path = typer.Argument(..., help="Folder with one video (or one folder of numbered "
+                                  "frames) per view, named like the views in --cameras."),
+    cameras: Path = typer.Option(..., help="Calibration: the views list of a capture.json "
+                                 "(what `dynhair calibrate` writes)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Capture folder to write."),
+    head: Path | None = typer.Option(None, help="Head mesh (OBJ), world metres at frame 0."),
+    scalp: Path | None = typer.Option(None, help="scalp.json of --head."),
+    template_head: bool = typer.Option(False, help="Place the project's template head on the "
+                                       "chessboard on the face instead of --head."),
+    board: str | None = typer.Option(None, help="Face chessboard inner corners COLSxROWS, e.g. 6x4."),
+    square: float | None = typer.Option(None, help="Face chessboard square side, metres."),
+    masks: Path | None = typer.Option(None, help="Painted hair masks <view>_<frame>.png."),
+    fps: float | None = typer.Option(None, help="Frame rate (overrides the videos')."),
+    overwrite: bool = typer.Option(False, help="Replace OUTPUT if it exists."),
+):
+    """Build a capture folder from per-view videos, a calibration and a head."""
+    from dynhair.capture.new_capture import NewCaptureError
+    from dynhair.capture.new_capture import new_capture as build
+
+    spec = None
+    if board is not None or square is not None:
+        try:
+            cols, rows = (int(n) for n in (board or "").lower().split("x"))
+        except ValueError:
+            raise _fail(f"--board {board!r}: give the inner corners as COLSxROWS, e.g. 6x4") from None
+        if square is None:
+            raise _fail("--board needs --square (the side of one square, metres)")
+        spec = {"inner_corners": [cols, rows], "square": float(square)}
+    try:
+        out = build(videos, cameras, output, head=head, scalp=scalp, template_head=template_head,
+                    board=spec, masks=masks, fps=fps, overwrite=overwrite, fit_report=typer.echo)
+    except (NewCaptureError, ValueError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"wrote capture {out}; check it with `dynhair info {out}`")
 
 
 @app.command()

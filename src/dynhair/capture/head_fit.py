@@ -323,3 +323,30 @@ def fit_template_head(cameras, images, hair_masks=None, board=None, silhouettes:
                           [h if h is not None else np.zeros(f.shape, bool)
                            for h, f in zip(hair, foregrounds)])
     return HeadFit(head, float(scale), R, t, method, pose[3], corners, rim)
+
+
+def head_fit_line(cap, max_views: int = 3) -> str | None:
+    """One line on how well the capture's head fits its images, for ``dynhair info``: the
+    rim distance (:func:`rim_distance_mm`) over the painted masks' (view, frame) pairs (their
+    hair is known exactly; at most ``max_views``, about 0.3 s each at 640×480). None when the
+    capture has no painted masks."""
+    from .format import read_mask
+    from .head import head_to_world
+
+    pairs = [(v, f, p) for v, frames in sorted(cap.masks.items())
+             for f, p in sorted(frames.items())][:max_views]
+    if not pairs:
+        return None
+    dists = []
+    for view, frame, path in pairs:
+        R, t = cap.head_pose(frame)
+        verts = head_to_world(cap.head.vertices, R, t)
+        head = Head(verts, cap.head.faces, cap.head.scalp_vertices)
+        image = cap.view(view).source.read(frame)
+        dists.append(rim_distance_mm(head, [cap.view(view).camera], [foreground_mask(image)],
+                                     [read_mask(path)]))
+    d = np.concatenate(dists)
+    if not len(d):
+        return "no skin outline near the head in the painted views (cannot score the head)"
+    return (f"silhouette rim {np.median(d):.1f} mm median, {np.percentile(d, 90):.1f} mm 90th pct "
+            f"from the mesh ({len(d)} rim pixels of {len(pairs)} painted view(s))")
