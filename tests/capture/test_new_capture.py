@@ -86,3 +86,24 @@ def test_a_size_other_than_the_calibration_is_an_error(rig, tmp_path):
     (tmp_path / "cameras.json").write_text(json.dumps(views))
     with pytest.raises(NewCaptureError, match="was calibrated at 640×240"):
         new_capture(videos, tmp_path / "cameras.json", tmp_path / "out", template_head=True)
+
+
+def test_cli_builds_the_capture_and_info_reports_the_head_fit(rig, tmp_path):
+    from typer.testing import CliRunner
+
+    from dynhair.cli import app
+
+    cap, videos, cameras, base = rig
+    runner = CliRunner()
+    res = runner.invoke(app, ["new-capture", str(videos), "--cameras", str(cameras), "-o",
+                              str(tmp_path / "cap"), "--head", str(cap.root / "head.obj"),
+                              "--scalp", str(cap.root / "scalp.json"), "--masks",
+                              str(cap.root / "masks")])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["info", str(tmp_path / "cap"), "-q"])
+    assert res.exit_code == 0, res.output
+    assert "head fit" in res.output and "mm median" in res.output
+    res = runner.invoke(app, ["new-capture", str(videos), "--cameras", str(cameras), "-o",
+                              str(tmp_path / "cap2"), "--template-head", "--board", "6-4",
+                              "--square", "0.012"])
+    assert res.exit_code == 2 and "COLSxROWS" in res.output
