@@ -77,6 +77,19 @@ def sample_times(cfg: SynthConfig) -> np.ndarray:
     return (centres[:, None] + offsets[None, :]).ravel()
 
 
+def rig_cameras(cfg: SynthConfig, seed: int) -> list:
+    """The cameras of a synthetic capture made with ``cfg`` and ``seed``: every preset
+    (the ``calibration`` recording too) places its rig through this one function, so a
+    calibration recording made with a capture's views, size, distortion and seed films
+    exactly that capture's cameras."""
+    from .rig import make_rig
+
+    seeds = np.random.SeedSequence(seed).generate_state(6)
+    return make_rig(cfg.views, cfg.width, cfg.height, seed=int(seeds[4]),
+                    distortion=None if cfg.distortion == 0 else
+                    (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
+
+
 def make_capture(out, preset: str = "demo", seed: int = 0, *, progress: bool = True,
                  workers: int | None = None, overwrite: bool = False, **overrides) -> Path:
     """Generate a synthetic capture folder.
@@ -104,7 +117,12 @@ def make_capture(out, preset: str = "demo", seed: int = 0, *, progress: bool = T
     tmp = out.parent / f"{out.name}.partial-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        _build(tmp, cfg, preset, seed, progress, workers)
+        if preset == "calibration":  # a board moved through the rig, no head or hair
+            from .calibration import build_calibration_recording
+
+            build_calibration_recording(tmp, cfg, seed, progress)
+        else:
+            _build(tmp, cfg, preset, seed, progress, workers)
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -123,7 +141,6 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
     from .head import make_head
     from .motion import head_motion
     from .render import strand_colors
-    from .rig import make_rig
     from .wind import Wind
 
     seeds = np.random.SeedSequence(seed).generate_state(6)
@@ -174,9 +191,7 @@ def _build(root: Path, cfg: SynthConfig, preset: str, seed: int, progress: bool,
                                    head_R=head_R[centre], head_t=head_t[centre])
         lap("simulation_s")
 
-        cameras = make_rig(cfg.views, cfg.width, cfg.height, seed=int(seeds[4]),
-                           distortion=None if cfg.distortion == 0 else
-                           (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
+        cameras = rig_cameras(cfg, seed)
         names = [f"cam{i:02d}" for i in range(cfg.views)]
         jobs = [_RenderJob(str(root), i, names[i], cameras[i].to_dict(), s,
                            cfg.frames, n_lead, head.vertices, head.faces, head.face_albedo, head_R,

@@ -118,6 +118,10 @@ PRESETS: dict[str, SynthConfig] = {
     "wind": SynthConfig(motion="still", wind=4.0, hairstyle="straight_long", hair_friction=50.0),
     "curly": SynthConfig(hairstyle="curly_long", motion="nod"),
     "ponytail": SynthConfig(hairstyle="ponytail", motion="shake"),
+    # A calibration recording: a ChArUco board in `frames` poses through the paper's 21-view
+    # rig (no head, no hair; see dynhair.synth.calibration). --views/--size/--seed/
+    # distortion as another preset's give exactly that preset's cameras.
+    "calibration": SynthConfig(views=21, frames=72, fps=30.0, strands=1, masks=0),
     # The paper's scale.
     "paper": SynthConfig(views=21, width=1280, height=720, frames=1200, strands=40000),
 }

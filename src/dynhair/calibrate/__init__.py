@@ -1,0 +1,1 @@
+"""Rig calibration from a recording of a board (``dynhair calibrate``)."""

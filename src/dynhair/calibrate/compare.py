@@ -1,0 +1,92 @@
+"""Calibrated cameras against true ones (synthetic recordings), after one similarity.
+
+The calibrated world (the board in the reference frame) and the true world differ by a
+similarity; :func:`umeyama` finds it from the camera centres (least squares, Umeyama
+1991), then every camera is compared in the true world: focal length (%, the worse of
+fx and fy), orientation (°), centre (mm).
+
+Examples
+--------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0); P = rng.normal(size=(6, 3))
+>>> R = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+>>> s, Ra, t = umeyama(P, 2 * P @ R.T + 1)
+>>> round(s, 6), bool(np.allclose(Ra, R)), t.round(6).tolist()
+(2.0, True, [1.0, 1.0, 1.0])
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..capture.camera import Camera
+from .poses import rotation_angle_deg
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray):
+    """Similarity ``dst ≈ s R src + t`` from (N, 3) point pairs → ``(s, R (3, 3), t (3,))``."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / np.mean(np.sum(a * a, 1)))
+    return s, R, mu_d - s * R @ mu_s
+
+
+def read_cameras(path) -> tuple[list[str], list[Camera]]:
+    """Names and cameras of a ``capture.json`` or a ``cameras.json`` (its views list)."""
+    doc = json.loads(Path(path).read_text())
+    views = doc["views"] if isinstance(doc, dict) else doc
+    return [v["name"] for v in views], [Camera.from_dict(v["camera"]) for v in views]
+
+
+def compare_cameras(names, estimated: list[Camera], truth_names, truth: list[Camera]) -> dict:
+    """Per-camera errors after the similarity that best aligns the centres.
+
+    Returns
+    -------
+    ``{"scale": s, "views": [{"name", "focal_pct", "rotation_deg", "centre_mm"}],
+    "focal_pct", "rotation_deg", "centre_mm": {"median", "max"}}``.
+    """
+    lookup = dict(zip(truth_names, truth))
+    missing = [n for n in names if n not in lookup]
+    if missing:
+        raise ValueError(f"views {missing} are not among the true cameras {truth_names}")
+    gt = [lookup[n] for n in names]
+    c_est = np.array([c.center for c in estimated])
+    c_gt = np.array([c.center for c in gt])
+    s, A, b = umeyama(c_est, c_gt)
+    rows = []
+    for n, e, g in zip(names, estimated, gt):
+        focal = max(abs(e.K[0, 0] / g.K[0, 0] - 1), abs(e.K[1, 1] / g.K[1, 1] - 1)) * 100
+        rot = float(rotation_angle_deg(e.R @ A.T, g.R))   # world_true → cam = R_est Aᵀ
+        centre = float(np.linalg.norm(s * A @ e.center + b - g.center) * 1000)
+        rows.append({"name": n, "focal_pct": round(float(focal), 4),
+                     "rotation_deg": round(rot, 4), "centre_mm": round(centre, 4)})
+    out = {"scale": s, "views": rows}
+    for key in ("focal_pct", "rotation_deg", "centre_mm"):
+        v = np.array([r[key] for r in rows])
+        out[key] = {"median": float(np.median(v)), "max": float(v.max())}
+    return out
+
+
+def format_comparison(cmp: dict, rms: dict | None = None) -> str:
+    """The comparison as a table; ``rms`` maps view name → RMS px (optional column)."""
+    lines = [f"{'view':<10} {'focal %':>8} {'rot °':>7} {'centre mm':>10}"
+             + (f" {'RMS px':>7}" if rms else "")]
+    for r in cmp["views"]:
+        lines.append(f"{r['name']:<10} {r['focal_pct']:>8.3f} {r['rotation_deg']:>7.3f} "
+                     f"{r['centre_mm']:>10.2f}" + (f" {rms[r['name']]:>7.3f}" if rms else ""))
+    for stat in ("median", "max"):
+        vals = [cmp[k][stat] for k in ("focal_pct", "rotation_deg", "centre_mm")]
+        extra = ""
+        if rms:
+            v = np.array(list(rms.values()))
+            extra = f" {np.median(v) if stat == 'median' else v.max():>7.3f}"
+        lines.append(f"{stat:<10} {vals[0]:>8.3f} {vals[1]:>7.3f} {vals[2]:>10.2f}{extra}")
+    lines.append(f"(after one similarity on the camera centres, scale {cmp['scale']:.5f})")
+    return "\n".join(lines)
