@@ -12,6 +12,9 @@
         [--stages a,b] [--force] [--quiet] [--check-frames all|first]
     dynhair synth OUT [--preset demo] [--seed 0] [--views N] [--frames T] [--strands N]
         [--size WxH] [--set key=value ...]    write a synthetic capture with ground truth
+    dynhair calibrate RECORDING -o cameras.json [--squares 7x5 --square-mm 50 --marker-mm 37
+        | --chessboard 9x6 --square-mm 25 | --board board.json] [--truth capture.json]
+                                              cameras from a board moved through the rig
     dynhair paths CAPTURE -o RUN [--direction horizontal|vertical|both]
                                               motion paths of every view (§4.1) + figures
     dynhair evaluate CAPTURE RUN [--paths] [--prediction] [--ribbons] [--strands] [--report R]
@@ -259,7 +262,8 @@ def _parse_assignments(pairs: list[str]) -> dict:
 def synth(
     out: Path = typer.Argument(..., help="Folder to write the synthetic capture into."),
     preset: str = typer.Option(
-        "demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper)."),
+        "demo", help="Named configuration (demo, tiny, standard, wind, curly, ponytail, paper; "
+        "calibration: a board moved through the rig)."),
     seed: int = typer.Option(0, help="Random seed; the same preset and seed give the same bytes."),
     views: int | None = typer.Option(None, help="Number of cameras."),
     frames: int | None = typer.Option(None, help="Number of frames."),
@@ -280,6 +284,47 @@ def synth(
     except (ValueError, FileExistsError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"wrote synthetic capture {result if result is not None else out}")
+
+
+@app.command()
+def calibrate(
+    recording: Path = typer.Argument(..., help="Folder of per-view videos or image folders of a "
+                                     "board moved through the rig (or a capture folder)."),
+    output: Path = typer.Option(..., "-o", "--output", help="cameras.json to write (the views "
+                                "list of a capture.json); the report goes beside it."),
+    board: Path | None = typer.Option(None, help="board.json describing the board."),
+    squares: str | None = typer.Option(None, help="ChArUco squares COLSxROWS, e.g. 7x5."),
+    square_mm: float | None = typer.Option(None, help="Printed square side, mm."),
+    marker_mm: float | None = typer.Option(None, help="Printed ArUco marker side, mm."),
+    dictionary: str = typer.Option("DICT_4X4_50", help="ArUco dictionary of the markers."),
+    chessboard: str | None = typer.Option(None, help="Chessboard inner corners COLSxROWS, e.g. 9x6."),
+    step: int = typer.Option(1, help="Look at every STEP-th frame."),
+    distortion: str = typer.Option("k1k2p", help="Distortion model: none, k1, k1k2, k1k2p, full."),
+    world_frame: int | None = typer.Option(None, help="Frame whose board pose is the world "
+                                           "(default: the frame the most views saw)."),
+    bundle: bool = typer.Option(True, help="Joint bundle adjustment (--no-bundle: OpenCV per camera)."),
+    truth: Path | None = typer.Option(None, help="capture.json with true cameras: print the errors."),
+    quiet: bool = typer.Option(False, help="No progress bar."),
+):
+    """Calibrate the rig (intrinsics, distortion, poses) from a recording of a board."""
+    from dynhair.calibrate import (BoardError, CalibrationError, RecordingError,
+                                   board_from_options, calibrate_recording, write_cameras_json)
+    from dynhair.calibrate.compare import compare_cameras, format_comparison, read_cameras
+    from dynhair.calibrate.report import format_report
+    from dynhair.capture.views import FrameReadError
+
+    try:
+        b = board_from_options(board, squares, square_mm, marker_mm, dictionary, chessboard)
+        cal = calibrate_recording(recording, b, step=step, model=distortion,
+                                  world_frame=world_frame, bundle=bundle, progress=not quiet)
+    except (BoardError, RecordingError, CalibrationError, FrameReadError) as exc:
+        raise _fail(str(exc)) from None
+    write_cameras_json(output, cal)
+    typer.echo(format_report(cal.report))
+    if truth is not None:
+        cmp = compare_cameras(cal.names, cal.cameras, *read_cameras(truth))
+        typer.echo(format_comparison(cmp, {r["name"]: r["rms_px"] for r in cal.report["views"]}))
+    typer.echo(f"wrote {output}")
 
 
 @app.command()

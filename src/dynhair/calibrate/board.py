@@ -209,3 +209,43 @@ def find_board(recording, board: Board | None = None) -> Board:
     if path.is_file():
         return read_board_json(path)
     raise BoardError(f"{recording}: no board described and no {BOARD_FILE} there; {BOARD_HINT}")
+
+
+def _pair(text: str, option: str) -> tuple[int, int]:
+    try:
+        a, b = text.lower().split("x")
+        return int(a), int(b)
+    except ValueError:
+        raise BoardError(f"{option} {text!r}: use COLUMNSxROWS, e.g. 7x5") from None
+
+
+def board_from_options(board_json=None, squares: str | None = None,
+                       square_mm: float | None = None, marker_mm: float | None = None,
+                       dictionary: str = "DICT_4X4_50",
+                       chessboard: str | None = None) -> Board | None:
+    """The board the command line describes (``--board``, ``--squares``, ``--chessboard``),
+    or None when it describes none (then the recording's ``board.json`` is read).
+
+    Examples
+    --------
+    >>> board_from_options(squares="7x5", square_mm=50, marker_mm=37).inner_corners
+    (6, 4)
+    >>> board_from_options(chessboard="9x6", square_mm=25).kind
+    'chessboard'
+    """
+    given = [x is not None for x in (board_json, squares, chessboard)]
+    if sum(given) > 1:
+        raise BoardError("give one of --board, --squares (ChArUco) or --chessboard")
+    if board_json is not None:
+        return read_board_json(board_json)
+    if squares is None and chessboard is None:
+        return None
+    if square_mm is None:
+        raise BoardError("--square-mm is needed with --squares or --chessboard (the printed "
+                         "square's side in millimetres)")
+    if chessboard is not None:
+        return Board.chessboard(_pair(chessboard, "--chessboard"), square_mm)
+    if marker_mm is None:
+        raise BoardError("--marker-mm is needed with --squares (the printed ArUco marker's "
+                         "side in millimetres)")
+    return Board.charuco(_pair(squares, "--squares"), square_mm, marker_mm, dictionary)

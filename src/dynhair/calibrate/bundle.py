@@ -8,11 +8,14 @@ world (identity; it fixes the gauge, and the board's known size fixes the scale)
 Residuals: pixel differences between the detected corners and their projection through
 :mod:`dynhair.capture.camera`'s model (the functions every other module projects with).
 
-Solver: ``scipy.optimize.least_squares`` (trust region, Huber loss at 1 px so a stray
-corner cannot pull the rig) with the Jacobian's sparsity pattern: a corner depends on
-one camera and one board pose, so finite differences need only ~(15 + 6) evaluations of
-the residuals per Jacobian (columns of different cameras, or of different frames, never
-share a row). See docs/calibration.md for why scipy rather than pycolmap.
+Solver: Levenberg–Marquardt on a Huber loss at 1 px (a stray corner cannot pull the
+rig), with the structure of the problem: a corner depends on one camera and one board
+pose, so a forward-difference Jacobian needs one evaluation of the residuals per
+camera unknown and per board unknown (≤ 15 + 6; column k of every camera moves at once),
+and the normal equations are solved by eliminating the 6 × 6 board blocks (Schur
+complement) and a dense solve on the cameras. ``scipy.optimize.least_squares`` with the
+same sparsity pattern is kept as ``solver="scipy"``; see docs/calibration.md for the
+measurement that chose between them (and why not pycolmap).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.spatial.transform import Rotation
 
 from ..capture.camera import distort_normalized, normalized_to_pixel
@@ -106,25 +109,112 @@ class _Packing:
         return RigState(K, cam[:, 4:9], Rotation.from_rotvec(cam[:, 9:12]).as_matrix(),
                         cam[:, 12:15], Rb, tb)
 
-    def sparsity(self, obs: Observations):
-        M = len(obs.cam)
-        S = lil_matrix((2 * M, self.V * self.n_cam + 6 * len(self.boards)), dtype=np.int8)
+    def column_groups(self, obs: Observations):
+        """``(cols (M, n_cam + 6), rows_valid)``: per observation, the column of each of its
+        camera's free unknowns then of its board's 6 (-1: the fixed reference board).
+        Column k of every camera (or board) can be perturbed at once: a corner depends on
+        one camera and one board only."""
         col_of_board = np.full(self.F, -1)
         col_of_board[self.boards] = np.arange(len(self.boards))
-        rows = np.arange(M)
-        for k in range(self.n_cam):
-            for r in (0, 1):
-                S[2 * rows + r, obs.cam * self.n_cam + k] = 1
-        has = col_of_board[obs.board] >= 0
-        base = self.V * self.n_cam + 6 * col_of_board[obs.board[has]]
-        for k in range(6):
-            for r in (0, 1):
-                S[2 * rows[has] + r, base + k] = 1
-        return S
+        cam = obs.cam[:, None] * self.n_cam + np.arange(self.n_cam)
+        b = col_of_board[obs.board][:, None]
+        board = np.where(b >= 0, self.V * self.n_cam + 6 * b + np.arange(6), -1)
+        return np.concatenate([cam, board], axis=1)
+
+    def sparsity(self, obs: Observations):
+        """The Jacobian's pattern, (2M, unknowns) sparse 0/1."""
+        cols = self.column_groups(obs)
+        rows = np.repeat(np.arange(2 * len(obs.cam)), cols.shape[1])
+        cc = np.repeat(cols, 2, axis=0).ravel()
+        ok = cc >= 0
+        return coo_matrix((np.ones(ok.sum(), np.int8), (rows[ok], cc[ok])),
+                          shape=(2 * len(obs.cam), self.V * self.n_cam + 6 * len(self.boards)))
+
+
+def _jacobian(fun, x, r0, pk: _Packing, cols: np.ndarray) -> csr_matrix:
+    """Forward-difference Jacobian, one residual evaluation per column group."""
+    M = len(cols)
+    groups = [np.arange(pk.V) * pk.n_cam + k for k in range(pk.n_cam)]
+    groups += [pk.V * pk.n_cam + 6 * np.arange(len(pk.boards)) + k for k in range(6)]
+    rows, cc, vals = [], [], []
+    for g, idx in enumerate(groups):
+        col = cols[:, g]
+        h = 1e-6 * np.maximum(np.abs(x[idx]), 1e-2)
+        xp = x.copy()
+        xp[idx] += h
+        step = np.zeros(len(x))
+        step[idx] = h
+        ok = col >= 0
+        d = (fun(xp) - r0).reshape(M, 2)[ok] / step[col[ok]][:, None]
+        m = np.flatnonzero(ok)
+        rows += [2 * m, 2 * m + 1]
+        cc += [col[ok], col[ok]]
+        vals += [d[:, 0], d[:, 1]]
+    return csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cc))),
+                      shape=(2 * M, len(x)))
+
+
+def _huber(r: np.ndarray, delta: float) -> tuple[float, np.ndarray]:
+    """Huber cost on each corner's pixel error, and the IRLS weight of every residual."""
+    e = np.linalg.norm(r.reshape(-1, 2), axis=1)
+    cost = np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum()
+    w = np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-300))
+    return float(cost), np.repeat(w, 2)
+
+
+def _schur_solve(A, g: np.ndarray, n_cam_cols: int, lam: float) -> np.ndarray:
+    """Solve ``(A + λ diag A) dx = -g`` eliminating the 6 × 6 board blocks first."""
+    A = A.tocsr()
+    nc = n_cam_cols
+    U = A[:nc, :nc].toarray()
+    W = A[:nc, nc:].toarray()
+    Vc = A[nc:, nc:].tocoo()
+    nb = (A.shape[0] - nc) // 6
+    blocks = np.zeros((nb, 6, 6))
+    np.add.at(blocks, (Vc.row // 6, Vc.row % 6, Vc.col % 6), Vc.data)
+    U[np.diag_indices(nc)] *= 1 + lam
+    blocks[:, np.arange(6), np.arange(6)] *= 1 + lam
+    Vinv = np.linalg.inv(blocks)
+    gc, gb = g[:nc], g[nc:].reshape(nb, 6)
+    WV = np.einsum("cbj,bjk->cbk", W.reshape(nc, nb, 6), Vinv).reshape(nc, 6 * nb)
+    S = U - WV @ W.T
+    dc = np.linalg.solve(S, -gc + WV @ gb.ravel())
+    db = np.einsum("bij,bj->bi", Vinv, -gb - (W.T @ dc).reshape(nb, 6))
+    return np.concatenate([dc, db.ravel()])
+
+
+def levenberg_marquardt(fun, x0: np.ndarray, pk: _Packing, obs: Observations,
+                        delta: float = 1.0, max_iter: int = 100, tol: float = 1e-10):
+    """Minimise the Huber cost of ``fun``'s residuals (IRLS inside Levenberg–Marquardt,
+    Schur complement on the board poses). Returns ``(x, iterations, converged)``."""
+    cols = pk.column_groups(obs)
+    x, lam = x0.copy(), 1e-3
+    r = fun(x)
+    cost, w = _huber(r, delta)
+    for it in range(1, max_iter + 1):
+        J = _jacobian(fun, x, r, pk, cols)
+        Jw = J.multiply(w[:, None]).tocsr()
+        A, g = (J.T @ Jw), J.T @ (w * r)
+        for _ in range(12):
+            dx = _schur_solve(A, g, pk.V * pk.n_cam, lam)
+            r_new = fun(x + dx)
+            cost_new, w_new = _huber(r_new, delta)
+            if cost_new < cost:
+                break
+            lam *= 4
+        else:
+            return x, it, True                 # no step lowers the cost: a minimum
+        x, r, w = x + dx, r_new, w_new
+        lam = max(lam / 3, 1e-9)
+        done = cost - cost_new < tol * cost
+        cost = cost_new
+        if done:
+            return x, it, True
+    return x, max_iter, False
 
 
 def bundle_adjust(state: RigState, obs: Observations, ref: int, model: str = "k1k2p",
-                  max_nfev: int = 50) -> tuple[RigState, dict]:
+                  max_iter: int = 100, solver: str = "lm") -> tuple[RigState, dict]:
     """Refine ``state`` jointly; board pose ``ref`` stays the world frame.
 
     Parameters
@@ -133,11 +223,15 @@ def bundle_adjust(state: RigState, obs: Observations, ref: int, model: str = "k1
     obs : the corners.
     ref : index of the reference board pose (kept at its value, normally identity).
     model : distortion model (which coefficients are free).
-    max_nfev : trust-region iterations at most.
+    max_iter : iterations at most.
+    solver : ``"lm"`` (:func:`levenberg_marquardt`, the default) or ``"scipy"``
+        (``scipy.optimize.least_squares``, trust region with the sparsity pattern; slower,
+        kept for the comparison in docs/calibration.md).
 
     Returns
     -------
-    ``(refined state, info)``; info holds ``nfev``, ``cost`` before and after, ``status``.
+    ``(refined state, info)``; info holds ``iterations``, ``converged``, ``rms_before``
+    and ``rms_after`` (pixels, over the corners given).
     """
     pk = _Packing(len(state.K), len(state.Rb), ref, model)
 
@@ -146,10 +240,15 @@ def bundle_adjust(state: RigState, obs: Observations, ref: int, model: str = "k1
 
     x0 = pk.pack(state)
     r0 = fun(x0)
-    sol = least_squares(fun, x0, jac_sparsity=pk.sparsity(obs), method="trf", x_scale="jac",
-                        loss="huber", f_scale=1.0, max_nfev=max_nfev, ftol=1e-12, xtol=1e-12,
-                        gtol=1e-12)
-    info = {"nfev": int(sol.nfev), "status": int(sol.status),
+    if solver == "scipy":
+        sol = least_squares(fun, x0, jac_sparsity=pk.sparsity(obs), method="trf",
+                            x_scale="jac", loss="huber", f_scale=1.0, max_nfev=max_iter,
+                            ftol=1e-12, xtol=1e-12, gtol=1e-12)
+        x, iterations, converged = sol.x, int(sol.nfev), sol.status > 0
+    else:
+        x, iterations, converged = levenberg_marquardt(fun, x0, pk, obs, max_iter=max_iter)
+    r = fun(x)
+    info = {"iterations": iterations, "converged": bool(converged), "solver": solver,
             "rms_before": float(np.sqrt(np.mean(r0 ** 2) * 2)),
-            "rms_after": float(np.sqrt(np.mean(sol.fun ** 2) * 2))}
-    return pk.unpack(sol.x, state), info
+            "rms_after": float(np.sqrt(np.mean(r ** 2) * 2))}
+    return pk.unpack(x, state), info

@@ -55,8 +55,9 @@ def format_report(report: dict) -> str:
         lines.append(f"{r['name']:<10} {r['sightings']:>9} {r['frames_looked']:>7} "
                      f"{r['shared_with_others']:>7} {link:<16} {r['rms_px']:>7.3f}"
                      + ("  weak" if r["weak"] else ""))
-    lines.append(f"all: RMS {report['rms_px']:.3f} px over {report['corners']} corners, "
-                 f"{report['frames']} board poses; world = the board in frame "
+    lines.append(f"all: RMS {report['rms_px']:.3f} px over {report['corners']} corners "
+                 f"({report['outliers']} outliers left out; {report['rms_all_px']:.3f} px with "
+                 f"them), {report['frames']} board poses; world = the board in frame "
                  f"{report['world_frame']}")
     if report["weak"]:
         lines.append(f"weakly connected (< {MIN_SHARED} frames shared with the other views): "

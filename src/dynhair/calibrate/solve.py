@@ -95,7 +95,7 @@ def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: 
     R, t, Rb, tb = to_board_world(R, t, Rb, tb, ref)
     state = RigState(np.array([s.K for s in singles]), np.array([s.dist for s in singles]),
                      R, t, Rb, tb)
-    obs = _observations(det, frames, board)
+    obs = obs_all = _observations(det, frames, board)
     info = None
     if bundle:
         state, info = bundle_adjust(state, obs, ref, model)
@@ -104,6 +104,7 @@ def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: 
         obs = Observations(obs.cam[keep], obs.board[keep], obs.X[keep], obs.uv[keep])
         state, info = bundle_adjust(state, obs, ref, model)
         info["outliers"] = int(np.sum(~keep))
+    err_all = residuals(state, obs_all)
     err = residuals(state, obs)
     V = len(det.names)
     rms = [float(np.sqrt(np.mean(err[obs.cam == v] ** 2))) for v in range(V)]
@@ -113,6 +114,8 @@ def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: 
     report = camera_report(det.names, [len(s.frames) for s in singles], det.frames_looked,
                            shared, with_others, rms)
     report.update(rms_px=float(np.sqrt(np.mean(err ** 2))), corners=int(len(err)),
+                  rms_all_px=float(np.sqrt(np.mean(err_all ** 2))),
+                  outliers=int(len(err_all) - len(err)),
                   frames=int(len(frames)), world_frame=int(frames[ref]), bundle=info,
                   distortion_model=model, board=board.to_dict())
     cameras = [Camera(w, h, state.K[v], state.R[v], state.t[v], state.dist[v])
