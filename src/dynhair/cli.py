@@ -307,8 +307,14 @@ def calibrate(
     quiet: bool = typer.Option(False, help="No progress bar."),
 ):
     """Calibrate the rig (intrinsics, distortion, poses) from a recording of a board."""
-    from dynhair.calibrate import (BoardError, CalibrationError, RecordingError,
-                                   board_from_options, calibrate_recording, write_cameras_json)
+    from dynhair.calibrate import (
+        BoardError,
+        CalibrationError,
+        RecordingError,
+        board_from_options,
+        calibrate_recording,
+        write_cameras_json,
+    )
     from dynhair.calibrate.compare import compare_cameras, format_comparison, read_cameras
     from dynhair.calibrate.report import format_report
     from dynhair.capture.views import FrameReadError

@@ -1,9 +1,10 @@
 """Calibrated cameras against true ones (synthetic recordings), after one similarity.
 
 The calibrated world (the board in the reference frame) and the true world differ by a
-similarity; :func:`umeyama` finds it from the camera centres (least squares, Umeyama
-1991), then every camera is compared in the true world: focal length (%, the worse of
-fx and fy), orientation (°), centre (mm).
+similarity; :func:`align_rigs` finds it from the camera centres (:func:`umeyama`, least
+squares, Umeyama 1991) refined on centres and orientations together, then every camera
+is compared in the true world: focal length (%, the worse of fx and fy), orientation
+(°), centre (mm).
 
 Examples
 --------
@@ -37,6 +38,36 @@ def umeyama(src: np.ndarray, dst: np.ndarray):
     return s, R, mu_d - s * R @ mu_s
 
 
+def align_rigs(estimated: list[Camera], truth: list[Camera], centre_m: float = 1e-3,
+               angle_rad: float = np.radians(0.1)):
+    """The similarity ``X_true ≈ s A X_est + b`` that best aligns the camera centres and
+    orientations: :func:`umeyama` on the centres, refined on both (centre errors in units
+    of ``centre_m``, orientation errors in units of ``angle_rad``).
+
+    Returns ``(s, A (3, 3), b (3,))``.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    c_est = np.array([c.center for c in estimated])
+    c_gt = np.array([c.center for c in truth])
+    R_est = np.array([c.R for c in estimated])
+    R_gt = np.array([c.R for c in truth])
+    s0, A0, b0 = umeyama(c_est, c_gt)
+
+    def unpack(p):
+        return s0 * np.exp(p[0]), Rotation.from_rotvec(p[1:4]).as_matrix() @ A0, b0 + p[4:]
+
+    def residuals(p):
+        s, A, b = unpack(p)
+        dc = (s * c_est @ A.T + b - c_gt) / centre_m
+        # world_true → camera is R_est Aᵀ; its rotation error against R_gt
+        dr = Rotation.from_matrix(np.einsum("vij,kj,vlk->vil", R_est, A, R_gt)).as_rotvec()
+        return np.concatenate([dc.ravel(), dr.ravel() / angle_rad])
+
+    return unpack(least_squares(residuals, np.zeros(7)).x)
+
+
 def read_cameras(path) -> tuple[list[str], list[Camera]]:
     """Names and cameras of a ``capture.json`` or a ``cameras.json`` (its views list)."""
     doc = json.loads(Path(path).read_text())
@@ -57,9 +88,7 @@ def compare_cameras(names, estimated: list[Camera], truth_names, truth: list[Cam
     if missing:
         raise ValueError(f"views {missing} are not among the true cameras {truth_names}")
     gt = [lookup[n] for n in names]
-    c_est = np.array([c.center for c in estimated])
-    c_gt = np.array([c.center for c in gt])
-    s, A, b = umeyama(c_est, c_gt)
+    s, A, b = align_rigs(estimated, gt)
     rows = []
     for n, e, g in zip(names, estimated, gt):
         focal = max(abs(e.K[0, 0] / g.K[0, 0] - 1), abs(e.K[1, 1] / g.K[1, 1] - 1)) * 100
@@ -88,5 +117,5 @@ def format_comparison(cmp: dict, rms: dict | None = None) -> str:
             v = np.array(list(rms.values()))
             extra = f" {np.median(v) if stat == 'median' else v.max():>7.3f}"
         lines.append(f"{stat:<10} {vals[0]:>8.3f} {vals[1]:>7.3f} {vals[2]:>10.2f}{extra}")
-    lines.append(f"(after one similarity on the camera centres, scale {cmp['scale']:.5f})")
+    lines.append(f"(after one similarity on the camera centres and orientations, scale {cmp['scale']:.5f})")
     return "\n".join(lines)
