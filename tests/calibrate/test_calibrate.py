@@ -12,6 +12,7 @@ from dynhair.calibrate.board import find_board
 from dynhair.calibrate.compare import compare_cameras, read_cameras
 from dynhair.calibrate.detect import detect_recording
 from dynhair.calibrate.recording import open_recording
+from dynhair.calibrate.report import format_report
 from dynhair.capture.camera import Camera
 from dynhair.cli import app
 from dynhair.synth import make_capture
@@ -95,7 +96,7 @@ def test_cameras_json_is_the_views_list_of_a_capture(small_calibration, tmp_path
 
 def test_cli_writes_cameras_and_prints_the_report(small, tmp_path):
     out = tmp_path / "cameras.json"
-    res = runner.invoke(app, ["calibrate", str(small), "-o", str(out), "--quiet", "--step", "4",
+    res = runner.invoke(app, ["calibrate", str(small), "-o", str(out), "--quiet", "--step", "2",
                               "--truth", str(small / "capture.json")])
     assert res.exit_code == 0, res.output
     assert "RMS" in res.output and "centre mm" in res.output and "cam07" in res.output
@@ -128,3 +129,17 @@ def test_recovers_the_paper_rig(tmp_path):
     cal = calibrate_recording(root, progress=False)
     assert len(cal.cameras) == 21
     assert_within_issue_tolerances(cal, root / "capture.json")
+
+
+def test_weakly_connected_view_is_flagged(small_detections):
+    board, det = small_detections
+    from dynhair.calibrate.detect import Detections
+
+    own = det.of_view(7)
+    others = {s.frame for s in det.sightings if s.view != 7}
+    shared = [s for s in own if s.frame in others][:5]   # cam07 keeps 5 shared frames
+    alone = [s for s in own if s.frame not in others]
+    kept = [s for s in det.sightings if s.view != 7] + shared + alone
+    cal = solve_rig(Detections(det.names, det.sizes, det.frames_looked, kept), board)
+    assert cal.report["weak"] == ["cam07"]
+    assert "weakly connected" in format_report(cal.report)

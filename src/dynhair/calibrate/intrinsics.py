@@ -100,3 +100,13 @@ def calibrate_single(sightings: list[Sighting], board: Board, size: tuple[int, i
     t = np.array([np.ravel(v) for v in tvecs])
     return SingleCamera(K, np.ravel(dist)[:5], np.array([s.frame for s in sightings]), R, t,
                         float(rms))
+
+
+def viewing_angles(single: SingleCamera, board: Board) -> np.ndarray:
+    """(S,) degrees between each sighting's line of sight to the board centre and the
+    board's normal (0 = seen face on, 90 = edge on)."""
+    centre = board.corners.mean(0)
+    to_board = np.einsum("sij,j->si", single.R, centre) + single.t
+    to_board /= np.linalg.norm(to_board, axis=1, keepdims=True)
+    cos = np.abs(np.einsum("si,si->s", single.R[:, :, 2], to_board))
+    return np.degrees(np.arccos(np.clip(cos, 0, 1)))

@@ -48,13 +48,17 @@ def camera_report(names, sightings_per_view, frames_looked, shared: np.ndarray,
 
 def format_report(report: dict) -> str:
     """The per-camera table as text (what ``dynhair calibrate`` prints)."""
-    lines = [f"{'view':<10} {'sightings':>9} {'looked':>7} {'shared':>7} "
+    lines = [f"{'view':<10} {'sightings':>9} {'edge-on':>7} {'looked':>7} {'shared':>7} "
              f"{'best link':<16} {'RMS px':>7}"]
     for r in report["views"]:
         link = f"{r['best_link'][0]} ({r['best_link'][1]})"
-        lines.append(f"{r['name']:<10} {r['sightings']:>9} {r['frames_looked']:>7} "
-                     f"{r['shared_with_others']:>7} {link:<16} {r['rms_px']:>7.3f}"
+        lines.append(f"{r['name']:<10} {r['sightings']:>9} {r.get('grazing', 0):>7} "
+                     f"{r['frames_looked']:>7} {r['shared_with_others']:>7} {link:<16} "
+                     f"{r['rms_px']:>7.3f}"
                      + ("  weak" if r["weak"] else ""))
+    lines.append("sightings: frames used; edge-on: frames left out, the board seen more than "
+                 f"{report.get('max_view_angle_deg', 90):g}° off face-on; shared: used frames "
+                 "some other view saw too")
     lines.append(f"all: RMS {report['rms_px']:.3f} px over {report['corners']} corners "
                  f"({report['outliers']} outliers left out; {report['rms_all_px']:.3f} px with "
                  f"them), {report['frames']} board poses; world = the board in frame "

@@ -17,7 +17,7 @@ from ..capture.camera import Camera
 from .board import BOARD_HINT, Board, find_board
 from .bundle import Observations, RigState, bundle_adjust, residuals
 from .detect import Detections, detect_recording
-from .intrinsics import CalibrationError, calibrate_single
+from .intrinsics import MIN_SIGHTINGS, CalibrationError, calibrate_single, viewing_angles
 from .poses import board_poses, chain_cameras, reference_frame, to_board_world, view_graph
 from .recording import open_recording
 from .report import camera_report
@@ -27,6 +27,10 @@ from .report import camera_report
 # rig adjusted again: a corner OpenCV misplaced on a grazing view must not pull the rig
 OUTLIER_MEDIANS = 3.5
 MIN_OUTLIER_PX = 0.3
+# sightings of the board more edge-on than this are left out (OpenCV's corners there are
+# off by tenths of a pixel to pixels: on the synthetic rig 24 % of the corners seen at
+# 65–75° are more than 0.3 px off, none below 45°); a view keeps at least MIN_SIGHTINGS
+MAX_VIEW_ANGLE_DEG = 65.0
 
 
 @dataclass(frozen=True)
@@ -73,8 +77,24 @@ def _observations(det: Detections, frames: np.ndarray, board: Board) -> Observat
                         np.concatenate([x.uv for x in s]))
 
 
+def _drop_grazing(det: Detections, singles, board: Board, max_angle_deg: float):
+    """The detections without the sightings seen more edge-on than ``max_angle_deg``
+    (each view keeps its MIN_SIGHTINGS least grazing ones), and how many each view lost."""
+    kept, lost = [], []
+    for v, single in enumerate(singles):
+        own = det.of_view(v)
+        angle = viewing_angles(single, board)
+        keep = angle <= max_angle_deg
+        if keep.sum() < MIN_SIGHTINGS:
+            keep = np.zeros(len(own), bool)
+            keep[np.argsort(angle)[:MIN_SIGHTINGS]] = True
+        kept += [s for s, k in zip(own, keep) if k]
+        lost.append(int(np.sum(~keep)))
+    return Detections(det.names, det.sizes, det.frames_looked, kept), lost
+
+
 def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: int | None = None,
-              bundle: bool = True) -> Calibration:
+              bundle: bool = True, max_angle_deg: float = MAX_VIEW_ANGLE_DEG) -> Calibration:
     """Calibrate the rig from detected corners (the steps after detection).
 
     Parameters
@@ -85,10 +105,14 @@ def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: 
     world_frame : the frame whose board pose is the world (None: the one most views saw).
     bundle : False keeps each camera's own OpenCV intrinsics and the chained poses (the
         per-camera baseline), True refines everything jointly.
+    max_angle_deg : sightings of the board more edge-on than this are left out.
     """
     _check_found(det, board)
     singles = [calibrate_single(det.of_view(v), board, det.sizes[v], model, name)
                for v, name in enumerate(det.names)]
+    det, grazing = _drop_grazing(det, singles, board, max_angle_deg)
+    singles = [calibrate_single(det.of_view(v), board, det.sizes[v], model, name)
+               if grazing[v] else singles[v] for v, name in enumerate(det.names)]
     R, t, _ = chain_cameras(singles, det.names)
     frames, Rb, tb, per_frame = board_poses(singles, R, t)
     ref = reference_frame(frames, per_frame, world_frame)
@@ -117,7 +141,10 @@ def solve_rig(det: Detections, board: Board, model: str = "k1k2p", world_frame: 
                   rms_all_px=float(np.sqrt(np.mean(err_all ** 2))),
                   outliers=int(len(err_all) - len(err)),
                   frames=int(len(frames)), world_frame=int(frames[ref]), bundle=info,
-                  distortion_model=model, board=board.to_dict())
+                  distortion_model=model, board=board.to_dict(),
+                  max_view_angle_deg=max_angle_deg)
+    for row, n in zip(report["views"], grazing):
+        row["grazing"] = n
     cameras = [Camera(w, h, state.K[v], state.R[v], state.t[v], state.dist[v])
                for v, (w, h) in enumerate(det.sizes)]
     return Calibration(list(det.names), cameras, frames, state.Rb, state.tb, report)
