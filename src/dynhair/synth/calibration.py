@@ -114,16 +114,20 @@ def render_board(camera: Camera, R_b: np.ndarray, t_b: np.ndarray, texture: np.n
     tex = texture if front else np.full_like(texture, BACK_OF_BOARD)
     size = ((x1 - x0) * ss, (y1 - y0) * ss)
     if camera.has_distortion:                   # per sample: undistort, meet the plane
-        xs = x0 + (np.arange(size[0]) + 0.5) / ss - 0.5
-        ys = y0 + (np.arange(size[1]) + 0.5) / ss - 0.5
-        gx, gy = np.meshgrid(xs, ys)
+        # the inverse distortion at the pixel centres, linearly interpolated to the samples
+        # (cv2.resize puts fine sample a at coarse (a + 0.5) / ss - 0.5, the samples' place)
+        gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float64),
+                             np.arange(y0, y1, dtype=np.float64))
         xn = camera.pixel_to_normalized(np.stack([gx.ravel(), gy.ravel()], 1))
+        xn = np.stack([cv2.resize(xn[:, k].reshape(gx.shape), size,
+                                  interpolation=cv2.INTER_LINEAR)
+                       .ravel() for k in (0, 1)], axis=1)
         d = np.c_[xn, np.ones(len(xn))] @ M.T   # ray directions in board coordinates
         lam = -o[2] / np.where(np.abs(d[:, 2]) < 1e-12, 1e-12, d[:, 2])
         hit = o[:2] + lam[:, None] * d[:, :2]
         hit[lam <= 0] = -1e3
-        mx = (origin_px + px_per_m * hit[:, 0]).reshape(gx.shape).astype(np.float32)
-        my = (origin_px + px_per_m * hit[:, 1]).reshape(gx.shape).astype(np.float32)
+        mx = (origin_px + px_per_m * hit[:, 0]).reshape(size[::-1]).astype(np.float32)
+        my = (origin_px + px_per_m * hit[:, 1]).reshape(size[::-1]).astype(np.float32)
         fine = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=BACKGROUND)
     else:                                       # a pinhole: one plane homography
