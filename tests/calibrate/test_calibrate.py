@@ -143,3 +143,18 @@ def test_weakly_connected_view_is_flagged(small_detections):
     cal = solve_rig(Detections(det.names, det.sizes, det.frames_looked, kept), board)
     assert cal.report["weak"] == ["cam07"]
     assert "weakly connected" in format_report(cal.report)
+
+
+def test_world_frame_can_be_chosen(small_detections, small_calibration):
+    board, det = small_detections
+    frame = int(small_calibration.frames[3])
+    cal = solve_rig(det, board, world_frame=frame)
+    assert cal.report["world_frame"] == frame
+    k = int(np.flatnonzero(cal.frames == frame)[0])
+    assert np.allclose(cal.board_R[k], np.eye(3)) and np.allclose(cal.board_t[k], 0)
+    # the same rig, in another frame
+    cmp = compare_cameras(cal.names, cal.cameras, small_calibration.names,
+                          small_calibration.cameras)
+    assert cmp["centre_mm"]["max"] < 0.05 and cmp["rotation_deg"]["max"] < 0.01
+    with pytest.raises(ValueError, match="no view saw the board in that frame"):
+        solve_rig(det, board, world_frame=10_000)
