@@ -134,3 +134,12 @@ def test_chessboard_corners_keep_their_order_when_the_board_is_turned():
     ids2, uv2 = detect_corners(np.ascontiguousarray(tex[::-1, ::-1]), board)
     assert np.allclose(uv2[0], [w - 1 - origin, h - 1 - origin], atol=0.3)   # the same corner
     assert json.dumps(board.to_dict()) == json.dumps(Board.from_dict(board.to_dict()).to_dict())
+
+
+def test_bad_step_and_distortion_model_fail_before_detection(tmp_path):
+    from dynhair.calibrate import calibrate_recording
+
+    with pytest.raises(RecordingError, match="step ≥ 1"):
+        calibrate_recording(tmp_path, BOARD, step=0)
+    with pytest.raises(CalibrationError, match="distortion model 'k9'"):
+        calibrate_recording(tmp_path, BOARD, model="k9")

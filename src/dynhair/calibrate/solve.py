@@ -17,9 +17,15 @@ from ..capture.camera import Camera
 from .board import BOARD_HINT, Board, find_board
 from .bundle import Observations, RigState, bundle_adjust, residuals
 from .detect import Detections, detect_recording
-from .intrinsics import MIN_SIGHTINGS, CalibrationError, calibrate_single, viewing_angles
+from .intrinsics import (
+    MIN_SIGHTINGS,
+    CalibrationError,
+    calibrate_single,
+    distortion_flags,
+    viewing_angles,
+)
 from .poses import board_poses, chain_cameras, reference_frame, to_board_world, view_graph
-from .recording import open_recording
+from .recording import RecordingError, open_recording
 from .report import camera_report
 
 # after a first adjustment, corners farther than this many times the median reprojection
@@ -174,6 +180,9 @@ def calibrate_recording(recording, board: Board | None = None, *, step: int = 1,
     BoardError, RecordingError, CalibrationError, FrameReadError
         With a message naming the view or file and what to change.
     """
+    distortion_flags(model)  # an unknown model fails before the detection, not after
+    if int(step) < 1:
+        raise RecordingError(f"step {step}: look at every step-th frame, step ≥ 1")
     board = find_board(recording, board)
     views = open_recording(recording)
     det = detect_recording(views, board, step=step, progress=progress, workers=workers)
