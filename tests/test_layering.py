@@ -7,7 +7,7 @@ this test) — and checked against the floors below (bottom up; nothing imports 
 0. ``capture``, ``strands``: the input contract and the strand containers;
 1. ``geometry``: projection with the one camera model, rasterising, visibility;
 2. the algorithms: ``orient``, ``preprocess``, ``motion`` (§4.1), ``predict`` (§4.2),
-   ``static`` (§3), ``spacetime`` (§5), ``export``;
+   ``static`` (§3), ``spacetime`` (§5), ``export``, ``calibrate`` (the rig, from a board);
 3. ``synth`` (synthetic captures), then ``evaluate`` (metrics; may use synth's stand-ins),
    ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
@@ -28,7 +28,8 @@ import dynhair
 ROOT = Path(dynhair.__file__).resolve().parent
 
 _BASE = {"capture", "strands", "geometry"}
-_ALGORITHMS = {"orient", "preprocess", "motion", "predict", "static", "spacetime", "export"}
+_ALGORITHMS = {"orient", "preprocess", "motion", "predict", "static", "spacetime", "export",
+               "calibrate"}
 
 # package (or top-level module) of dynhair → the packages it may import
 ALLOWED: dict[str, set[str]] = {
@@ -38,6 +39,7 @@ ALLOWED: dict[str, set[str]] = {
     "geometry": {"capture", "strands"},
     "orient": _BASE,
     "export": _BASE,
+    "calibrate": {"capture"},
     "preprocess": _BASE | {"orient"},
     "motion": _BASE | {"orient"},
     "predict": _BASE | {"orient", "motion"},

@@ -16,8 +16,8 @@ from dynhair.calibrate.report import format_report
 from dynhair.capture.camera import Camera
 from dynhair.cli import app
 from dynhair.synth import make_capture
-from dynhair.synth.capture import rig_cameras
 from dynhair.synth.presets import get_preset
+from dynhair.synth.rig import rig_cameras
 
 runner = CliRunner()
 

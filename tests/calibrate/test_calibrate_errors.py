@@ -15,8 +15,8 @@ from dynhair.capture.video import write_video
 from dynhair.capture.views import FrameReadError
 from dynhair.cli import app
 from dynhair.synth.calibration import BOARD, board_poses, render_board
-from dynhair.synth.capture import rig_cameras
 from dynhair.synth.presets import get_preset
+from dynhair.synth.rig import rig_cameras
 
 runner = CliRunner()
 

@@ -10,7 +10,7 @@
     gt/board_poses.json      board → world per frame: {"R": (T, 3, 3), "t": (T, 3)}
     synth.json               config and seed
 
-The cameras come from :func:`dynhair.synth.capture.rig_cameras`, the function every preset
+The cameras come from :func:`dynhair.synth.rig.rig_cameras`, the function every preset
 places its rig with: ``--preset calibration --views 6 --size 320x240`` films exactly the
 ``demo`` preset's cameras (same seed, same distortion setting).
 
@@ -146,8 +146,9 @@ def render_board(camera: Camera, R_b: np.ndarray, t_b: np.ndarray, texture: np.n
 
 def build_calibration_recording(root: Path, cfg: SynthConfig, seed: int, progress: bool) -> None:
     """Write the recording described in the module docstring into ``root``."""
-    from .capture import progress_bar, rig_cameras
-    from .rig import camera_names
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .rig import camera_names, rig_cameras
 
     root = Path(root)
     cameras = rig_cameras(cfg, seed)
@@ -159,7 +160,9 @@ def build_calibration_recording(root: Path, cfg: SynthConfig, seed: int, progres
     texture = texture.astype(np.float32) / 255
     rng = np.random.default_rng(int(seeds[1]))
     light = rng.uniform(0.85, 1.0, cfg.frames)
-    with progress_bar(progress) as bar:
+    bar = Progress(TextColumn("[bold]{task.description:<22}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), disable=not progress)
+    with bar:
         task = bar.add_task("rendering view·frames", total=cfg.views * cfg.frames)
         for name, cam in zip(names, cameras):
             folder = root / "views" / name

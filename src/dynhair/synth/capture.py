@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .presets import SynthConfig, get_preset
+from .rig import rig_cameras
 
 SAMPLES_FILE = "_samples.npy"  # simulation output, deleted once rendered
 
@@ -75,19 +76,6 @@ def sample_times(cfg: SynthConfig) -> np.ndarray:
     # even with the shutter fully open
     offsets = ((np.arange(s) + 0.5) / s - 0.5) * cfg.shutter / cfg.fps
     return (centres[:, None] + offsets[None, :]).ravel()
-
-
-def rig_cameras(cfg: SynthConfig, seed: int) -> list:
-    """The cameras of a synthetic capture made with ``cfg`` and ``seed``: every preset
-    (the ``calibration`` recording too) places its rig through this one function, so a
-    calibration recording made with a capture's views, size, distortion and seed films
-    exactly that capture's cameras."""
-    from .rig import make_rig
-
-    seeds = np.random.SeedSequence(seed).generate_state(6)
-    return make_rig(cfg.views, cfg.width, cfg.height, seed=int(seeds[4]),
-                    distortion=None if cfg.distortion == 0 else
-                    (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
 
 
 def make_capture(out, preset: str = "demo", seed: int = 0, *, progress: bool = True,

@@ -135,3 +135,15 @@ def make_rig(num_views: int = 12, width: int = 640, height: int = 480, distance:
     eyes = target + dists[:, None] * offsets
     return [Camera.look_at(eye=e, target=target, up=[0.0, 0.0, 1.0], width=int(width),
                            height=int(height), fov_deg=fov_deg, dist=dist) for e in eyes]
+
+
+def rig_cameras(cfg, seed: int) -> list[Camera]:
+    """The cameras of a synthetic capture made with ``cfg`` (a
+    :class:`~dynhair.synth.presets.SynthConfig`) and ``seed``: every preset (the
+    ``calibration`` recording too) places its rig through this one function, so a
+    calibration recording made with a capture's views, size, distortion and seed films
+    exactly that capture's cameras."""
+    seeds = np.random.SeedSequence(seed).generate_state(6)
+    return make_rig(cfg.views, cfg.width, cfg.height, seed=int(seeds[4]),
+                    distortion=None if cfg.distortion == 0 else
+                    (cfg.distortion, 0.0, 0.0, 0.0, 0.0))
