@@ -354,9 +354,13 @@ def calibrate(
                                            "(default: the frame the most views saw)."),
     bundle: bool = typer.Option(True, help="Joint bundle adjustment (--no-bundle: OpenCV per camera)."),
     truth: Path | None = typer.Option(None, help="capture.json with true cameras: print the errors."),
+    align_to: Path | None = typer.Option(None, help="capture.json or cameras.json of the same "
+                                         "rig: write the cameras in its world (one similarity)."),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ):
     """Calibrate the rig (intrinsics, distortion, poses) from a recording of a board."""
+    import dataclasses
+
     from dynhair.calibrate import (
         BoardError,
         CalibrationError,
@@ -365,6 +369,7 @@ def calibrate(
         calibrate_recording,
         write_cameras_json,
     )
+    from dynhair.calibrate.compare import align_to as align_rig
     from dynhair.calibrate.compare import compare_cameras, format_comparison, read_cameras
     from dynhair.calibrate.report import format_report
     from dynhair.capture.views import FrameReadError
@@ -375,6 +380,12 @@ def calibrate(
                                   world_frame=world_frame, bundle=bundle, progress=not quiet)
     except (BoardError, RecordingError, CalibrationError, FrameReadError) as exc:
         raise _fail(str(exc)) from None
+    if align_to is not None:
+        try:
+            cal = dataclasses.replace(cal, cameras=align_rig(cal.names, cal.cameras,
+                                                             *read_cameras(align_to)))
+        except (OSError, ValueError, KeyError) as exc:
+            raise _fail(f"--align-to {align_to}: {exc}") from None
     write_cameras_json(output, cal)
     typer.echo(format_report(cal.report))
     if truth is not None:

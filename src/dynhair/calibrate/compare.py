@@ -68,6 +68,37 @@ def align_rigs(estimated: list[Camera], truth: list[Camera], centre_m: float = 1
     return unpack(least_squares(residuals, np.zeros(7)).x)
 
 
+def transform_rig(cameras: list[Camera], s: float, A: np.ndarray, b: np.ndarray) -> list[Camera]:
+    """The same cameras in the world ``X' = s A X + b`` (a similarity, e.g. from
+    :func:`align_rigs`): ``R' = R Aᵀ``, ``t' = s t − R' b``, so every projection is unchanged.
+
+    >>> cam = Camera.look_at([0, -1, 0], [0, 0, 0], [0, 0, 1], 64, 48, 60.0)
+    >>> moved = transform_rig([cam], 2.0, np.eye(3), np.array([0.1, 0, 0]))[0]
+    >>> bool(np.allclose(moved.center, [0.1, -2, 0]))
+    True
+    """
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    out = []
+    for c in cameras:
+        R = c.R @ A.T
+        out.append(Camera(c.width, c.height, c.K, R, s * c.t - R @ b, c.dist))
+    return out
+
+
+def align_to(names, cameras: list[Camera], ref_names, ref_cameras: list[Camera]) -> list[Camera]:
+    """``cameras`` expressed in the world of a reference rig (another calibration of the same
+    rig, or the true cameras of a synthetic recording): one similarity over the views both
+    have (:func:`align_rigs`), applied to every camera."""
+    lookup = dict(zip(ref_names, ref_cameras))
+    shared = [i for i, n in enumerate(names) if n in lookup]
+    if len(shared) < 3:
+        raise ValueError(f"the reference rig shares {len(shared)} views with the calibration "
+                         f"({sorted(lookup)} vs {list(names)}); aligning needs at least 3")
+    s, A, b = align_rigs([cameras[i] for i in shared], [lookup[names[i]] for i in shared])
+    return transform_rig(cameras, s, A, b)
+
+
 def read_cameras(path) -> tuple[list[str], list[Camera]]:
     """Names and cameras of a ``capture.json`` or a ``cameras.json`` (its views list)."""
     doc = json.loads(Path(path).read_text())
