@@ -53,6 +53,8 @@ from scipy import ndimage
 from dynhair.capture.camera import distort_normalized, normalized_to_pixel
 from dynhair.geometry.raster import NEAR, rasterize_triangles
 
+from .patchmatch import patchmatch
+
 __all__ = ["DepthMap", "MVSParams", "ViewStack", "baseline_deg", "depth_map", "head_depth",
            "hull_depth_range", "line_cost", "select_neighbors", "stack_views"]
 
@@ -629,7 +631,7 @@ def _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, thet
     return total / wsum
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
     """Neighbour q's 3D line moved onto p's ray and plane: (depth, tilt) for p."""
     zq = depth[q]
@@ -666,68 +668,26 @@ def _transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
 
 
 @numba.njit(cache=True)
+def _line_cost(p, z, tilt, args):
+    """:func:`_cost` with its inputs and scratch in one tuple (the PatchMatch driver's form)."""
+    (xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, theta, conf, alpha, tau, best_k,
+     line_half, across, step_px, vals_r, vals_n, costs, samples) = args
+    return _cost(p, z, tilt, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, theta, conf,
+                 alpha, tau, best_k, line_half, across, step_px, vals_r, vals_n, costs, samples)
+
+
+@numba.njit(cache=True)
 def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ref, nb, R, t, K, dist, size, gray, mask,
                 theta, conf, alpha, tau, best_k, line_half, across, step_px, max_tilt,
                 iterations, refine_steps, seed):
-    np.random.seed(seed)
-    P = xs.shape[0]
+    """The line stereo's search: :func:`dynhair.static.patchmatch.patchmatch` with
+    :func:`_cost` and the line transfer :func:`_transfer`."""
     ns = (2 * line_half + 1) * (2 * across + 1)
-    vals_r = np.empty(ns)
-    vals_n = np.empty(ns)
-    samples = np.empty((ns, 3))
-    costs = np.empty(4 * nb.shape[0])
-    depth = np.empty(P)
-    tilt = np.empty(P)
-    cost = np.empty(P)
-    for p in range(P):
-        depth[p] = lo[p] + np.random.random() * (hi[p] - lo[p])
-        tilt[p] = (2.0 * np.random.random() - 1.0) * max_tilt
-        cost[p] = _cost(p, depth[p], tilt[p], xn, e1, e2, ref, nb, R, t, K, dist, size, gray,
-                        mask, theta, conf, alpha, tau, best_k, line_half, across, step_px,
-                        vals_r, vals_n, costs, samples)
-    H, W = index.shape
-    offs = np.array([[-1, 0], [0, -1], [-1, -1], [1, -1], [-3, 0], [0, -3]])
-    for it in range(iterations):
-        sgn = 1 if it % 2 == 0 else -1
-        for ii in range(P):
-            p = ii if sgn > 0 else P - 1 - ii
-            x, y = xs[p], ys[p]
-            # propagation from causal neighbours
-            for o in range(offs.shape[0]):
-                qx = x + sgn * offs[o, 0]
-                qy = y + sgn * offs[o, 1]
-                if qx < 0 or qy < 0 or qx >= W or qy >= H:
-                    continue
-                q = index[qy, qx]
-                if q < 0:
-                    continue
-                zp, tp = _transfer(q, p, depth, tilt, xn, e1, e2, max_tilt)
-                if not (zp >= lo[p] and zp <= hi[p]):
-                    continue
-                if abs(zp - depth[p]) < 1e-5 and abs(tp - tilt[p]) < 1e-3:
-                    continue    # the hypothesis p already has (10 µm, 0.06°)
-                c = _cost(p, zp, tp, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask,
-                          theta, conf, alpha, tau, best_k, line_half, across, step_px, vals_r,
-                          vals_n, costs, samples)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-            # random refinement, ranges halving
-            dz = 0.25 * (hi[p] - lo[p]) / (1.0 + it)
-            dt = 0.5 * max_tilt / (1.0 + it)
-            for _ in range(refine_steps):
-                zp = depth[p] + (2.0 * np.random.random() - 1.0) * dz
-                tp = tilt[p] + (2.0 * np.random.random() - 1.0) * dt
-                dz *= 0.5
-                dt *= 0.5
-                if zp < lo[p] or zp > hi[p]:
-                    continue
-                tp = max(-max_tilt, min(max_tilt, tp))
-                c = _cost(p, zp, tp, xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask,
-                          theta, conf, alpha, tau, best_k, line_half, across, step_px, vals_r,
-                          vals_n, costs, samples)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-    return depth, tilt, cost
+    args = (xn, e1, e2, ref, nb, R, t, K, dist, size, gray, mask, theta, conf, alpha, tau,
+            best_k, line_half, across, step_px, np.empty(ns), np.empty(ns),
+            np.empty(4 * nb.shape[0]), np.empty((ns, 3)))
+    return patchmatch(_line_cost, _transfer, args, xs, ys, index, xn, e1, e2, lo, hi, max_tilt,
+                      iterations, refine_steps, seed)
 
 
 # --------------------------------------------------------------------------- public

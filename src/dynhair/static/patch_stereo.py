@@ -54,6 +54,7 @@ from .mvs import (
     hull_depth_range,
     select_neighbors,
 )
+from .patchmatch import patchmatch
 
 __all__ = ["PatchStereoParams", "bandpass", "patch_cost", "patch_depth_map", "sgm_depth_map"]
 
@@ -268,7 +269,7 @@ def _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
     return total / kk
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
     """Neighbour q's plane met by p's ray, q's line projected into p's line plane."""
     zq = depth[q]
@@ -295,59 +296,24 @@ def _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
 
 
 @numba.njit(cache=True)
+def _patch_cost_of(p, z, tilt, args):
+    """:func:`_patch_cost` with its inputs and scratch in one tuple (the driver's form)."""
+    (xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb, R, t, K, dist, size, img,
+     mask, head_z, margin, best_k, buf) = args
+    return _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb,
+                       R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
+
+
+@numba.njit(cache=True)
 def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ws, wr, wsum, var, radius, step, fx, fy, ref,
                 nb, R, t, K, dist, size, img, mask, head_z, margin, max_tilt, iterations,
                 refine_steps, seed, best_k):
-    np.random.seed(seed)
-    buf = np.empty(nb.shape[0])
-    P = xs.shape[0]
-    depth = np.empty(P)
-    tilt = np.empty(P)
-    cost = np.empty(P)
-    for p in range(P):
-        depth[p] = lo[p] + np.random.random() * (hi[p] - lo[p])
-        tilt[p] = (2.0 * np.random.random() - 1.0) * max_tilt
-        cost[p] = _patch_cost(p, depth[p], tilt[p], xn, e1, e2, ws, wr, wsum, var, radius, step,
-                              fx, fy, ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-    H, W = index.shape
-    offs = np.array([[-1, 0], [0, -1], [-1, -1], [1, -1], [-3, 0], [0, -3]])
-    for it in range(iterations):
-        sgn = 1 if it % 2 == 0 else -1
-        for ii in range(P):
-            p = ii if sgn > 0 else P - 1 - ii
-            x, y = xs[p], ys[p]
-            for o in range(offs.shape[0]):
-                qx = x + sgn * offs[o, 0]
-                qy = y + sgn * offs[o, 1]
-                if qx < 0 or qy < 0 or qx >= W or qy >= H:
-                    continue
-                q = index[qy, qx]
-                if q < 0:
-                    continue
-                zp, tp = _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt)
-                if not (zp >= lo[p] and zp <= hi[p]):
-                    continue
-                if abs(zp - depth[p]) < 1e-5 and abs(tp - tilt[p]) < 1e-3:
-                    continue
-                c = _patch_cost(p, zp, tp, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
-                                ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-            dz = 0.25 * (hi[p] - lo[p]) / (1.0 + it)
-            dt = 0.5 * max_tilt / (1.0 + it)
-            for _ in range(refine_steps):
-                zp = depth[p] + (2.0 * np.random.random() - 1.0) * dz
-                tp = tilt[p] + (2.0 * np.random.random() - 1.0) * dt
-                dz *= 0.5
-                dt *= 0.5
-                if zp < lo[p] or zp > hi[p]:
-                    continue
-                tp = max(-max_tilt, min(max_tilt, tp))
-                c = _patch_cost(p, zp, tp, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
-                                ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-    return depth, tilt, cost
+    """The patch stereo's search: :func:`dynhair.static.patchmatch.patchmatch` with
+    :func:`_patch_cost` and the plane transfer :func:`_plane_transfer`."""
+    args = (xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb, R, t, K, dist, size,
+            img, mask, head_z, margin, best_k, np.empty(nb.shape[0]))
+    return patchmatch(_patch_cost_of, _plane_transfer, args, xs, ys, index, xn, e1, e2, lo, hi,
+                      max_tilt, iterations, refine_steps, seed)
 
 
 @numba.njit(cache=True)
