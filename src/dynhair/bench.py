@@ -324,7 +324,7 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
 
 
 SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "ribbons",
-            "strands", "strands_former")
+            "static_speed", "strands", "strands_former")
 
 
 def _splice(old_text: str, new_lines: list[str], heading: str) -> str:
@@ -419,6 +419,10 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
             _prediction_section(work, quick, bdev, bshake)
     if "ribbons" in want:
         blocks["## Directed hair ribbons (§3)"] = _ribbons_section(work, quick, cycles)
+    if "static_speed" in want:
+        rig = (bdev.parent / "blender_rig") if bdev is not None else None
+        blocks["## §3 speed against the former code"] = _static_speed_section(
+            work, quick, rig if rig is not None and (rig / "capture.json").exists() else None)
     if want & {"strands", "strands_former"}:
         from .bench_strands import former_section, spacetime_section
 
@@ -465,6 +469,35 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
 
 
 # ---------------------------------------------------------------- §3 ribbons and §5 strands
+
+def _static_speed_section(work: Path, quick: bool, rig: Path | None,
+                          former: str = "572969b") -> list[str]:
+    """§3's CPU seconds per view·frame and stage on ``blender_rig`` frame 0 (the synthetic tiny
+    capture with ``quick``), today's code beside ``former``'s
+    (:func:`dynhair.evaluate.static_speed.measure_section3`)."""
+    from .evaluate.static_speed import SECTION3_STAGES, measure_section3
+    from .synth import make_capture
+
+    tiny = work / "static_speed" / "tiny"
+    if not (tiny / "capture.json").exists():
+        make_capture(tiny, preset="tiny", seed=0, progress=False)
+    capture = tiny if quick or rig is None else rig
+    head = (f"## §3 speed against the former code ({former})", "",
+            f"`dynhair run CAPTURE -o RUN --stages ribbons --frames 0:1 --workers 1` with "
+            f"today's code and with {former}'s (its `src/` from `git archive`, from the same "
+            "upstream outputs), one numba thread, each after a warm-up run on the tiny "
+            "capture; CPU seconds per view·frame of each §3 stage from the runs' manifests "
+            f"(`dynhair.evaluate.static_speed.measure_section3`), capture `{capture.name}`. "
+            "Bar (issue 30): ≤ 2 s for all of §3.", "")
+    try:
+        res = measure_section3(capture, work / "static_speed", range(0, 1), former,
+                               warm_capture=tiny)
+    except Exception as e:                          # say why, keep the rest of the file
+        return [*head, f"not run: {' '.join(str(e).split())[:300]}", ""]
+    rows = [_fmt_row(s, f"{res[former][s]:.2f}", f"{res['today'][s]:.2f}")
+            for s in (*SECTION3_STAGES, "total")]
+    return [*head, f"| stage | {former} | today |", "|---|---|---|", *rows, ""]
+
 
 def _strand_captures(work: Path, quick: bool, frames: int | None = None) -> dict:
     """The synthetic captures of the §3 / §5 sections: the standard and wind presets.

@@ -18,6 +18,7 @@ Masks come from the ``hair_masks`` stage, the head pose from ``head_tracking``.
 from __future__ import annotations
 
 import json
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -97,7 +98,38 @@ def orientation_stage(item: Item, config: HairOrientationConfig, ctx, out: Path)
         {"seconds": round(time.perf_counter() - start, 3), "hair_pixels": int(mask.sum())}))
 
 
+_STACKS: dict = {}                 # (the frame's input files and their mtimes, ...) → stack
+_STACKS_LOCK = threading.Lock()
+
+
 def _frame_stack(ctx, frame, params, head_vertices, head_faces):
+    """The frame's ViewStack (cameras, stack, head z-buffers) and its band-passed grey images,
+    built once per process and frame: every view·frame item of ``hair_depth`` needs the whole
+    frame (21 images, masks, orientation fields and head z-buffers on the rig: 1.7 CPU s).
+    Keyed by the input files' paths and modification times, the head pose and the stack's
+    parameters; the two most recent frames are kept."""
+    from dynhair.static.patch_stereo import PatchStereoParams, bandpass
+
+    cap = ctx.capture()
+    files = []
+    for v in cap.view_names:
+        for stage in ("hair_masks", "hair_orientation"):
+            folder = ctx.input(stage, Item(view=v, frame=frame))
+            files += [(str(f), f.stat().st_mtime_ns) for f in sorted(folder.iterdir())
+                      if f.suffix in (".png", ".npz", ".npy")]
+    key = (str(cap.root), frame, tuple(files), params.mask_dilate_px,
+           np.asarray(head_vertices, np.float64).tobytes())
+    with _STACKS_LOCK:
+        if key not in _STACKS:
+            cams, stack, hz = _build_frame_stack(ctx, frame, params, head_vertices, head_faces)
+            image = bandpass(stack.gray, PatchStereoParams().bandpass_sigmas_px)
+            while len(_STACKS) >= 2:
+                _STACKS.pop(next(iter(_STACKS)))
+            _STACKS[key] = (cams, stack, hz, image)
+        return _STACKS[key]
+
+
+def _build_frame_stack(ctx, frame, params, head_vertices, head_faces):
     from dynhair.static.mvs import head_depth, stack_views
 
     cap = ctx.capture()
@@ -122,10 +154,10 @@ def depth_stage(item: Item, config: MVSParams, ctx, out: Path) -> None:
     start = time.perf_counter()
     cap = ctx.capture()
     verts, faces = _head_world(cap, ctx, item.frame)
-    cams, stack, hz = _frame_stack(ctx, item.frame, config, verts, faces)
+    cams, stack, hz, image = _frame_stack(ctx, item.frame, config, verts, faces)
     ref = cap.view_names.index(item.view)
     loaded = time.perf_counter()
-    dm = hair_depth_map(stack, cams, ref, verts.mean(0), hz[ref], config)
+    dm = hair_depth_map(stack, cams, ref, verts.mean(0), hz[ref], config, image=image)
     save_depth_map(out / "depth.npz", dm)
     kept = dm.valid & (dm.cost <= config.max_cost)
     (out / "stats.json").write_text(json.dumps({

@@ -51,7 +51,7 @@ def uses_patch_stereo(cameras, center, reference: int, params: MVSParams = MVSPa
 
 
 def hair_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=None,
-                   params: MVSParams = MVSParams()) -> DepthMap:
+                   params: MVSParams = MVSParams(), image=None) -> DepthMap:
     """The hair_depth step of one reference view (the stereo and the directions as the module
     doc says).
 
@@ -64,6 +64,9 @@ def hair_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=Non
     head_z : None or (H, W) float, the reference view's head z-buffer, metres.
     params : MVSParams (``stereo``, ``patch_max_baseline_deg``, ``patch_max_cost``,
         ``directions``, and the chosen stereo's own fields).
+    image : None or (V, H, W) float32, the patch stereo's band-passed grey stack
+        (:func:`dynhair.static.patch_stereo.bandpass` of ``stack.gray`` with the default
+        sigmas; computed when None: pass it to share it between reference views).
 
     Returns
     -------
@@ -77,7 +80,7 @@ def hair_depth_map(stack: ViewStack, cameras, reference: int, center, head_z=Non
             max_angle_deg=params.max_angle_deg, hull_samples=params.hull_samples,
             hull_radius_m=params.hull_radius_m, hull_head_occludes=params.hull_head_occludes,
             head_margin_m=params.head_margin_m, seed=params.seed)
-        dm = patch_depth_map(stack, cams, reference, center, head_z, pp)
+        dm = patch_depth_map(stack, cams, reference, center, head_z, pp, image)
         drop = ~(dm.cost <= params.patch_max_cost)
         for a in (dm.depth, dm.points, dm.direction, dm.cost, dm.tilt):
             a[drop] = np.nan

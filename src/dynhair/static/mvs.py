@@ -427,9 +427,13 @@ def _bilinear(img, v, x, y, w, h):
 
 
 @numba.njit(cache=True)
-def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z, occl):
-    """Whether a world point is in every other view's mask or behind the head there."""
-    for vi in range(views.shape[0]):
+def _in_hull(x, y, w, views, first, R, t, K, dist, size, mask, head_z, occl):
+    """-1 if a world point is in every other view's mask or behind the head there, else the
+    position in ``views`` of a view that carves it; ``views[first]`` is tested first (the view
+    that carved the ray's previous sample is likely to carve this one too)."""
+    n = views.shape[0]
+    for i in range(n):
+        vi = (first + i) % n
         v = views[vi]
         u, vv, zc = _project(x, y, w, R[v], t[v], K[v], dist[v])
         iu = int(math.floor(u + 0.5))
@@ -437,8 +441,8 @@ def _in_hull(x, y, w, views, R, t, K, dist, size, mask, head_z, occl):
         if zc < NEAR or iu < 0 or iv < 0 or iu >= size[v, 0] or iv >= size[v, 1]:
             continue  # not seen by this view: it does not carve
         if mask[v, iv, iu] == 0 and not (occl and head_z[v, iv, iu] < zc):
-            return False
-    return True
+            return vi
+    return -1
 
 
 @numba.njit(cache=True)
@@ -450,14 +454,18 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, h
     hi = np.full(P, np.nan, np.float32)
     for p in range(P):
         step = (z_hi[p] - z_lo[p]) / (n - 1)
+        first = 0
         for s in range(n):
             z = z_lo[p] + s * step  # z is the camera depth; dirs are scaled to unit camera z
-            if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
-                        origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask, head_z,
-                        occl):
+            c = _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                         origin[2] + z * dirs[p, 2], views, first, R, t, K, dist, size, mask,
+                         head_z, occl)
+            if c < 0:
                 if np.isnan(lo[p]):
                     lo[p] = z
                 hi[p] = z
+            else:
+                first = c
         if np.isnan(lo[p]):
             continue
         for end in range(2):
@@ -467,12 +475,14 @@ def _hull_range(origin, dirs, z_lo, z_hi, n, views, R, t, K, dist, size, mask, h
                 continue
             for _ in range(6):
                 z = 0.5 * (inside + outside)
-                if _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
-                            origin[2] + z * dirs[p, 2], views, R, t, K, dist, size, mask,
-                            head_z, occl):
+                c = _in_hull(origin[0] + z * dirs[p, 0], origin[1] + z * dirs[p, 1],
+                             origin[2] + z * dirs[p, 2], views, first, R, t, K, dist, size,
+                             mask, head_z, occl)
+                if c < 0:
                     inside = z
                 else:
                     outside = z
+                    first = c
             if end == 0:
                 lo[p] = inside
             else:
