@@ -46,7 +46,7 @@ def test_every_benchmarks_section_names_its_command_or_says_it_is_a_one_off():
 def test_static_cpu_row_reads_the_manifests(tmp_path):
     import json
 
-    from dynhair.bench_static import STATIC_STAGES, stage_cpu_seconds, static_cpu_row
+    from dynhair.bench_static import STATIC_STAGES, static_cpu_row
 
     per_item = {"hair_orientation": (1.0, 4), "hair_depth": (3.0, 4), "hair_points": (8.0, 1),
                 "ribbons": (4.0, 1)}
@@ -54,12 +54,12 @@ def test_static_cpu_row_reads_the_manifests(tmp_path):
         (tmp_path / stage).mkdir()
         items = {f"i{k}": {"timing": {"cpu_seconds": cpu, "seconds": 9.0}} for k in range(n)}
         (tmp_path / stage / "manifest.json").write_text(json.dumps({"items": items}))
-    assert stage_cpu_seconds(tmp_path, "hair_depth") == (12.0, 4)
     # 4 views: orientation and depth are per view·frame, fusion and ribbons per frame
     assert static_cpu_row(tmp_path, 4) == [1.0, 3.0, 2.0, 1.0, 7.0]
     assert len(STATIC_STAGES) == 4
-    with pytest.raises(FileNotFoundError, match="has not run"):
-        stage_cpu_seconds(tmp_path, "spacetime")
+    (tmp_path / "hair_points" / "manifest.json").unlink()
+    with pytest.raises(FileNotFoundError, match="no finished hair_points"):
+        static_cpu_row(tmp_path, 4)
 
 
 def test_em_terms_rows_table_the_summary():

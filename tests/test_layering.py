@@ -8,7 +8,8 @@ this test) — and checked against the floors below (bottom up; nothing imports 
 1. ``geometry``: projection with the one camera model, rasterising, visibility;
 2. the algorithms: ``orient``, ``preprocess``, ``motion`` (§4.1), ``predict`` (§4.2),
    ``static`` (§3), ``spacetime`` (§5), ``export``, ``calibrate`` (the rig, from a board);
-3. ``synth`` (synthetic captures), then ``evaluate`` (metrics; may use synth's stand-ins),
+3. ``synth`` (synthetic captures), ``newcapture`` (a capture folder from a real rig's videos,
+   calibration and the template head, which is synth's mannequin), then ``evaluate`` (metrics; may use synth's stand-ins),
    ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
 4. ``stages``: the stage adapters, the only place besides ``cli`` that imports ``pipeline``;
@@ -48,6 +49,7 @@ ALLOWED: dict[str, set[str]] = {
     # §5 writes its output through the strand store
     "spacetime": _BASE | {"orient", "preprocess", "motion", "predict", "static", "export"},
     "synth": _BASE | _ALGORITHMS,
+    "newcapture": _BASE | _ALGORITHMS | {"synth"},
     # evaluate sits just above synth: ceilings are scored on synthetic stand-ins
     # (e.g. §5 grown from GT ribbons); synth never imports evaluate
     "evaluate": _BASE | _ALGORITHMS | {"synth"},
@@ -59,7 +61,7 @@ ALLOWED: dict[str, set[str]] = {
     "bench_static": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "bench_strands": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "stages"},
     "report": {"capture", "strands", "stages"},
-    "cli": _BASE | _ALGORITHMS | {"synth", "evaluate", "figures", "pipeline", "stages",
+    "cli": _BASE | _ALGORITHMS | {"synth", "newcapture", "evaluate", "figures", "pipeline", "stages",
                                    "bench", "report"},
 }
 

@@ -330,13 +330,14 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
 
 
 SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "prediction_former",
-            "ribbons", "depth_ladder", "strands", "strands_former")
+            "ribbons", "depth_ladder", "static_speed", "strands", "strands_former")
 #: the heading (prefix) of the BENCHMARKS.md section each name of SECTIONS writes
 HEADINGS = {"capture": "## Synthetic capture", "simulation": "## Simulation stability",
             "preprocess": "## §3 preprocessing", "motion": "## Motion paths (§4.1)",
             "prediction": "## Strand prediction along motion paths (§4.2)",
             "prediction_former": "## §4.2 prediction against the former code",
             "ribbons": "## Directed hair ribbons (§3)", "depth_ladder": "## §3 depth ladder",
+            "static_speed": "## §3 speed against the former code",
             "strands": "## Spacetime strands (§5)",
             "strands_former": "## §5 speed against the former code"}
 #: one-off sections of BENCHMARKS.md that a section's rerun replaces (dropped from the file)
@@ -452,6 +453,10 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
             blocks["## §3 depth ladder"] = depth_ladder_section(
                 {**{k: (v, "gt") for k, v in synth.items()},
                  **{k: (v, "gtproj") for k, v in blender.items()}}, quick)
+    if "static_speed" in want:
+        from .bench_static import static_speed_section
+
+        blocks["## §3 speed against the former code"] = static_speed_section(work, quick, rig)
     if want & {"strands", "strands_former"}:
         from .bench_strands import former_section, spacetime_section
 

@@ -27,26 +27,15 @@ def _row(*cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
-def stage_cpu_seconds(run, stage: str) -> tuple[float, int]:
-    """(CPU seconds summed over the items of ``stage`` in ``run``, item count), from the
-    stage's manifest (each item's worker thread, as the pipeline recorded it when computed)."""
-    path = Path(run) / stage / "manifest.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: stage {stage} has not run in {run}")
-    items = json.loads(path.read_text()).get("items", {}).values()
-    return float(sum((it.get("timing") or {}).get("cpu_seconds") or 0.0 for it in items)), \
-        len(items)
-
-
 def static_cpu_row(run, views: int) -> list[float]:
     """CPU seconds per view·frame of each :data:`STATIC_STAGES` stage of a run and their sum
-    (per-frame stages divided by ``views``)."""
-    per = []
-    for stage in STATIC_STAGES:
-        cpu, n = stage_cpu_seconds(run, stage)
-        per_item = cpu / max(n, 1)
-        per.append(per_item if stage in ("hair_orientation", "hair_depth") else per_item / views)
-    return [*per, sum(per)]
+    (:func:`dynhair.evaluate.static_speed.section3_cost` over the frames its ribbons ran)."""
+    from .evaluate.static_speed import section3_cost
+
+    path = Path(run) / "ribbons" / "manifest.json"
+    frames = len(json.loads(path.read_text()).get("items", {})) if path.is_file() else 1
+    cost = section3_cost(run, views, max(frames, 1))
+    return [*(cost[s] for s in STATIC_STAGES), cost["total"]]
 
 
 def _mean_scores(scored: list[dict], kind: str) -> dict | None:
@@ -171,3 +160,32 @@ def depth_ladder_section(captures: dict, quick: bool = False) -> list[str]:
             "tangents (all points; confident ones in brackets). Designs and conclusions: "
             "docs/hair_points.md.", "",
             format_ladder_table(results), "", *failed, ""]
+
+
+def static_speed_section(work: Path, quick: bool, rig: Path | None,
+                          former: str = "572969b") -> list[str]:
+    """§3's CPU seconds per view·frame and stage on ``blender_rig`` frame 0 (the synthetic tiny
+    capture with ``quick``), today's code beside ``former``'s
+    (:func:`dynhair.evaluate.static_speed.measure_section3`)."""
+    from .evaluate.static_speed import SECTION3_STAGES, measure_section3
+    from .synth import make_capture
+
+    tiny = work / "static_speed" / "tiny"
+    if not (tiny / "capture.json").exists():
+        make_capture(tiny, preset="tiny", seed=0, progress=False)
+    capture = tiny if quick or rig is None else rig
+    head = (f"## §3 speed against the former code ({former})", "",
+            f"`dynhair run CAPTURE -o RUN --stages ribbons --frames 0:1 --workers 1` with "
+            f"today's code and with {former}'s (its `src/` from `git archive`, from the same "
+            "upstream outputs), one numba thread, each after a warm-up run on the tiny "
+            "capture; CPU seconds per view·frame of each §3 stage from the runs' manifests "
+            f"(`dynhair.evaluate.static_speed.measure_section3`), capture `{capture.name}`. "
+            "Bar (issue 30): ≤ 2 s for all of §3.", "")
+    try:
+        res = measure_section3(capture, work / "static_speed", range(0, 1), former,
+                               warm_capture=tiny)
+    except Exception as e:                          # say why, keep the rest of the file
+        return [*head, f"not run: {' '.join(str(e).split())[:300]}", ""]
+    rows = [_row(s, f"{res[former][s]:.2f}", f"{res['today'][s]:.2f}")
+            for s in (*SECTION3_STAGES, "total")]
+    return [*head, f"| stage | {former} | today |", "|---|---|---|", *rows, ""]

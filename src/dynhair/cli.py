@@ -112,7 +112,7 @@ def info(
     typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
     if head_fit:
         from dynhair.capture import load_capture
-        from dynhair.capture.head_fit import head_fit_line
+        from dynhair.newcapture.head_fit import head_fit_line
 
         line = head_fit_line(load_capture(capture, check_frames="first"))
         if line:
@@ -137,8 +137,8 @@ def new_capture(
     overwrite: bool = typer.Option(False, help="Replace OUTPUT if it exists."),
 ):
     """Build a capture folder from per-view videos, a calibration and a head."""
-    from dynhair.capture.new_capture import NewCaptureError
-    from dynhair.capture.new_capture import new_capture as build
+    from dynhair.newcapture.assemble import NewCaptureError
+    from dynhair.newcapture.assemble import new_capture as build
 
     spec = None
     if board is not None or square is not None:

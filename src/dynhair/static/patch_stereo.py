@@ -54,6 +54,7 @@ from .mvs import (
     hull_depth_range,
     select_neighbors,
 )
+from .patchmatch import patchmatch
 
 __all__ = ["PatchStereoParams", "bandpass", "patch_cost", "patch_depth_map", "sgm_depth_map"]
 
@@ -76,7 +77,11 @@ class PatchStereoParams:
         hidden behind other hair drop out).
     min_angle_deg, max_angle_deg : baseline angles a neighbour may have, degrees (4, 80).
     max_tilt_deg : largest |tilt| searched, degrees (70).
-    iterations : PatchMatch sweeps (3; even forward, odd backward).
+    iterations : PatchMatch sweeps (3; even forward, odd backward). On blender_rig frame 0
+        (four reference views, the run's masks) 2 sweeps put the same share of the maps
+        within 3 mm of the GT hair as 3 (0.776) and fuse to the same P / R (0.920 / 0.577
+        against 0.919 / 0.578) in 0.7 of the time, but the small synthetic capture of
+        tests/static/test_mvs_stage.py loses precision with them (0.693 against its 0.7 bar).
     refine_steps : random perturbations per pixel and sweep (3).
     min_confidence : orientation confidence a reference pixel needs (0.1).
     hull_samples, hull_radius_m, hull_head_occludes : the visual hull's carving
@@ -219,7 +224,54 @@ def _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
         snn = 0.0
         cov = 0.0
         bad = False
-        for b in range(-r1, r1 + 1):
+        if dj[0] == 0.0 and dj[1] == 0.0 and dj[2] == 0.0 and dj[3] == 0.0 and dj[4] == 0.0:
+            # no distortion in view j: the window maps by the relative pose (reference camera
+            # to camera j) and j's pinhole, one product per sample instead of two
+            l00 = Rj[0, 0] * Rr[0, 0] + Rj[0, 1] * Rr[0, 1] + Rj[0, 2] * Rr[0, 2]
+            l01 = Rj[0, 0] * Rr[1, 0] + Rj[0, 1] * Rr[1, 1] + Rj[0, 2] * Rr[1, 2]
+            l02 = Rj[0, 0] * Rr[2, 0] + Rj[0, 1] * Rr[2, 1] + Rj[0, 2] * Rr[2, 2]
+            l10 = Rj[1, 0] * Rr[0, 0] + Rj[1, 1] * Rr[0, 1] + Rj[1, 2] * Rr[0, 2]
+            l11 = Rj[1, 0] * Rr[1, 0] + Rj[1, 1] * Rr[1, 1] + Rj[1, 2] * Rr[1, 2]
+            l12 = Rj[1, 0] * Rr[2, 0] + Rj[1, 1] * Rr[2, 1] + Rj[1, 2] * Rr[2, 2]
+            l20 = Rj[2, 0] * Rr[0, 0] + Rj[2, 1] * Rr[0, 1] + Rj[2, 2] * Rr[0, 2]
+            l21 = Rj[2, 0] * Rr[1, 0] + Rj[2, 1] * Rr[1, 1] + Rj[2, 2] * Rr[1, 2]
+            l22 = Rj[2, 0] * Rr[2, 0] + Rj[2, 1] * Rr[2, 1] + Rj[2, 2] * Rr[2, 2]
+            m0 = tj[0] - (l00 * tr[0] + l01 * tr[1] + l02 * tr[2])
+            m1 = tj[1] - (l10 * tr[0] + l11 * tr[1] + l12 * tr[2])
+            m2 = tj[2] - (l20 * tr[0] + l21 * tr[1] + l22 * tr[2])
+            fxj, fyj, sk, cxj, cyj = Kj[0, 0], Kj[1, 1], Kj[0, 1], Kj[0, 2], Kj[1, 2]
+            for b in range(-r1, r1 + 1):
+                ry = xn[p, 1] + b * step / fy
+                for a in range(-r1, r1 + 1):
+                    rx = xn[p, 0] + a * step / fx
+                    den = nx * rx + ny * ry + nz
+                    if abs(den) < 1e-9 or num / den <= 0.0:
+                        bad = True
+                        break
+                    lam = num / den
+                    cz = lam * (l20 * rx + l21 * ry + l22) + m2
+                    if cz < NEAR:
+                        bad = True
+                        break
+                    cx = (lam * (l00 * rx + l01 * ry + l02) + m0) / cz
+                    cy = (lam * (l10 * rx + l11 * ry + l12) + m1) / cz
+                    u = fxj * cx + sk * cy + cxj
+                    v = fyj * cy + cyj
+                    if not (u >= 0.0 and v >= 0.0 and u <= wj - 1.0 and v <= hj - 1.0):
+                        bad = True
+                        break
+                    g = _bilinear(img, j, u, v, wj, hj)
+                    w_s = ws[p, s]
+                    sn += w_s * g
+                    snn += w_s * g * g
+                    cov += wr[p, s] * g
+                    s += 1
+                if bad:
+                    break
+            r1_loop = -1        # the general loop below does not run
+        else:
+            r1_loop = r1
+        for b in range(-r1_loop, r1_loop + 1):
             ry = xn[p, 1] + b * step / fy
             for a in range(-r1, r1 + 1):
                 rx = xn[p, 0] + a * step / fx
@@ -268,7 +320,7 @@ def _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
     return total / kk
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
     """Neighbour q's plane met by p's ray, q's line projected into p's line plane."""
     zq = depth[q]
@@ -295,59 +347,24 @@ def _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt):
 
 
 @numba.njit(cache=True)
+def _patch_cost_of(p, z, tilt, args):
+    """:func:`_patch_cost` with its inputs and scratch in one tuple (the driver's form)."""
+    (xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb, R, t, K, dist, size, img,
+     mask, head_z, margin, best_k, buf) = args
+    return _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb,
+                       R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
+
+
+@numba.njit(cache=True)
 def _patchmatch(xs, ys, index, xn, e1, e2, lo, hi, ws, wr, wsum, var, radius, step, fx, fy, ref,
                 nb, R, t, K, dist, size, img, mask, head_z, margin, max_tilt, iterations,
                 refine_steps, seed, best_k):
-    np.random.seed(seed)
-    buf = np.empty(nb.shape[0])
-    P = xs.shape[0]
-    depth = np.empty(P)
-    tilt = np.empty(P)
-    cost = np.empty(P)
-    for p in range(P):
-        depth[p] = lo[p] + np.random.random() * (hi[p] - lo[p])
-        tilt[p] = (2.0 * np.random.random() - 1.0) * max_tilt
-        cost[p] = _patch_cost(p, depth[p], tilt[p], xn, e1, e2, ws, wr, wsum, var, radius, step,
-                              fx, fy, ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-    H, W = index.shape
-    offs = np.array([[-1, 0], [0, -1], [-1, -1], [1, -1], [-3, 0], [0, -3]])
-    for it in range(iterations):
-        sgn = 1 if it % 2 == 0 else -1
-        for ii in range(P):
-            p = ii if sgn > 0 else P - 1 - ii
-            x, y = xs[p], ys[p]
-            for o in range(offs.shape[0]):
-                qx = x + sgn * offs[o, 0]
-                qy = y + sgn * offs[o, 1]
-                if qx < 0 or qy < 0 or qx >= W or qy >= H:
-                    continue
-                q = index[qy, qx]
-                if q < 0:
-                    continue
-                zp, tp = _plane_transfer(q, p, depth, tilt, xn, e1, e2, max_tilt)
-                if not (zp >= lo[p] and zp <= hi[p]):
-                    continue
-                if abs(zp - depth[p]) < 1e-5 and abs(tp - tilt[p]) < 1e-3:
-                    continue
-                c = _patch_cost(p, zp, tp, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
-                                ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-            dz = 0.25 * (hi[p] - lo[p]) / (1.0 + it)
-            dt = 0.5 * max_tilt / (1.0 + it)
-            for _ in range(refine_steps):
-                zp = depth[p] + (2.0 * np.random.random() - 1.0) * dz
-                tp = tilt[p] + (2.0 * np.random.random() - 1.0) * dt
-                dz *= 0.5
-                dt *= 0.5
-                if zp < lo[p] or zp > hi[p]:
-                    continue
-                tp = max(-max_tilt, min(max_tilt, tp))
-                c = _patch_cost(p, zp, tp, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
-                                ref, nb, R, t, K, dist, size, img, mask, head_z, margin, best_k, buf)
-                if c < cost[p]:
-                    depth[p], tilt[p], cost[p] = zp, tp, c
-    return depth, tilt, cost
+    """The patch stereo's search: :func:`dynhair.static.patchmatch.patchmatch` with
+    :func:`_patch_cost` and the plane transfer :func:`_plane_transfer`."""
+    args = (xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy, ref, nb, R, t, K, dist, size,
+            img, mask, head_z, margin, best_k, np.empty(nb.shape[0]))
+    return patchmatch(_patch_cost_of, _plane_transfer, args, xs, ys, index, xn, e1, e2, lo, hi,
+                      max_tilt, iterations, refine_steps, seed)
 
 
 @numba.njit(cache=True)

@@ -35,8 +35,8 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from .camera import Camera
-from .head import Head
+from ..capture.camera import Camera
+from ..capture.head import Head
 from .template_head import TemplateHead, board_on_template, template_head, transform_head
 
 RIM_TRUNCATION_MM = 10.0   # rim pixels farther than this from the silhouette are not head
@@ -330,8 +330,8 @@ def head_fit_line(cap, max_views: int = 3) -> str | None:
     rim distance (:func:`rim_distance_mm`) over the painted masks' (view, frame) pairs (their
     hair is known exactly; at most ``max_views``, about 0.3 s each at 640×480). None when the
     capture has no painted masks."""
-    from .format import read_mask
-    from .head import head_to_world
+    from ..capture.format import read_mask
+    from ..capture.head import head_to_world
 
     pairs = [(v, f, p) for v, frames in sorted(cap.masks.items())
              for f, p in sorted(frames.items())][:max_views]

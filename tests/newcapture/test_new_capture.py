@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from dynhair.capture import load_capture, write_video
 from dynhair.capture.head import head_to_world
-from dynhair.capture.new_capture import NewCaptureError, new_capture
+from dynhair.newcapture.assemble import NewCaptureError, new_capture
 from dynhair.synth import make_capture
 
 

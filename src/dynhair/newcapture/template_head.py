@@ -10,7 +10,7 @@ hairline), its parting line the mannequin's centre parting.
 Template coordinates are the mannequin's head coordinates: metres, z up, the face looks
 toward −y, origin at the cranium centre. :func:`board_on_template` says where a chessboard
 of any size would sit on the template's face (the mannequin's card placement), which is
-what :mod:`dynhair.capture.head_fit` aligns to the board it finds in the images.
+what :mod:`dynhair.newcapture.head_fit` aligns to the board it finds in the images.
 
 Examples
 --------
@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .head import Head
+from ..capture.head import Head
 
 NECK_CUT_Z = -0.15        # template z of the flat cut across the neck (m)
 CHIN_Z = -0.115           # below this the template is neck: it is not fitted to silhouettes

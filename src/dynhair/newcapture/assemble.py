@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera
-from .views import VIDEO_SUFFIXES
+from ..capture.camera import Camera
+from ..capture.views import VIDEO_SUFFIXES
 
 _FRAME_FILE = re.compile(r"^(\d+)\.(png|jpg|jpeg|tif|tiff|exr)$", re.IGNORECASE)
 
@@ -97,7 +97,7 @@ def _video_fps(path: Path) -> float | None:
 
 def scan_views(folder) -> tuple[dict[str, ViewInput], list[str]]:
     """The views in ``folder``: ``({name: ViewInput}, problems)``."""
-    from .video import open_frames
+    from ..capture.video import open_frames
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -214,10 +214,16 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
     fps : frame rate, overriding the videos' (needed for frame folders).
     fit_report : optional ``callable(str)`` told how the template was placed.
     """
-    from .format import read_mask, write_capture_json
-    from .head import read_obj, read_scalp_json, write_head_motion_json, write_obj, write_scalp_json
-    from .load import load_capture
-    from .video import open_frames
+    from ..capture.format import read_mask, write_capture_json
+    from ..capture.head import (
+        read_obj,
+        read_scalp_json,
+        write_head_motion_json,
+        write_obj,
+        write_scalp_json,
+    )
+    from ..capture.load import load_capture
+    from ..capture.video import open_frames
 
     out = Path(out)
     cameras = read_cameras_json(cameras_json)
