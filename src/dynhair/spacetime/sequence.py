@@ -40,6 +40,7 @@ import numpy as np
 from .em import EMParams
 from .frame import GrowParams
 from .lengths import preferred_lengths
+from .regrow import RegrowParams, preferred_with_regrown, reference_frame, regrown_of
 from .steps import (
     EMFrame,
     GrownFrame,
@@ -76,6 +77,8 @@ class SpacetimeParams:
         was last computed); below it, the next iteration reads the stored one.
     warm_start : the E-step's warps start from frame t's current strands (when
         :func:`dynhair.predict.predict.predict_strands` takes ``start=``).
+    regrow : RegrowParams of the second growing pass (:mod:`dynhair.spacetime.regrow`, on
+        the reference frame, carried to the others), or None: the field-grown strands only.
     """
 
     grow: GrowParams = GrowParams()
@@ -90,6 +93,7 @@ class SpacetimeParams:
     hull: bool = True
     visibility_refresh_m: float = 0.001
     warm_start: bool = True
+    regrow: RegrowParams | None = RegrowParams()
 
     def digest(self) -> str:
         text = json.dumps(asdict(self), sort_keys=True, default=str)
@@ -253,12 +257,16 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
     clock = time.perf_counter()
     summaries = [GrownFrame.load(work / "grow" / f"f{t:06d}.npz", strands=False, field=False)
                  for t in frames]               # lengths, valid counts and warp counts only
-    pref = preferred_lengths(np.stack([g.lengths for g in summaries]))
+    ref = reference_frame(t0, T)
+    regrown = (regrown_of(GrownFrame.load(work / "grow" / f"f{ref:06d}.npz", field=False), ref)
+               if params.regrow is not None else None)
+    pref = preferred_with_regrown(preferred_lengths(np.stack([g.lengths for g in summaries])),
+                                  regrown)
     for t in frames:
         path = work / "em" / f"p00_f{t:06d}.npz"
         if not path.exists():
             grown = GrownFrame.load(work / "grow" / f"f{t:06d}.npz", field=False)
-            initial_strands(inputs, t, grown, pref, params).save(path)
+            initial_strands(inputs, t, grown, pref, params, regrown).save(path)
     add({"lengths": time.perf_counter() - clock})
     # 4. EM, one iteration (pass) at a time over every frame
     deltas = [int(d) for d in params.em.deltas]

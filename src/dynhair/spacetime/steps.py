@@ -45,6 +45,7 @@ from .em import (
 from .frame import frame_strands
 from .grid import VoxelGrid
 from .lengths import strand_lengths, trim_strands
+from .regrow import reference_frame, regrow_frame
 
 __all__ = ["GrownFrame", "EMFrame", "grow_frame", "corrected_strands", "initial_strands",
            "em_frame_pass",
@@ -103,6 +104,9 @@ class GrownFrame:
     grid : VoxelGrid of the field.
     direction : (X, Y, Z, 3) float16 direction field (what the M-step samples).
     warp : dict, ``{Δ: [isocurves tried, kept]}`` of the ribbon warps.
+    regrown : (R,) int64, the strands the second growing pass replaced in this frame (the
+        sequence's reference frame only, :mod:`dynhair.spacetime.regrow`); empty elsewhere.
+    regrow_stats : dict, that pass's counts.
     """
 
     strands: np.ndarray
@@ -111,6 +115,8 @@ class GrownFrame:
     grid: VoxelGrid | None = None
     direction: np.ndarray | None = None
     warp: dict = field(default_factory=dict)
+    regrown: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    regrow_stats: dict = field(default_factory=dict)
 
     def save(self, path) -> None:
         """One ``.npz``: the strands stored by their valid points only (CSR)."""
@@ -120,6 +126,9 @@ class GrownFrame:
                   "k": np.int64(self.strands.shape[1]), "lengths": self.lengths,
                   "warp": np.frombuffer(json.dumps(self.warp, sort_keys=True).encode(),
                                         np.uint8)}
+        if len(self.regrown):
+            arrays.update(regrown=np.asarray(self.regrown, np.int64), regrow_stats=np.frombuffer(
+                json.dumps(self.regrow_stats, sort_keys=True).encode(), np.uint8))
         if self.grid is not None:
             arrays.update(origin=self.grid.origin, voxel=np.float64(self.grid.voxel),
                           shape=np.asarray(self.grid.shape), direction=self.direction)
@@ -142,7 +151,10 @@ class GrownFrame:
                 grid = VoxelGrid(z["origin"], float(z["voxel"]), tuple(int(s) for s in z["shape"]))
                 direction = z["direction"]
             warp = json.loads(z["warp"].tobytes().decode()) if "warp" in z.files else {}
-            return cls(pos, valid, z["lengths"], grid, direction, warp)
+            regrown = z["regrown"] if "regrown" in z.files else np.zeros(0, np.int64)
+            stats = (json.loads(z["regrow_stats"].tobytes().decode())
+                     if "regrow_stats" in z.files else {})
+            return cls(pos, valid, z["lengths"], grid, direction, warp, regrown, stats)
 
 
 def grow_frame(inputs, t: int, params, ribbons: dict,
@@ -191,16 +203,25 @@ def grow_frame(inputs, t: int, params, ribbons: dict,
     dirs = np.asarray(inputs.root_dirs_head, np.float64) @ R.T
     head_v = None if inputs.head_vertices is None else inputs.head_vertices @ R.T + Th
 
-    def grow(r):
+    def grow(r, second_pass=False):
         fs = frame_strands(r.points, r.offsets, roots, dirs, head_v, inputs.head_faces,
                            params.grow, None, ribbon_confidence=r.confidence, hull=hull)
-        g = GrownFrame(fs.strands, fs.valid, strand_lengths(fs.strands, fs.valid), fs.grid,
-                       fs.direction.astype(np.float16), warp)
+        strands, valid, ids, stats = fs.strands, fs.valid, np.zeros(0, np.int64), {}
+        if second_pass:
+            strands, valid, ids, stats = regrow_frame(fs, ribbons[t], roots, head_v,
+                                                      inputs.head_faces, params)
+        g = GrownFrame(strands, valid, strand_lengths(strands, valid), fs.grid,
+                       fs.direction.astype(np.float16), warp, ids, stats)
         return g, fs.seconds
 
-    grown, s = grow(rib)
+    clock = time.perf_counter()
+    regrow_here = (getattr(params, "regrow", None) is not None
+                   and t == reference_frame(inputs.first_frame, inputs.num_frames))
+    grown, s = grow(rib, regrow_here)
     secs["fields"] = s.get("grid", 0) + s.get("direction", 0) + s.get("distance", 0)
     secs["grow"] = s.get("grow", 0)
+    if regrow_here:
+        secs["regrow"] = time.perf_counter() - clock - sum(s.values())
     base = None
     if params.baseline:
         base, s = grow(ribbons[t])
@@ -273,8 +294,16 @@ def corrected_strands(grown: GrownFrame, preferred, points: int):
     return s, np.isfinite(s).all(axis=(1, 2))
 
 
-def initial_strands(inputs, t: int, grown: GrownFrame, preferred, params) -> EMFrame:
-    """S_0 of frame t (§5.2–§5.3): :func:`corrected_strands` and their visibility at t."""
+def initial_strands(inputs, t: int, grown: GrownFrame, preferred, params,
+                    regrown: dict | None = None) -> EMFrame:
+    """S_0 of frame t (§5.2–§5.3): :func:`corrected_strands` and their visibility at t.
+
+    ``regrown`` (:func:`dynhair.spacetime.regrow.regrown_of`, the reference frame's second
+    growing pass): those strands are the reference frame's, moved with the head to t."""
+    if regrown is not None and len(regrown["ids"]):
+        from .regrow import with_regrown
+
+        grown = with_regrown(grown, regrown, inputs.head_motion(int(regrown["frame"]), t))
     s0, valid = corrected_strands(grown, preferred, params.points)
     vis = _visibility(inputs, s0, valid, t) if params.visibility else None
     return EMFrame(s0, valid, vis)

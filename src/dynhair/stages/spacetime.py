@@ -49,6 +49,7 @@ import numpy as np
 from dynhair.pipeline.stage import Item, Stage
 from dynhair.spacetime.em import EMParams
 from dynhair.spacetime.frame import GrowParams
+from dynhair.spacetime.regrow import RegrowParams
 from dynhair.spacetime.sequence import SequenceInputs, SpacetimeParams
 from dynhair.spacetime.warping import load_ribbons
 from dynhair.stages.preprocess import load_head_track, load_mask, load_roots
@@ -101,6 +102,8 @@ class SpacetimeConfig:
         occlude as the whole hair in the warps' visibility
         (:attr:`~dynhair.spacetime.sequence.SequenceInputs.hair_fibres`); 0: one fibre per
         strand.
+    regrow : the second growing pass (:mod:`dynhair.spacetime.regrow`) on the middle frame of
+        the run, or None.
     motion : §4.2 target source of the warps and the E-step: ``"paths"`` (the §4.1 motion
         paths of the ``paths`` stage, the paper's), ``"flow"`` (each view's DIS flow,
         :class:`dynhair.motion.flow.DenseFlow`) or ``"both"``.
@@ -123,6 +126,7 @@ class SpacetimeConfig:
     visibility_refresh_m: float = 0.001
     warm_start: bool = True
     hair_fibres: int = 0
+    regrow: RegrowParams | None = RegrowParams()
 
     def __post_init__(self):
         if self.motion not in MOTION_SOURCES:
@@ -139,7 +143,7 @@ class SpacetimeConfig:
                                warp_min_paths=self.warp_min_paths, points=self.points,
                                visibility=self.visibility, baseline=self.baseline,
                                hull=self.hull, visibility_refresh_m=self.visibility_refresh_m,
-                               warm_start=self.warm_start)
+                               warm_start=self.warm_start, regrow=self.regrow)
 
 
 def gt_ribbons_stage(item: Item, config: GTRibbonsConfig, ctx, out: Path) -> None:
@@ -329,6 +333,12 @@ def spacetime_lengths_stage(item: Item, config: SpacetimeConfig, ctx, out: Path)
     import time
 
     from dynhair.spacetime.lengths import preferred_lengths
+    from dynhair.spacetime.regrow import (
+        preferred_with_regrown,
+        reference_frame,
+        regrown_of,
+        save_regrown,
+    )
     from dynhair.spacetime.steps import GrownFrame
 
     clock = time.perf_counter()
@@ -337,6 +347,12 @@ def spacetime_lengths_stage(item: Item, config: SpacetimeConfig, ctx, out: Path)
     for name, file in (("preferred", GROWN), ("baseline", BASELINE))[:2 if config.baseline else 1]:
         arrays[name] = preferred_lengths(np.stack([
             GrownFrame.load(f / file, strands=False, field=False).lengths for f in folders]))
+    if config.regrow is not None:     # the reference frame's second pass, for every S_0
+        ref = reference_frame(ctx.frame_range.start, len(ctx.frame_range))
+        regrown = regrown_of(GrownFrame.load(ctx.input(STAGE_GROW, Item(frame=ref)) / GROWN,
+                                             field=False), ref)
+        arrays["preferred"] = preferred_with_regrown(arrays["preferred"], regrown)
+        arrays.update(save_regrown(regrown))
     np.savez(out / LENGTHS, **arrays)
     return {"lengths": time.perf_counter() - clock}
 
@@ -349,11 +365,15 @@ def spacetime_init_stage(item: Item, config: SpacetimeConfig, ctx, out: Path) ->
     from dynhair.spacetime.steps import GrownFrame, initial_strands
 
     clock = time.perf_counter()
+    from dynhair.spacetime.regrow import load_regrown
+
     inputs = _cached_inputs(ctx, config, paths=False)
     with np.load(ctx.input(STAGE_LENGTHS) / LENGTHS) as z:
         pref = z["preferred"]
+        regrown = load_regrown(z)
     grown = GrownFrame.load(ctx.input(STAGE_GROW) / GROWN, field=False)
-    initial_strands(inputs, item.frame, grown, pref, config.params()).save(out / EM_FILE)
+    initial_strands(inputs, item.frame, grown, pref, config.params(), regrown).save(
+        out / EM_FILE)
     return {"lengths": time.perf_counter() - clock}
 
 
