@@ -9,8 +9,8 @@ this test) — and checked against the floors below (bottom up; nothing imports 
 2. the algorithms: ``orient``, ``preprocess``, ``motion`` (§4.1), ``predict`` (§4.2),
    ``static`` (§3), ``spacetime`` (§5), ``export``, ``calibrate`` (the rig, from a board);
 3. ``synth`` (synthetic captures), ``newcapture`` (a capture folder from a real rig's videos,
-   calibration and the template head, which is synth's mannequin), then ``evaluate`` (metrics; may use synth's stand-ins),
-   ``figures`` (pictures);
+   calibration and the template head, which is synth's mannequin), then ``evaluate``
+   (metrics; may use synth's stand-ins), ``figures`` (pictures);
    ``pipeline`` (the framework: it knows the capture, nothing else);
 4. ``stages``: the stage adapters, the only place besides ``cli`` that imports ``pipeline``;
 5. ``bench`` (and its §3 and §5 sections, ``bench_static`` and ``bench_strands``), ``report``,
