@@ -239,3 +239,57 @@ class DynamicStrands:
         k = pos.shape[1]
         keep = (np.arange(k)[None, :] < counts[:, None]).ravel()
         return StrandSet(pos.reshape(-1, 3)[keep], np.concatenate([[0], np.cumsum(counts)]))
+
+
+def resample_polylines_every(points, offsets, spacing_m: float):
+    """Resample ragged polylines every ``spacing_m`` of arc length (ends kept).
+
+    Parameters
+    ----------
+    points : (P, 3) float array
+        Vertices, metres.
+    offsets : (C+1,) int array
+        CSR offsets; polylines of fewer than 2 points are dropped.
+    spacing_m : float
+        Spacing, metres.
+
+    Returns
+    -------
+    points : (Q, 3) float64
+        Samples: 0, spacing, 2·spacing, … along each polyline, and its last vertex.
+    offsets : (C'+1,) int64
+        CSR offsets of the kept polylines.
+    vertex : (Q,) int64
+        Index into ``points`` of the input vertex nearest (along the polyline) to each sample.
+
+    Examples
+    --------
+    >>> p, o, v = resample_polylines_every(np.array([[0, 0, 0], [0, 0, 0.0025]]), [0, 2], 0.001)
+    >>> p[:, 2].round(4).tolist(), v.tolist()
+    ([0.0, 0.001, 0.002, 0.0025], [0, 0, 1, 1])
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    o = np.asarray(offsets, np.int64)
+    cnt = np.diff(o)
+    keep = np.flatnonzero(cnt >= 2)
+    if len(keep) == 0 or spacing_m <= 0:
+        return np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(0, np.int64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)          # across polylines too: unused
+    cum = np.concatenate([[0.0], np.cumsum(seg)])            # global arc at every vertex
+    start, end = o[keep], o[keep + 1] - 1
+    length = cum[end] - cum[start]
+    n = np.floor(length / spacing_m + 1e-9).astype(np.int64) + 1
+    extra = length - (n - 1) * spacing_m > 1e-9 * (1 + length)        # add the last vertex
+    total = n + extra
+    sid = np.repeat(np.arange(len(keep)), total)
+    first = np.concatenate([[0], np.cumsum(total)[:-1]])
+    local = np.arange(total.sum()) - first[sid]
+    arc = np.minimum(local * spacing_m, length[sid])
+    garc = cum[start[sid]] + arc
+    j = np.searchsorted(cum, garc, side="right") - 1
+    j = np.clip(j, start[sid], end[sid] - 1)
+    c0, c1 = cum[j], cum[j + 1]
+    w = np.clip(np.where(c1 > c0, (garc - c0) / np.where(c1 > c0, c1 - c0, 1.0), 0.0), 0, 1)
+    out = p[j] + w[:, None] * (p[j + 1] - p[j])
+    vertex = j + (w >= 0.5)
+    return out, np.concatenate([[0], np.cumsum(total)]).astype(np.int64), vertex

@@ -122,7 +122,7 @@ def _tangents(points, offsets) -> np.ndarray:
 def _strand_samples(strands, valid, spacing_m=0.001):
     """Points every ``spacing_m`` along the valid part of every strand, their unit tangents
     and strand ids."""
-    from ..evaluate.strands import polyline_tangents, resample_polylines_every
+    from ..strands import resample_polylines_every
 
     s = np.asarray(strands, np.float64)
     v = np.clip(np.asarray(valid, np.int64), 0, s.shape[1])
@@ -132,7 +132,7 @@ def _strand_samples(strands, valid, spacing_m=0.001):
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
     pts, off, _ = resample_polylines_every(s[keep][mask], np.r_[0, np.cumsum(v[keep])],
                                            spacing_m)
-    tan = polyline_tangents(pts, off)
+    tan = _tangents(pts, off)
     ids = np.repeat(np.flatnonzero(keep), np.diff(off))
     return pts, tan, ids
 
