@@ -330,7 +330,8 @@ def _prediction_section(work: Path, quick: bool, blender_dev, blender_shake=None
 
 
 SECTIONS = ("capture", "simulation", "preprocess", "motion", "prediction", "prediction_former",
-            "ribbons", "depth_ladder", "static_speed", "strands", "strands_former")
+            "ribbons", "depth_ladder", "static_speed", "strands", "strands_former",
+            "calibration")
 #: the heading (prefix) of the BENCHMARKS.md section each name of SECTIONS writes
 HEADINGS = {"capture": "## Synthetic capture", "simulation": "## Simulation stability",
             "preprocess": "## §3 preprocessing", "motion": "## Motion paths (§4.1)",
@@ -339,7 +340,8 @@ HEADINGS = {"capture": "## Synthetic capture", "simulation": "## Simulation stab
             "ribbons": "## Directed hair ribbons (§3)", "depth_ladder": "## §3 depth ladder",
             "static_speed": "## §3 speed against the former code",
             "strands": "## Spacetime strands (§5)",
-            "strands_former": "## §5 speed against the former code"}
+            "strands_former": "## §5 speed against the former code",
+            "calibration": "## Rig calibration"}
 #: one-off sections of BENCHMARKS.md that a section's rerun replaces (dropped from the file)
 SUPERSEDED = {"ribbons": ("## §3 speed per frame·view (issue 23)",
                           "## §3 ribbons with the issue 23 default")}
@@ -457,6 +459,10 @@ def run_benchmarks(out_path="BENCHMARKS.md", quick: bool = False, blender_dev=No
         from .bench_static import static_speed_section
 
         blocks["## §3 speed against the former code"] = static_speed_section(work, quick, rig)
+    if "calibration" in want:
+        from .bench_calibration import calibration_section
+
+        blocks["## Rig calibration"] = calibration_section(work, quick)
     if want & {"strands", "strands_former"}:
         from .bench_strands import former_section, spacetime_section
 
