@@ -33,7 +33,7 @@ import numpy as np
 
 from .geometry import THRESHOLDS, PrecisionRecall, match_oriented, polyline_tangents
 
-__all__ = ["StrandScores", "per_frame_ceiling", "resample_polylines_every",
+__all__ = ["StrandScores", "per_frame_ceiling", "resample_polylines_every", "ribbon_support",
            "score_sequence", "score_strands"]
 
 
@@ -231,6 +231,74 @@ def score_strands(strands, valid, gt_strands, gt_seen_by=None, *, min_views: int
             tab[signed, key] = rows
     return StrandScores(tab[True, False], tab[False, False], tab[True, True], tab[False, True],
                         len(s), int((v >= 2).sum()), float(seen.mean()) if len(seen) else 0.0)
+
+
+def ribbon_support(strands, valid, ribbon_points, *, near_m: float = 0.002,
+                   band_m: float = 0.010, spacing_m: float = 0.001, gt_strands=None,
+                   dist_m: float = 0.003, angle_deg: float = 30.0,
+                   max_queries: int | None = 100_000, seed: int = 0) -> dict:
+    """How much of the strands' length the frame's ribbons support: measured vs inferred.
+
+    §5 grows strands through the direction field, which is diffused from the ribbons into
+    the visual hull of the hair masks: a strand point within ``near_m`` of a ribbon point
+    follows what §3 measured; farther, it is inferred (``band_m``: the distance within which
+    §5.2 grows on the interior distance alone; beyond it, only the hull lets it grow).
+
+    Parameters
+    ----------
+    strands : (N, K, 3) float, metres; valid : (N,) int, valid leading points.
+    ribbon_points : (P, 3) float, metres, the frame's ribbon points (§3's, not the warped).
+    near_m, band_m : the two distances, metres.
+    spacing_m : resampling of the strands, metres (shares are of length).
+    gt_strands : (M, K', 3) float or None: with GT, also the precision of each part at
+        ``dist_m`` / ``angle_deg`` (signed tangents, against all GT points).
+    max_queries, seed : a random subset of strand samples scored (as :func:`score_strands`).
+
+    Returns
+    -------
+    dict: ``near`` (share of strand length within ``near_m`` of a ribbon point), ``band``
+    (within ``band_m``, not near), ``hull`` (beyond ``band_m``), ``length_m`` (total), and with
+    GT ``precision_near``, ``precision_inferred`` (band + hull; NaN for an empty part).
+
+    Examples
+    --------
+    >>> z = np.linspace(0, -0.1, 11)
+    >>> s = np.stack([np.zeros(11), np.zeros(11), z], 1)[None]
+    >>> zr = np.linspace(0, -0.05, 51)                    # ribbons on the root half, 1 mm off
+    >>> rib = np.stack([np.full(51, 0.001), np.zeros(51), zr], 1)
+    >>> r = ribbon_support(s, [11], rib)
+    >>> round(r["near"], 1), round(r["band"] + r["hull"], 1)
+    (0.5, 0.5)
+    """
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(strands, np.float64)
+    v = np.clip(np.asarray(valid, np.int64).reshape(-1), 0, x.shape[1])
+    mask = np.arange(x.shape[1])[None] < v[:, None]
+    pts, off, _ = resample_polylines_every(x[mask], np.concatenate([[0], np.cumsum(v)]),
+                                           spacing_m)
+    out = {"near": 0.0, "band": 0.0, "hull": 0.0, "length_m": 0.0}
+    if len(pts) == 0:
+        return out
+    rng = np.random.default_rng(seed)
+    pick = (np.arange(len(pts)) if max_queries is None or len(pts) <= max_queries
+            else np.sort(rng.choice(len(pts), int(max_queries), replace=False)))
+    rib = np.asarray(ribbon_points, np.float64).reshape(-1, 3)
+    d = (cKDTree(rib).query(pts[pick], distance_upper_bound=band_m)[0] if len(rib)
+         else np.full(len(pick), np.inf))
+    near, band = d <= near_m, (d > near_m) & (d <= band_m)
+    out.update(near=float(near.mean()), band=float(band.mean()),
+               hull=float(1.0 - near.mean() - band.mean()),
+               length_m=float(len(pts) - (len(off) - 1)) * spacing_m)
+    if gt_strands is not None:
+        g = np.asarray(gt_strands, np.float64)
+        gp, go, _ = resample_polylines_every(g.reshape(-1, 3), np.arange(len(g) + 1) * g.shape[1],
+                                             spacing_m)
+        hit = match_oriented(pts[pick], polyline_tangents(pts, off)[pick], gp,
+                             polyline_tangents(gp, go), ((dist_m, angle_deg),))[:, 0, 0]
+        out["precision_near"] = float(hit[near].mean()) if near.any() else float("nan")
+        out["precision_inferred"] = float(hit[~near].mean()) if (~near).any() else float("nan")
+    return out
 
 
 def score_sequence(strands, valid, gt_strands, gt_seen_by=None, **options

@@ -338,13 +338,21 @@ def format_sequence_table(results: dict) -> str:
     >>> print(format_sequence_table({"gt_jitter_mm": 0.2, "strands.zarr": row}).splitlines()[2])
     | final (EM) | 0.70 | 0.80 | 0.60 | 1.20 | 95 % | 30 % |
     """
+    rows = {k: r for k, r in results.items() if isinstance(r, dict) and "f1" in r}
+    support = any("ribbon_support" in r for r in rows.values())
     lines = ["| strands | F1 | precision | recall (seen by 2 views) | jitter / GT | "
-             "identity kept | motion error / no motion |", "|---|---|---|---|---|---|---|"]
-    for name, r in results.items():
-        if not isinstance(r, dict):
-            continue
+             "identity kept | motion error / no motion |"
+             + (" length near ribbons (P) | inferred (P) |" if support else ""),
+             "|---|---|---|---|---|---|---|" + ("---|---|" if support else "")]
+    for name, r in rows.items():
         jit = r.get("jitter_ratio")
-        lines.append(f"| {_STORE_LABELS.get(name, name)} | {r['f1']:.2f} | {r['precision']:.2f} "
-                     f"| {r['recall']:.2f} | {'n/a' if jit is None else f'{jit:.2f}'} | "
-                     f"{100 * r['identity']:.0f} % | {100 * r['motion']['share']:.0f} % |")
+        line = (f"| {_STORE_LABELS.get(name, name)} | {r['f1']:.2f} | {r['precision']:.2f} "
+                f"| {r['recall']:.2f} | {'n/a' if jit is None else f'{jit:.2f}'} | "
+                f"{100 * r['identity']:.0f} % | {100 * r['motion']['share']:.0f} % |")
+        if support:
+            s = r.get("ribbon_support") or {}
+            line += (f" {100 * s['near']:.0f} % ({s.get('precision_near', float('nan')):.2f}) | "
+                     f"{100 * (1 - s['near']):.0f} % "
+                     f"({s.get('precision_inferred', float('nan')):.2f}) |" if s else " | |")
+        lines.append(line)
     return "\n".join(lines)

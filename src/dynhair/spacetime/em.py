@@ -69,7 +69,7 @@ from .grid import VoxelGrid, sample_trilinear
 
 __all__ = ["EMParams", "EMResult", "gaussian_weights", "resample_uniform", "e_step_average",
            "e_step_spread",
-           "m_step", "m_step_energy", "make_warp", "optimize_sequence"]
+           "m_step", "m_step_energy", "m_step_terms", "make_warp", "optimize_sequence"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,16 @@ class EMParams:
         converging solver of :mod:`dynhair.predict.solve`), so a few suffice: on the demo
         (2500 strands, frame 8, pass 1) 3 instead of 10 moved the E-step's result by 0.034 mm
         on average and took 40 % less CPU.
+    ribbon_weight : λ of the M-step's ribbon data term
+        (:mod:`dynhair.spacetime.ribbon_term`: each free strand point pulled onto the
+        nearest agreeing ribbon point of its frame, robustly), against the pull to the
+        E-step average (1); 0: eq. 7 alone, the paper's M-step.
+    ribbon_radius_m, ribbon_scale_m, ribbon_max_angle_deg : the term's R (farthest ribbon
+        point that pulls), Cauchy scale c and θ_max (:class:`RibbonTermParams`).
+    descent : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`) keeps a
+        strand's previous estimate where the M-step's result has a higher objective
+        (``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖²`` + eq. 7's direction term + the ribbon term, the
+        energy it logs) under the current warps, so no accepted step raises it.
     """
 
     deltas: tuple = (-3, -2, -1, 0, 1, 2, 3)
@@ -118,6 +128,18 @@ class EMParams:
     tolerance: float = 0.01
     stop_change_m: float = 0.001
     warp_iterations: int = 3
+    ribbon_weight: float = 0.0
+    ribbon_radius_m: float = 0.004
+    ribbon_scale_m: float = 0.0015
+    ribbon_max_angle_deg: float = 45.0
+    descent: bool = True
+
+    def ribbon_term(self):
+        """The :class:`dynhair.spacetime.ribbon_term.RibbonTermParams` of these parameters."""
+        from .ribbon_term import RibbonTermParams
+
+        return RibbonTermParams(self.ribbon_weight, self.ribbon_radius_m, self.ribbon_scale_m,
+                                self.ribbon_max_angle_deg)
 
     def __post_init__(self):
         if 0 not in self.deltas:
@@ -259,9 +281,44 @@ def _steps(target) -> np.ndarray:
     return np.linalg.norm(np.diff(target, axis=1), axis=2).sum(1) / (target.shape[1] - 1)
 
 
+def m_step_terms(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.0,
+                 step=None, at=None, ribbons=None) -> dict:
+    """The M-step's energy of strands ``x``, term by term (m² per strand).
+
+    Parameters
+    ----------
+    x, target, grid, field, alpha_direction, step, at : as :func:`m_step_energy`.
+    ribbons : :class:`dynhair.spacetime.ribbon_term.RibbonPoints` or None, frame t's
+        ribbons with their term's parameters (its ``params.weight`` λ).
+
+    Returns
+    -------
+    dict of (N,) float64: ``direction`` (α Σ ‖Δx − εV‖²), ``data`` (Σ ‖x − ξ*‖²),
+    ``ribbon`` (λ Σ ρ_i, 0 without ribbons), ``total`` (their sum, what :func:`m_step`
+    minimises).
+    """
+    from .ribbon_term import strand_ribbon_energy
+
+    x = np.asarray(x, np.float64)
+    target = np.asarray(target, np.float64)
+    n, k = x.shape[:2]
+    h = _steps(target) if step is None else np.asarray(step, np.float64)
+    at = x if at is None else np.asarray(at, np.float64)
+    v = _unit_field(grid, field, at[:, :-1].reshape(-1, 3)).reshape(n, k - 1, 3)
+    edge = np.diff(x, axis=1) - h[:, None, None] * v
+    out = {"direction": alpha_direction * (edge ** 2).sum((1, 2)),
+           "data": ((x[:, 1:] - target[:, 1:]) ** 2).sum((1, 2)),
+           "ribbon": np.zeros(n)}
+    if ribbons is not None and ribbons.params.weight > 0 and n:
+        out["ribbon"] = ribbons.params.weight * strand_ribbon_energy(x, ribbons)
+    out["total"] = out["direction"] + out["data"] + out["ribbon"]
+    return out
+
+
 def m_step_energy(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.0,
-                  step=None, at=None) -> np.ndarray:
-    """Eq. 7's energy of strands ``x`` against the E-step average ``target``.
+                  step=None, at=None, ribbons=None) -> np.ndarray:
+    """Eq. 7's energy of strands ``x`` against the E-step average ``target`` (plus the
+    ribbon data term with ``ribbons``).
 
     Parameters
     ----------
@@ -272,20 +329,13 @@ def m_step_energy(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.
     alpha_direction : weight of the direction term.
     step : (N,) float or None, ε per strand (default: the length of ``target`` / (K − 1)).
     at : (N, K, 3) or None, where V is sampled (default ``x``: the energy of a fixed point).
+    ribbons : RibbonPoints or None (:func:`m_step_terms`).
 
     Returns
     -------
     (N,) float64 energy per strand, m².
     """
-    x = np.asarray(x, np.float64)
-    target = np.asarray(target, np.float64)
-    n, k = x.shape[:2]
-    h = _steps(target) if step is None else np.asarray(step, np.float64)
-    at = x if at is None else np.asarray(at, np.float64)
-    v = _unit_field(grid, field, at[:, :-1].reshape(-1, 3)).reshape(n, k - 1, 3)
-    edge = np.diff(x, axis=1) - h[:, None, None] * v
-    return (alpha_direction * (edge ** 2).sum((1, 2))
-            + ((x[:, 1:] - target[:, 1:]) ** 2).sum((1, 2)))
+    return m_step_terms(x, target, grid, field, alpha_direction, step, at, ribbons)["total"]
 
 
 def _banded(k: int, alpha: float) -> np.ndarray:
@@ -300,7 +350,7 @@ def _banded(k: int, alpha: float) -> np.ndarray:
 
 
 def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 1.0,
-           iterations: int = 3, start=None):
+           iterations: int = 3, start=None, ribbons=None):
     """Eq. 7: align E-step averages with the direction field, roots fixed (§5.3 M-step).
 
     Parameters
@@ -311,13 +361,19 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
         unit, it is normalised where sampled).
     roots : (N, 3) float or None, metres, the fixed roots (default ``target[:, 0]``).
     alpha_direction : weight of the direction term (paper: 1).
-    iterations : re-samplings of V at the current estimate, each followed by one exact solve.
+    iterations : re-samplings of V (and re-matchings of the ribbons) at the current
+        estimate, each followed by one exact solve.
     start : (N, K, 3) or None, where V is first sampled (default ``target``).
+    ribbons : :class:`dynhair.spacetime.ribbon_term.RibbonPoints` or None: with a weight
+        λ > 0 (its ``params``), also pull each free point onto the nearest agreeing ribbon
+        point of the frame (:mod:`dynhair.spacetime.ribbon_term`; reweighted least
+        squares: a per-point diagonal on the same tridiagonal system).
 
     Returns
     -------
     aligned : (N, K, 3) float64, metres, roots exactly ``roots``.
-    energy : (N,) float64, eq. 7 at ``aligned`` with V sampled there, m².
+    energy : (N,) float64, the energy minimised (eq. 7, plus the ribbon term with
+        ``ribbons``) at ``aligned`` with V sampled there, m².
 
     References
     ----------
@@ -332,6 +388,8 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
     >>> bool(np.allclose(x[0, 0], s[0, 0])), bool(e[0] < m_step_energy(s, s, g, f)[0])
     (True, True)
     """
+    from .ribbon_term import solve_tridiagonal, strand_tangents
+
     y = np.asarray(target, np.float64)
     if y.ndim != 3 or y.shape[2] != 3 or y.shape[1] < 2:
         raise ValueError(f"target strands must be (N, K >= 2, 3) metres, got {y.shape}")
@@ -341,6 +399,7 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
     r = y[:, 0] if roots is None else np.asarray(roots, np.float64).reshape(n, 3)
     h = _steps(y)
     ab = _banded(k, alpha_direction)
+    pull = ribbons is not None and ribbons.params.weight > 0
     x = y.copy() if start is None else np.asarray(start, np.float64).copy()
     x[:, 0] = r
     for _ in range(max(int(iterations), 1)):
@@ -352,9 +411,18 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
         rhs += b                                            # + edge i-1 → i  (D row i-1)
         rhs[:, :-1] -= b[:, 1:]                             # − edge i → i+1
         rhs[:, 0] += alpha_direction * r
+        if pull:
+            # the ribbon term's quadratic majoriser at x: λ a w ‖x_i − p_i‖²
+            prm = ribbons.params
+            p, a, d = ribbons.match(x[:, 1:].reshape(-1, 3),
+                                    strand_tangents(x)[:, 1:].reshape(-1, 3))
+            w = (prm.weight * a / (1.0 + (d / prm.scale_m) ** 2)).reshape(n, k - 1)
+            rhs += w[..., None] * p.reshape(n, k - 1, 3)
+            x[:, 1:] = solve_tridiagonal(ab[1][None] + w, -alpha_direction, rhs)
+            continue
         sol = solveh_banded(ab, rhs.transpose(1, 0, 2).reshape(k - 1, -1), check_finite=False)
         x[:, 1:] = sol.reshape(k - 1, n, 3).transpose(1, 0, 2)
-    return x, m_step_energy(x, y, grid, field, alpha_direction, h)
+    return x, m_step_energy(x, y, grid, field, alpha_direction, h, ribbons=ribbons)
 
 
 def make_warp(cameras, path_indices, params=None, head_motion: Callable | None = None,
@@ -403,7 +471,8 @@ def _finite(x) -> np.ndarray:
 
 def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
                       params: EMParams = EMParams(), scratch=None, valid=None,
-                      log: Callable | None = None) -> EMResult:
+                      log: Callable | None = None, ribbons_at: Callable | None = None
+                      ) -> EMResult:
     """§5.3 over a whole sequence, streamed frame by frame (EM iterations until it stalls).
 
     Parameters
@@ -423,6 +492,9 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
         intermediate iterations (with ``out``, ping-pong).
     valid : (T, N) bool or None (default: finite in ``initial``).
     log : callable ``log(message: str)`` or None, gets one line per iteration.
+    ribbons_at : callable ``ribbons_at(t) -> RibbonSet`` or None: with
+        ``params.ribbon_weight`` > 0, the M-step's ribbon data term uses frame t's ribbons
+        (``energies`` and the ``direction`` term then include it, as the ``ribbon`` term).
 
     Returns
     -------
@@ -483,10 +555,17 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
             grid, fld = field_at(t)
             x = np.full((N, K, 3), np.nan)
             energy = np.zeros(0)
+            rib = None
+            if ribbons_at is not None and params.ribbon_weight > 0:
+                from .ribbon_term import RibbonPoints
+
+                rib = RibbonPoints.from_ribbons(ribbons_at(t), params.ribbon_term())
             if filled.any():
                 x[filled], energy = m_step(avg[filled], grid, fld, r[filled],
-                                           params.alpha_direction, params.m_iterations)
-                start = m_step_energy(avg[filled], avg[filled], grid, fld, params.alpha_direction)
+                                           params.alpha_direction, params.m_iterations,
+                                           ribbons=rib)
+                start = m_step_energy(avg[filled], avg[filled], grid, fld, params.alpha_direction,
+                                      ribbons=rib)
                 data = ((x[filled][:, 1:] - avg[filled][:, 1:]) ** 2).sum()
                 terms["data"] += float(data)
                 terms["direction"] += float(energy.sum() - data)

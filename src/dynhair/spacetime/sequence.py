@@ -283,7 +283,8 @@ def reconstruct_sequence(inputs: SequenceInputs, work_dir, strands_path,
             em_file(p - 2, t).unlink(missing_ok=True)    # superseded: iteration p is complete
         if todo:
             e = [EMFrame.load(em_file(p, t)).history[-1] for t in frames]
-            say(f"EM iteration {p}: energy {sum(h['energy'] for h in e):.6g} m², E-step spread "
+            say(f"EM iteration {p}: energy {sum(h['energy'] for h in e):.6g} m² (before the "
+                f"M-step {sum(h.get('before', 0.0) for h in e):.6g}), E-step spread "
                 f"{sum(h['spread'] for h in e):.6g} m², mean change "
                 f"{1000 * np.mean([h['change'] for h in e]):.3f} mm, "
                 f"{sum(h['converged'] for h in e)}/{T} frames converged")
@@ -372,11 +373,13 @@ def sequence_summary(seconds: dict, histories: list, warp: list, grown: float, v
             s = warp_sum.setdefault(str(d), [0, 0])
             s[0] += tried
             s[1] += kept
-    terms = [{k: float(sum(e[k] for e in hs)) for k in
-              ("energy", "direction", "data", "spread", "start")} for hs in per_it]
+    terms = [{k: float(sum(e.get(k, 0.0) for e in hs)) for k in
+              ("energy", "before", "eq7", "direction", "data", "ribbon", "spread", "start")}
+             for hs in per_it]
     for tm, hs in zip(terms, per_it):
         tm["converged_frames"] = int(sum(e["converged"] for e in hs))
         tm["visibility_refreshed"] = int(sum(e["refreshed"] for e in hs))
+        tm["kept"] = int(sum(e.get("kept", 0) for e in hs))
     n = len(valid[0]) if valid else 0
     return {"seconds": dict(seconds),
             "seconds_per_frame": {k: v / max(T, 1) for k, v in seconds.items()},

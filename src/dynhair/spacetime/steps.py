@@ -40,6 +40,7 @@ from .em import (
     gaussian_weights,
     m_step,
     m_step_energy,
+    m_step_terms,
     resample_uniform,
 )
 from .frame import frame_strands
@@ -344,15 +345,11 @@ def em_frame_pass(inputs, t: int, sources: dict, field_of_t, params,
     grid, fld = field_of_t
     fld = np.asarray(fld, np.float32)
     x = np.full((N, K, 3), np.nan)
-    terms = {"energy": 0.0, "direction": 0.0, "data": 0.0, "spread": 0.0, "start": 0.0}
+    terms = {"energy": 0.0, "before": 0.0, "eq7": 0.0, "direction": 0.0, "data": 0.0,
+             "ribbon": 0.0, "spread": 0.0, "start": 0.0, "kept": 0}
     if filled.any():
-        x[filled], energy = m_step(avg[filled], grid, fld, r[filled], em.alpha_direction,
-                                   em.m_iterations)
-        start = m_step_energy(avg[filled], avg[filled], grid, fld, em.alpha_direction)
-        data = float(((x[filled][:, 1:] - avg[filled][:, 1:]) ** 2).sum())
-        terms.update(energy=float(energy.sum()), data=data,
-                     direction=float(energy.sum()) - data, spread=float(spread.sum()),
-                     start=float(start.sum()))
+        x[filled], terms = _m_step_frame(inputs, t, avg[filled], spread, r[filled],
+                                         own.strands[filled], own.valid[filled], grid, fld, em)
     both = filled & own.valid
     change = (float(np.linalg.norm(x[both] - own.strands[both], axis=2).mean())
               if both.any() else 0.0)
@@ -369,6 +366,51 @@ def em_frame_pass(inputs, t: int, sources: dict, field_of_t, params,
              "strands": int(filled.sum())}
     return EMFrame(x, filled, vis, moved if params.visibility else 0.0,
                    own.history + [entry]), secs
+
+
+def _m_step_frame(inputs, t: int, target, spread, roots, previous, had_previous, grid, fld,
+                  em) -> tuple[np.ndarray, dict]:
+    """The M-step of frame t's filled strands, judged by the EM objective.
+
+    Each strand's objective under this iteration's warps is ``J = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖²
+    = spread + ‖x − ξ*‖²``, plus eq. 7's direction term and the ribbon term (λ Σ ρ_i, with
+    ``em.ribbon_weight`` > 0 and ``inputs.ribbons``). With ``em.descent`` a strand keeps its
+    previous estimate where the M-step's result has a higher J, so the frame's J under the
+    current warps never rises (``before`` ≥ ``energy``).
+
+    Returns the (M, K, 3) strands and the terms summed over them (m²; ``kept`` counts the
+    strands that kept their previous estimate)."""
+    ribbons = None
+    if em.ribbon_weight > 0 and getattr(inputs, "ribbons", None) is not None:
+        from .ribbon_term import RibbonPoints
+
+        ribbons = RibbonPoints.from_ribbons(inputs.ribbons(t), em.ribbon_term())
+    x, _ = m_step(target, grid, fld, roots, em.alpha_direction, em.m_iterations,
+                  ribbons=ribbons)
+    new = m_step_terms(x, target, grid, fld, em.alpha_direction, ribbons=ribbons)
+    total = new["total"] + spread
+    before = total.copy()
+    keep = np.zeros(len(x), bool)
+    if had_previous.any():
+        prev = np.asarray(previous[had_previous], np.float64)
+        prev[:, 0] = roots[had_previous]
+        old = m_step_terms(prev, target[had_previous], grid, fld, em.alpha_direction,
+                           ribbons=ribbons)
+        before[had_previous] = old["total"] + spread[had_previous]
+    if em.descent and had_previous.any():
+        worse = total[had_previous] > before[had_previous]
+        keep[np.flatnonzero(had_previous)[worse]] = True
+        x[keep] = prev[worse]
+        for k in new:
+            new[k][keep] = old[k][worse]
+        total = np.minimum(total, before)
+    start = m_step_energy(target, target, grid, fld, em.alpha_direction, ribbons=ribbons)
+    terms = {"energy": float(total.sum()), "before": float(before.sum()),
+             "eq7": float((new["direction"] + new["data"]).sum()),
+             "direction": float(new["direction"].sum()), "data": float(new["data"].sum()),
+             "ribbon": float(new["ribbon"].sum()), "spread": float(spread.sum()),
+             "start": float(start.sum()), "kept": int(keep.sum())}
+    return x, terms
 
 
 def _warp(predict_strands, inputs, src: EMFrame, ok, t_from: int, t_to: int, roots_to,

@@ -14,7 +14,10 @@ to score against): ``dynhair demo`` and ``dynhair evaluate --report`` add it wit
 With the ``spacetime`` stage among its inputs (``evaluation_stages(strands=True)``) it also
 writes ``"coverage"``: per view, the share of hair-mask pixels within 2 px of a projected
 strand and the share of projected strand points inside the mask, their mean and worst view
-(:func:`run_coverage`; no ground truth needed).
+(:func:`run_coverage`; no ground truth needed), and ``"ribbon_support"``: per strand store,
+the share of strand length within 2 mm of the frame's ribbons (measured) and beyond
+(inferred: the field's band, the hull only), with each part's precision under GT
+(:func:`run_ribbon_support`; also under ``"strands"`` per store).
 
 ``motion`` and ``prediction`` are None when the capture has no ground truth; the scores are
 those of :mod:`dynhair.evaluate.preprocess`, :func:`dynhair.evaluate.motion_eval.evaluate_motion`
@@ -184,6 +187,10 @@ def evaluation_stage(item: Item, config: EvaluationConfig, ctx, out: Path) -> No
             doc["coverage"], doc["coverage_missing"] = None, str(exc)
         if cap.ground_truth is not None:
             doc["strands"] = run_sequence_scores(cap, run, config.strand_score_frames)
+        doc["ribbon_support"] = run_ribbon_support(cap, run, config.strand_score_frames)
+        for name, sup in (doc["ribbon_support"] or {}).items():
+            if isinstance((doc.get("strands") or {}).get(name), dict):
+                doc["strands"][name]["ribbon_support"] = sup
     (out / _FILE).write_text(json.dumps(_jsonable(doc), indent=1))
 
 
@@ -263,6 +270,44 @@ def run_sequence_scores(cap, run, score_frames: int = 3) -> dict | None:
     res = evaluate_sequence(cap, stores, frames=pick)
     res["frames"] = [int(f) for f in pick]
     return res
+
+
+def run_ribbon_support(cap, run, score_frames: int = 3, near_m: float = 0.002) -> dict | None:
+    """Per strand store of a run, the share of strand length near the frame's ribbons
+    (measured) and beyond them (inferred: the field's band, the hull only), averaged over
+    ``score_frames`` frames spread over the sequence
+    (:func:`dynhair.evaluate.strands.ribbon_support`; with GT, each part's precision at
+    3 mm / 30°). The ribbons are those §5 read (``ribbons`` or ``gt_ribbons``, from the
+    run's spacetime summary). None without strands or ribbons."""
+    from dynhair.evaluate.strands import ribbon_support
+    from dynhair.spacetime.warping import load_ribbons
+
+    from .spacetime import read_spacetime_summary, read_strands
+
+    stores = read_strands(run)
+    try:
+        stage = read_spacetime_summary(run).get("config", {}).get("ribbons", "ribbons")
+    except FileNotFoundError:
+        stage = "ribbons"
+    if not stores:
+        return None
+    out = {}
+    for name, ds in stores.items():
+        first = int(getattr(ds, "attrs", {}).get("first_frame", 0))
+        T = ds.positions.shape[0]
+        pick = np.unique(np.linspace(0, T - 1, max(int(score_frames), 1)).round().astype(int))
+        rows = []
+        for t in pick:
+            path = Path(run) / stage / Item(frame=first + int(t)).name / "ribbons.npz"
+            if not path.is_file():
+                return None
+            gt = (cap.load_ground_truth(first + int(t), first + int(t) + 1)[0]
+                  if cap.ground_truth is not None else None)
+            rows.append(ribbon_support(np.asarray(ds.positions[t]), np.asarray(ds.valid[t]),
+                                       load_ribbons(path).points, near_m=near_m, gt_strands=gt))
+        out[name] = {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]}
+        out[name].update(near_m=near_m, frames=[int(t) for t in pick], ribbons=stage)
+    return out
 
 
 def evaluation_stages(config: EvaluationConfig = EvaluationConfig(), *,
