@@ -92,3 +92,16 @@ def test_the_frame_m_step_keeps_the_previous_strand_where_the_step_would_raise_t
     x2, t2 = _m_step_frame(inputs, 0, target, spread, seq[:, 0], prev, have, grid, field,
                            replace(em, descent=False))
     assert t2["kept"] == 0 and t2["energy"] >= terms["energy"]
+
+
+def test_a_frame_stalls_when_its_step_gains_under_tolerance_of_its_energy():
+    from dynhair.spacetime.steps import EMFrame, frame_stalled
+
+    em = EMParams(tolerance=0.01, stop_change_m=0.001)
+    def frame(before, energy, change):
+        h = {"before": before, "energy": energy, "change": change, "converged": False}
+        return EMFrame(np.zeros((1, 2, 3)), np.ones(1, bool), history=[h])
+    assert frame_stalled(frame(1.0, 0.995, 0.005), em)          # gained 0.5 %
+    assert not frame_stalled(frame(1.0, 0.9, 0.005), em)        # gained 10 %, moved 5 mm
+    assert frame_stalled(frame(1.0, 0.9, 0.0005), em)           # moved under 1 mm
+    assert not frame_stalled(EMFrame(np.zeros((1, 2, 3)), np.ones(1, bool)), em)   # S_0

@@ -35,24 +35,27 @@ per iteration and stops when it stalls (relative decrease below ``tolerance``) o
 ``max_iterations`` (paper: "10~25 EM iterations are sufficient").
 
 **What the iterations decrease.** The alternation is block-coordinate descent on, per
-frame, ``J_t(x) = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² + α Σ_i ‖x(i+1) − x(i) − ε V_t‖²`` for the
-current warps: with Σ w = 1, ``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² = ‖x − ξ*‖² + spread`` with
-``spread = Σ_Δ w_Δ ‖ξ_{t+Δ,t} − ξ*‖²`` (:func:`e_step_spread`), so the E-step's average ξ*
-minimises the temporal part and the M-step minimises eq. 7 *for that ξ**. Eq. 7 itself is
-not the objective of the whole iteration: the next E-step replaces ξ* by the average of
-the neighbours warped to t, chosen to agree over time, not with frame t's direction field
-(re-estimated per frame, with its own noise). Where the frames' fields disagree, each
-E-step pulls the strands off their own frame's field and eq. 7 after the M-step can rise
-while the strands become temporally coherent — what the issue saw on an 8-view Cycles
-capture (0.0351 → 0.0450 m² over 6 iterations); the stop test then fires at once and the
-run ends at ``min_iterations``. The log therefore gives each term
+frame, ``J_t(x) = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² + α Σ_i ‖x(i+1) − x(i) − ε V_t‖² (+ λ Σ_i ρ_i,
+the ribbon data term of :mod:`dynhair.spacetime.ribbon_term`)`` for the current warps:
+with Σ w = 1, ``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² = ‖x − ξ*‖² + spread`` with ``spread = Σ_Δ w_Δ
+‖ξ_{t+Δ,t} − ξ*‖²`` (:func:`e_step_spread`), so the E-step's average ξ* minimises the
+temporal part and the M-step minimises eq. 7 (+ ribbons) *for that ξ**. Eq. 7 alone is not
+the objective of the iteration: the E-step replaces ξ* by the average of the neighbours
+warped to t, chosen to agree over time, not with frame t's direction field (re-estimated
+per frame, with its own noise), so eq. 7 after the M-step rises while the strands become
+temporally coherent: the logged eq.-7 energy of the issue (the demo: 1.27 → 1.77 over 6
+iterations; a 6-frame piece of it, 2500 strands: 0.0354 → 0.0451 m², the strands' mean
+angle to their frame's field 1.6° in S_0 → 4.7°, while the spread falls 93.9 → 0.075 m²).
+The per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`) therefore logs ``J_t``
+itself as ``energy``, under the iteration's warps, with ``before`` = J_t of the frame's
+previous strands under the same warps; with ``EMParams.descent`` a strand keeps its
+previous estimate where the M-step's result has a higher J_t (the M-step re-samples V
+and re-matches the ribbons, so it is not exact descent), so ``energy <= before`` in every
+iteration, and a frame stops once its step gains less than ``tolerance`` of J_t
+(:func:`dynhair.spacetime.steps.frame_stalled`). Measured: docs/strands_data_term.md.
+:func:`optimize_sequence` (the older whole-sequence driver) logs eq. 7's terms
 (:attr:`EMResult.terms`): eq. 7's direction and data terms, eq. 7 at ξ* (before the
-M-step: the M-step always lowers it) and the E-step spread, the temporal disagreement the
-iterations remove. Measured (synthetic standard capture, 8 views 320×240 × 8 frames, 300
-strands, GT-made ribbons; ``scripts/em_energy_terms.py``): eq. 7 0.01195 → 0.01123 →
-0.01080 → 0.01057 m², eq. 7 at ξ* 0.0140 → 0.0129 → 0.0123 → 0.0119 (the M-step takes
-~15 % off each), spread 3.67 → 0.50 → 0.25 → 0.14 m², mean change 4.0 → 0.96 → 0.58 →
-0.41 mm.
+M-step: the M-step always lowers it) and the E-step spread.
 """
 
 from __future__ import annotations
@@ -91,12 +94,16 @@ class EMParams:
     min_iterations : EM iterations at least (the E-step's temporal averaging keeps removing
         jitter after the energy has stalled: 2.25 → 1.29 over iterations 1–6, measured as above).
     tolerance : :func:`optimize_sequence` stops when the total energy decreases by less
-        than this fraction.
+        than this fraction; the per-frame EM counts a frame as stalled when its step
+        lowered its EM objective (:attr:`descent`) by at most this fraction of it
+        (:func:`dynhair.spacetime.steps.frame_stalled`).
     stop_change_m : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`, what
         ``reconstruct_sequence`` and the pipeline run) stops iterating frame t once every
-        frame of t + ``deltas`` moved less than this (mean point displacement, metres) in
-        the previous iteration, after ``min_iterations``: what the iterations lower is the
-        E-step spread and the change, not eq. 7 (module docstring). 1 mm: the change
+        frame of t + ``deltas`` has stalled in the previous iteration, after
+        ``min_iterations``: lowered its EM objective by at most ``tolerance`` of it, or
+        moved less than this (mean point displacement, metres). What the iterations lower
+        is that objective (the E-step spread + eq. 7 + the ribbon term), not eq. 7 alone
+        (module docstring). 1 mm: the change
         falls to a floor of 0.36–0.5 mm per iteration (the warps' noise: it does not
         converge to 0), and iterations on that floor drift. ``dynhair synth --preset tiny
         --frames 8``, GT ribbons, 500 strands: stopping at 0.5 mm ran 9 iterations (F1

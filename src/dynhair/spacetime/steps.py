@@ -16,8 +16,9 @@ one step in any order, on any machine:
    strands of t − 3 … t + 3 warped to t and averaged) and the M-step of frame t. It reads
    the visibility its sources stored instead of recomputing it, recomputes its own only when
    its strands moved more than ``visibility_refresh_m`` since it was last computed, and
-   copies its input once its window has converged (every frame of t − 3 … t + 3 moved less
-   than ``EMParams.stop_change_m`` in the previous iteration, after ``min_iterations``).
+   copies its input once its window has converged (every frame of t − 3 … t + 3 stalled in
+   the previous iteration, after ``min_iterations``: its step lowered the EM objective by
+   at most ``EMParams.tolerance`` of it, or moved less than ``EMParams.stop_change_m``).
 
 Every step's result is a small dataclass with ``save`` / ``load`` to one ``.npz`` (no
 pickles): these are the files of the pipeline items and of ``reconstruct_sequence``'s
@@ -282,12 +283,26 @@ def initial_strands(inputs, t: int, grown: GrownFrame, preferred, params) -> EMF
 
 
 # ------------------------------------------------------------------------- step 4: EM
+def frame_stalled(frame: EMFrame, em) -> bool:
+    """Whether frame's last iteration has stalled: its step lowered the EM objective (the
+    energy it logs, under that iteration's warps) by at most ``em.tolerance`` of it, or
+    moved its strands less than ``em.stop_change_m`` on average."""
+    if not frame.history:
+        return False
+    h = frame.history[-1]
+    if h.get("converged"):
+        return True
+    if "before" in h and h["before"] - h["energy"] <= em.tolerance * abs(h["before"]):
+        return True
+    return frame.last_change < em.stop_change_m
+
+
 def window_converged(sources: dict, pass_index: int, em) -> bool:
-    """Whether every frame of the window moved less than ``em.stop_change_m`` in the
+    """Whether every frame of the window has stalled (:func:`frame_stalled`) in the
     previous iteration, which is iteration ``pass_index − 1 >= em.min_iterations``."""
     if pass_index - 1 < em.min_iterations:
         return False
-    return all(s.last_change < em.stop_change_m for s in sources.values())
+    return all(frame_stalled(s, em) for s in sources.values())
 
 
 def em_frame_pass(inputs, t: int, sources: dict, field_of_t, params,
