@@ -117,7 +117,11 @@ class EMParams:
     ribbon_weight : λ of the M-step's ribbon data term
         (:mod:`dynhair.spacetime.ribbon_term`: each free strand point pulled onto the
         nearest agreeing ribbon point of its frame, robustly), against the pull to the
-        E-step average (1); 0: eq. 7 alone, the paper's M-step.
+        E-step average (1); 0: eq. 7 alone, the paper's M-step. 1 measured best
+        (docs/strands_data_term.md): on blender_rig's §3 ribbons (1000 roots, 3 frames) F1
+        0.190 → 0.209 and the length within 2 mm of a ribbon 39 → 52 %, jitter 0.82 → 1.18×
+        GT; on the demo (800 strands, 20 frames) F1 0.446 → 0.453, jitter 2.07 → 2.10×;
+        3 gained more F1 at a jitter cost past the issue's bar.
     ribbon_radius_m, ribbon_scale_m, ribbon_max_angle_deg : the term's R (farthest ribbon
         point that pulls), Cauchy scale c and θ_max (:class:`RibbonTermParams`).
     descent : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`) keeps a
@@ -135,7 +139,7 @@ class EMParams:
     tolerance: float = 0.01
     stop_change_m: float = 0.001
     warp_iterations: int = 3
-    ribbon_weight: float = 0.0
+    ribbon_weight: float = 1.0
     ribbon_radius_m: float = 0.004
     ribbon_scale_m: float = 0.0015
     ribbon_max_angle_deg: float = 45.0
