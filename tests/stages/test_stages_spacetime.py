@@ -25,6 +25,7 @@ def test_stage_registry_follows_the_ribbons_choice():
     em = st["spacetime_em"]
     assert (em.granularity.value, em.window, em.prune_passes) == ("frame", 3, True)
     assert em.passes == SpacetimeConfig().em.max_iterations
+    assert "gt_ribbons" in em.inputs               # the M-step's ribbon data term reads them
     assert st["spacetime_lengths"].granularity.value == "sequence"
     # "real" grows §5 from the §3 ribbons stage; the registry's default runs no §5 (the
     # command's default is --ribbons real)
