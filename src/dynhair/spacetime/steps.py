@@ -224,9 +224,12 @@ class EMFrame:
         that lie on average ``vis_moved`` metres (an upper bound) from ``strands``.
     vis_moved : float, metres.
     history : list of dict, per iteration so far: ``change`` (mean point displacement, m),
-        ``energy`` (eq. 7 after the M-step, m²), ``direction``, ``data``, ``spread``,
-        ``start`` (m², as :class:`dynhair.spacetime.em.EMResult.terms`), ``converged``,
-        ``refreshed`` (visibility recomputed).
+        ``energy`` (the EM objective J_t after the M-step under the iteration's warps:
+        spread + eq. 7 + the ribbon term, m²), ``before`` (J_t of the previous strands
+        under the same warps), ``eq7``, ``direction``, ``data``, ``ribbon``, ``spread``,
+        ``start`` (m², as :class:`dynhair.spacetime.em.EMResult.terms`), ``kept``
+        (strands that kept their previous estimate), ``converged``, ``refreshed``
+        (visibility recomputed).
     """
 
     strands: np.ndarray
