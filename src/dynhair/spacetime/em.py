@@ -35,24 +35,27 @@ per iteration and stops when it stalls (relative decrease below ``tolerance``) o
 ``max_iterations`` (paper: "10~25 EM iterations are sufficient").
 
 **What the iterations decrease.** The alternation is block-coordinate descent on, per
-frame, ``J_t(x) = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² + α Σ_i ‖x(i+1) − x(i) − ε V_t‖²`` for the
-current warps: with Σ w = 1, ``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² = ‖x − ξ*‖² + spread`` with
-``spread = Σ_Δ w_Δ ‖ξ_{t+Δ,t} − ξ*‖²`` (:func:`e_step_spread`), so the E-step's average ξ*
-minimises the temporal part and the M-step minimises eq. 7 *for that ξ**. Eq. 7 itself is
-not the objective of the whole iteration: the next E-step replaces ξ* by the average of
-the neighbours warped to t, chosen to agree over time, not with frame t's direction field
-(re-estimated per frame, with its own noise). Where the frames' fields disagree, each
-E-step pulls the strands off their own frame's field and eq. 7 after the M-step can rise
-while the strands become temporally coherent — what the issue saw on an 8-view Cycles
-capture (0.0351 → 0.0450 m² over 6 iterations); the stop test then fires at once and the
-run ends at ``min_iterations``. The log therefore gives each term
+frame, ``J_t(x) = Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² + α Σ_i ‖x(i+1) − x(i) − ε V_t‖² (+ λ Σ_i ρ_i,
+the ribbon data term of :mod:`dynhair.spacetime.ribbon_term`)`` for the current warps:
+with Σ w = 1, ``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖² = ‖x − ξ*‖² + spread`` with ``spread = Σ_Δ w_Δ
+‖ξ_{t+Δ,t} − ξ*‖²`` (:func:`e_step_spread`), so the E-step's average ξ* minimises the
+temporal part and the M-step minimises eq. 7 (+ ribbons) *for that ξ**. Eq. 7 alone is not
+the objective of the iteration: the E-step replaces ξ* by the average of the neighbours
+warped to t, chosen to agree over time, not with frame t's direction field (re-estimated
+per frame, with its own noise), so eq. 7 after the M-step rises while the strands become
+temporally coherent: the logged eq.-7 energy of the issue (the demo: 1.27 → 1.77 over 6
+iterations; a 6-frame piece of it, 2500 strands: 0.0354 → 0.0451 m², the strands' mean
+angle to their frame's field 1.6° in S_0 → 4.7°, while the spread falls 93.9 → 0.075 m²).
+The per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`) therefore logs ``J_t``
+itself as ``energy``, under the iteration's warps, with ``before`` = J_t of the frame's
+previous strands under the same warps; with ``EMParams.descent`` a strand keeps its
+previous estimate where the M-step's result has a higher J_t (the M-step re-samples V
+and re-matches the ribbons, so it is not exact descent), so ``energy <= before`` in every
+iteration, and a frame stops once its step gains less than ``tolerance`` of J_t
+(:func:`dynhair.spacetime.steps.frame_stalled`). Measured: docs/strands_data_term.md.
+:func:`optimize_sequence` (the older whole-sequence driver) logs eq. 7's terms
 (:attr:`EMResult.terms`): eq. 7's direction and data terms, eq. 7 at ξ* (before the
-M-step: the M-step always lowers it) and the E-step spread, the temporal disagreement the
-iterations remove. Measured (synthetic standard capture, 8 views 320×240 × 8 frames, 300
-strands, GT-made ribbons; ``scripts/em_energy_terms.py``): eq. 7 0.01195 → 0.01123 →
-0.01080 → 0.01057 m², eq. 7 at ξ* 0.0140 → 0.0129 → 0.0123 → 0.0119 (the M-step takes
-~15 % off each), spread 3.67 → 0.50 → 0.25 → 0.14 m², mean change 4.0 → 0.96 → 0.58 →
-0.41 mm.
+M-step: the M-step always lowers it) and the E-step spread.
 """
 
 from __future__ import annotations
@@ -69,7 +72,7 @@ from .grid import VoxelGrid, sample_trilinear
 
 __all__ = ["EMParams", "EMResult", "gaussian_weights", "resample_uniform", "e_step_average",
            "e_step_spread",
-           "m_step", "m_step_energy", "make_warp", "optimize_sequence"]
+           "m_step", "m_step_energy", "m_step_terms", "make_warp", "optimize_sequence"]
 
 
 @dataclass(frozen=True)
@@ -91,12 +94,16 @@ class EMParams:
     min_iterations : EM iterations at least (the E-step's temporal averaging keeps removing
         jitter after the energy has stalled: 2.25 → 1.29 over iterations 1–6, measured as above).
     tolerance : :func:`optimize_sequence` stops when the total energy decreases by less
-        than this fraction.
+        than this fraction; the per-frame EM counts a frame as stalled when its step
+        lowered its EM objective (:attr:`descent`) by at most this fraction of it
+        (:func:`dynhair.spacetime.steps.frame_stalled`).
     stop_change_m : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`, what
         ``reconstruct_sequence`` and the pipeline run) stops iterating frame t once every
-        frame of t + ``deltas`` moved less than this (mean point displacement, metres) in
-        the previous iteration, after ``min_iterations``: what the iterations lower is the
-        E-step spread and the change, not eq. 7 (module docstring). 1 mm: the change
+        frame of t + ``deltas`` has stalled in the previous iteration, after
+        ``min_iterations``: lowered its EM objective by at most ``tolerance`` of it, or
+        moved less than this (mean point displacement, metres). What the iterations lower
+        is that objective (the E-step spread + eq. 7 + the ribbon term), not eq. 7 alone
+        (module docstring). 1 mm: the change
         falls to a floor of 0.36–0.5 mm per iteration (the warps' noise: it does not
         converge to 0), and iterations on that floor drift. ``dynhair synth --preset tiny
         --frames 8``, GT ribbons, 500 strands: stopping at 0.5 mm ran 9 iterations (F1
@@ -107,6 +114,20 @@ class EMParams:
         converging solver of :mod:`dynhair.predict.solve`), so a few suffice: on the demo
         (2500 strands, frame 8, pass 1) 3 instead of 10 moved the E-step's result by 0.034 mm
         on average and took 40 % less CPU.
+    ribbon_weight : λ of the M-step's ribbon data term
+        (:mod:`dynhair.spacetime.ribbon_term`: each free strand point pulled onto the
+        nearest agreeing ribbon point of its frame, robustly), against the pull to the
+        E-step average (1); 0: eq. 7 alone, the paper's M-step. 1 measured best
+        (docs/strands_data_term.md): on blender_rig's §3 ribbons (1000 roots, 3 frames) F1
+        0.190 → 0.209 and the length within 2 mm of a ribbon 39 → 52 %, jitter 0.82 → 1.18×
+        GT; on the demo (800 strands, 20 frames) F1 0.446 → 0.453, jitter 2.07 → 2.10×;
+        3 gained more F1 at a jitter cost past the issue's bar.
+    ribbon_radius_m, ribbon_scale_m, ribbon_max_angle_deg : the term's R (farthest ribbon
+        point that pulls), Cauchy scale c and θ_max (:class:`RibbonTermParams`).
+    descent : the per-frame EM (:func:`dynhair.spacetime.steps.em_frame_pass`) keeps a
+        strand's previous estimate where the M-step's result has a higher objective
+        (``Σ_Δ w_Δ ‖x − ξ_{t+Δ,t}‖²`` + eq. 7's direction term + the ribbon term, the
+        energy it logs) under the current warps, so no accepted step raises it.
     """
 
     deltas: tuple = (-3, -2, -1, 0, 1, 2, 3)
@@ -118,6 +139,18 @@ class EMParams:
     tolerance: float = 0.01
     stop_change_m: float = 0.001
     warp_iterations: int = 3
+    ribbon_weight: float = 1.0
+    ribbon_radius_m: float = 0.004
+    ribbon_scale_m: float = 0.0015
+    ribbon_max_angle_deg: float = 45.0
+    descent: bool = True
+
+    def ribbon_term(self):
+        """The :class:`dynhair.spacetime.ribbon_term.RibbonTermParams` of these parameters."""
+        from .ribbon_term import RibbonTermParams
+
+        return RibbonTermParams(self.ribbon_weight, self.ribbon_radius_m, self.ribbon_scale_m,
+                                self.ribbon_max_angle_deg)
 
     def __post_init__(self):
         if 0 not in self.deltas:
@@ -259,9 +292,44 @@ def _steps(target) -> np.ndarray:
     return np.linalg.norm(np.diff(target, axis=1), axis=2).sum(1) / (target.shape[1] - 1)
 
 
+def m_step_terms(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.0,
+                 step=None, at=None, ribbons=None) -> dict:
+    """The M-step's energy of strands ``x``, term by term (m² per strand).
+
+    Parameters
+    ----------
+    x, target, grid, field, alpha_direction, step, at : as :func:`m_step_energy`.
+    ribbons : :class:`dynhair.spacetime.ribbon_term.RibbonPoints` or None, frame t's
+        ribbons with their term's parameters (its ``params.weight`` λ).
+
+    Returns
+    -------
+    dict of (N,) float64: ``direction`` (α Σ ‖Δx − εV‖²), ``data`` (Σ ‖x − ξ*‖²),
+    ``ribbon`` (λ Σ ρ_i, 0 without ribbons), ``total`` (their sum, what :func:`m_step`
+    minimises).
+    """
+    from .ribbon_term import strand_ribbon_energy
+
+    x = np.asarray(x, np.float64)
+    target = np.asarray(target, np.float64)
+    n, k = x.shape[:2]
+    h = _steps(target) if step is None else np.asarray(step, np.float64)
+    at = x if at is None else np.asarray(at, np.float64)
+    v = _unit_field(grid, field, at[:, :-1].reshape(-1, 3)).reshape(n, k - 1, 3)
+    edge = np.diff(x, axis=1) - h[:, None, None] * v
+    out = {"direction": alpha_direction * (edge ** 2).sum((1, 2)),
+           "data": ((x[:, 1:] - target[:, 1:]) ** 2).sum((1, 2)),
+           "ribbon": np.zeros(n)}
+    if ribbons is not None and ribbons.params.weight > 0 and n:
+        out["ribbon"] = ribbons.params.weight * strand_ribbon_energy(x, ribbons)
+    out["total"] = out["direction"] + out["data"] + out["ribbon"]
+    return out
+
+
 def m_step_energy(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.0,
-                  step=None, at=None) -> np.ndarray:
-    """Eq. 7's energy of strands ``x`` against the E-step average ``target``.
+                  step=None, at=None, ribbons=None) -> np.ndarray:
+    """Eq. 7's energy of strands ``x`` against the E-step average ``target`` (plus the
+    ribbon data term with ``ribbons``).
 
     Parameters
     ----------
@@ -272,20 +340,13 @@ def m_step_energy(x, target, grid: VoxelGrid, field, alpha_direction: float = 1.
     alpha_direction : weight of the direction term.
     step : (N,) float or None, ε per strand (default: the length of ``target`` / (K − 1)).
     at : (N, K, 3) or None, where V is sampled (default ``x``: the energy of a fixed point).
+    ribbons : RibbonPoints or None (:func:`m_step_terms`).
 
     Returns
     -------
     (N,) float64 energy per strand, m².
     """
-    x = np.asarray(x, np.float64)
-    target = np.asarray(target, np.float64)
-    n, k = x.shape[:2]
-    h = _steps(target) if step is None else np.asarray(step, np.float64)
-    at = x if at is None else np.asarray(at, np.float64)
-    v = _unit_field(grid, field, at[:, :-1].reshape(-1, 3)).reshape(n, k - 1, 3)
-    edge = np.diff(x, axis=1) - h[:, None, None] * v
-    return (alpha_direction * (edge ** 2).sum((1, 2))
-            + ((x[:, 1:] - target[:, 1:]) ** 2).sum((1, 2)))
+    return m_step_terms(x, target, grid, field, alpha_direction, step, at, ribbons)["total"]
 
 
 def _banded(k: int, alpha: float) -> np.ndarray:
@@ -300,7 +361,7 @@ def _banded(k: int, alpha: float) -> np.ndarray:
 
 
 def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 1.0,
-           iterations: int = 3, start=None):
+           iterations: int = 3, start=None, ribbons=None):
     """Eq. 7: align E-step averages with the direction field, roots fixed (§5.3 M-step).
 
     Parameters
@@ -311,13 +372,19 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
         unit, it is normalised where sampled).
     roots : (N, 3) float or None, metres, the fixed roots (default ``target[:, 0]``).
     alpha_direction : weight of the direction term (paper: 1).
-    iterations : re-samplings of V at the current estimate, each followed by one exact solve.
+    iterations : re-samplings of V (and re-matchings of the ribbons) at the current
+        estimate, each followed by one exact solve.
     start : (N, K, 3) or None, where V is first sampled (default ``target``).
+    ribbons : :class:`dynhair.spacetime.ribbon_term.RibbonPoints` or None: with a weight
+        λ > 0 (its ``params``), also pull each free point onto the nearest agreeing ribbon
+        point of the frame (:mod:`dynhair.spacetime.ribbon_term`; reweighted least
+        squares: a per-point diagonal on the same tridiagonal system).
 
     Returns
     -------
     aligned : (N, K, 3) float64, metres, roots exactly ``roots``.
-    energy : (N,) float64, eq. 7 at ``aligned`` with V sampled there, m².
+    energy : (N,) float64, the energy minimised (eq. 7, plus the ribbon term with
+        ``ribbons``) at ``aligned`` with V sampled there, m².
 
     References
     ----------
@@ -332,6 +399,8 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
     >>> bool(np.allclose(x[0, 0], s[0, 0])), bool(e[0] < m_step_energy(s, s, g, f)[0])
     (True, True)
     """
+    from .ribbon_term import solve_tridiagonal, strand_tangents
+
     y = np.asarray(target, np.float64)
     if y.ndim != 3 or y.shape[2] != 3 or y.shape[1] < 2:
         raise ValueError(f"target strands must be (N, K >= 2, 3) metres, got {y.shape}")
@@ -341,6 +410,7 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
     r = y[:, 0] if roots is None else np.asarray(roots, np.float64).reshape(n, 3)
     h = _steps(y)
     ab = _banded(k, alpha_direction)
+    pull = ribbons is not None and ribbons.params.weight > 0
     x = y.copy() if start is None else np.asarray(start, np.float64).copy()
     x[:, 0] = r
     for _ in range(max(int(iterations), 1)):
@@ -352,9 +422,18 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
         rhs += b                                            # + edge i-1 → i  (D row i-1)
         rhs[:, :-1] -= b[:, 1:]                             # − edge i → i+1
         rhs[:, 0] += alpha_direction * r
+        if pull:
+            # the ribbon term's quadratic majoriser at x: λ a w ‖x_i − p_i‖²
+            prm = ribbons.params
+            p, a, d = ribbons.match(x[:, 1:].reshape(-1, 3),
+                                    strand_tangents(x)[:, 1:].reshape(-1, 3))
+            w = (prm.weight * a / (1.0 + (d / prm.scale_m) ** 2)).reshape(n, k - 1)
+            rhs += w[..., None] * p.reshape(n, k - 1, 3)
+            x[:, 1:] = solve_tridiagonal(ab[1][None] + w, -alpha_direction, rhs)
+            continue
         sol = solveh_banded(ab, rhs.transpose(1, 0, 2).reshape(k - 1, -1), check_finite=False)
         x[:, 1:] = sol.reshape(k - 1, n, 3).transpose(1, 0, 2)
-    return x, m_step_energy(x, y, grid, field, alpha_direction, h)
+    return x, m_step_energy(x, y, grid, field, alpha_direction, h, ribbons=ribbons)
 
 
 def make_warp(cameras, path_indices, params=None, head_motion: Callable | None = None,
@@ -403,7 +482,8 @@ def _finite(x) -> np.ndarray:
 
 def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
                       params: EMParams = EMParams(), scratch=None, valid=None,
-                      log: Callable | None = None) -> EMResult:
+                      log: Callable | None = None, ribbons_at: Callable | None = None
+                      ) -> EMResult:
     """§5.3 over a whole sequence, streamed frame by frame (EM iterations until it stalls).
 
     Parameters
@@ -423,6 +503,9 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
         intermediate iterations (with ``out``, ping-pong).
     valid : (T, N) bool or None (default: finite in ``initial``).
     log : callable ``log(message: str)`` or None, gets one line per iteration.
+    ribbons_at : callable ``ribbons_at(t) -> RibbonSet`` or None: with
+        ``params.ribbon_weight`` > 0, the M-step's ribbon data term uses frame t's ribbons
+        (``energies`` and the ``direction`` term then include it, as the ``ribbon`` term).
 
     Returns
     -------
@@ -483,10 +566,17 @@ def optimize_sequence(initial, roots, field_at: Callable, warp: Callable, out,
             grid, fld = field_at(t)
             x = np.full((N, K, 3), np.nan)
             energy = np.zeros(0)
+            rib = None
+            if ribbons_at is not None and params.ribbon_weight > 0:
+                from .ribbon_term import RibbonPoints
+
+                rib = RibbonPoints.from_ribbons(ribbons_at(t), params.ribbon_term())
             if filled.any():
                 x[filled], energy = m_step(avg[filled], grid, fld, r[filled],
-                                           params.alpha_direction, params.m_iterations)
-                start = m_step_energy(avg[filled], avg[filled], grid, fld, params.alpha_direction)
+                                           params.alpha_direction, params.m_iterations,
+                                           ribbons=rib)
+                start = m_step_energy(avg[filled], avg[filled], grid, fld, params.alpha_direction,
+                                      ribbons=rib)
                 data = ((x[filled][:, 1:] - avg[filled][:, 1:]) ** 2).sum()
                 terms["data"] += float(data)
                 terms["direction"] += float(energy.sum() - data)
