@@ -105,8 +105,10 @@ def info(
     capture: Path = typer.Argument(..., help="Capture folder (dynhair-capture/1) or its capture.json."),
     check_frames: str = typer.Option("all", help=CHECK_FRAMES_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    head_fit: bool = typer.Option(True, help="Say how well the head fits the painted views "
-                                  "(silhouette rim distance, about 0.3 s per painted mask)."),
+    head_fit: bool = typer.Option(True, help="Say how well the head fits the images: skin "
+                                  "outline → mesh distance and face/neck vertices outside "
+                                  "the foreground, in ≤ 8 views of the painted frame "
+                                  "(a few seconds)."),
 ):
     """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
     typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))

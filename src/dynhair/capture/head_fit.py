@@ -15,8 +15,9 @@ Two measurements place it, in this order:
    foreground. :func:`fit_to_silhouettes` minimises both (truncated squares, mm) over
    scale, rotation and translation, from step 1's pose.
 
-:func:`rim_distance_mm` is the fit's residual, what ``dynhair info`` prints: the distance
-(mm, at the head's depth) from each rim pixel to the mesh's silhouette.
+:func:`rim_distance_mm` is the fit's residual over every rim pixel; ``dynhair info`` prints
+the stricter :mod:`.hull_fit` measure (skin outline near the head only, board card and
+neck cut excluded, and the mesh's face/neck vertices outside the foreground).
 
 Measured (``/tmp/head/measure.py`` in the issue-31 report): on the synthetic ``demo``
 capture the board alone puts the template 1.0 mm (median) from the GT head, the silhouette
@@ -325,28 +326,12 @@ def fit_template_head(cameras, images, hair_masks=None, board=None, silhouettes:
     return HeadFit(head, float(scale), R, t, method, pose[3], corners, rim)
 
 
-def head_fit_line(cap, max_views: int = 3) -> str | None:
-    """One line on how well the capture's head fits its images, for ``dynhair info``: the
-    rim distance (:func:`rim_distance_mm`) over the painted masks' (view, frame) pairs (their
-    hair is known exactly; at most ``max_views``, about 0.3 s each at 640×480). None when the
-    capture has no painted masks."""
-    from .format import read_mask
-    from .head import head_to_world
+def head_fit_line(cap, max_views: int = 8) -> str | None:
+    """One line on how well the capture's head fits its images, for ``dynhair info``:
+    :func:`~.hull_fit.capture_hull_fit` (skin outline → mesh distance, and the share of the
+    face/neck vertices outside the foreground) over at most ``max_views`` views of the
+    painted frame. None when the capture has no painted masks."""
+    from .hull_fit import capture_hull_fit
 
-    pairs = [(v, f, p) for v, frames in sorted(cap.masks.items())
-             for f, p in sorted(frames.items())][:max_views]
-    if not pairs:
-        return None
-    dists = []
-    for view, frame, path in pairs:
-        R, t = cap.head_pose(frame)
-        verts = head_to_world(cap.head.vertices, R, t)
-        head = Head(verts, cap.head.faces, cap.head.scalp_vertices)
-        image = cap.view(view).source.read(frame)
-        dists.append(rim_distance_mm(head, [cap.view(view).camera], [foreground_mask(image)],
-                                     [read_mask(path)]))
-    d = np.concatenate(dists)
-    if not len(d):
-        return "no skin outline near the head in the painted views (cannot score the head)"
-    return (f"silhouette rim {np.median(d):.1f} mm median, {np.percentile(d, 90):.1f} mm 90th pct "
-            f"from the mesh ({len(d)} rim pixels of {len(pairs)} painted view(s))")
+    fit = capture_hull_fit(cap, max_views)
+    return None if fit is None else fit.line()

@@ -1,0 +1,253 @@
+"""How well a head mesh fits a capture: skin outline ↔ mesh, where both speak.
+
+Two figures, from at most 8 views of one frame:
+
+* **skin outline → mesh** (mm, median and 90th pct): per view, the outline of the
+  foreground (:func:`~.head_fit.foreground_mask`) where it is skin — not hair (the hair
+  masks, :data:`HAIR_MARGIN_M` of margin) and not the board card (its quad from
+  ``chessboard.corners_head``, projected) — and where the outline's ray passes through the
+  head (a ball round the scalp, :func:`head_region`, on the head's side of the mesh's neck
+  cut: no torso, no shoulders). Each such pixel's distance to the boundary of the mesh's
+  projected silhouette, in mm at the head's depth. Those rays graze the real head, so a
+  true head reads about a pixel; a head too small, too big or misplaced reads more.
+* **face/neck vertices outside the hull** (%): per non-scalp vertex of the head region, how
+  far (mm at its depth) its projection falls outside the foreground in the worst view; the
+  share beyond :data:`OUTSIDE_MM` is the mesh sticking out of the visual hull (too big or
+  misplaced). It needs no skin and still speaks when hair hides every outline.
+
+A voxel hull of the skin silhouettes was tried first and dropped: with 6 views it bulges
+over the chin and neck, and read 9.5 mm median for the demo's true head against 5.8–11 mm
+for heads moved by 1 cm (``docs/calibration.md``).
+
+:func:`hull_fit` measures from images and masks; :func:`capture_hull_fit` from a capture
+(``dynhair info``): the frame of the painted masks, at most ``max_views`` views spread round
+the head (the painted ones first), the hair of the others from the classifier trained on
+the painted masks, scored near the outline only (:func:`hair_near_outline`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .head import Head
+
+OUTSIDE_MM = 3.0        # a vertex this far outside the foreground sticks out
+HAIR_MARGIN_M = 0.003   # skin this close to hair is not trusted (hair strands at the rim)
+NECK_MARGIN_M = 0.005   # hull voxels this far past the neck cut are the body's
+HEAD_RADIUS = 2.8       # the head: within this many scalp radii of the scalp's centroid
+MIN_RIM_PIXELS = 30    # fewer skin-bounded voxels than this: no hull → mesh figure
+
+
+@dataclass(frozen=True)
+class HullFit:
+    """rim_to_mesh_mm : (N,) distances of the skin-bounded hull voxels to the mesh;
+    mesh_outside_mm : (M,) per non-scalp vertex, mm outside the foreground (0 inside);
+    views : views used."""
+
+    rim_to_mesh_mm: np.ndarray
+    mesh_outside_mm: np.ndarray
+    views: int
+
+    @property
+    def outside_share(self) -> float:
+        """Share of the non-scalp vertices more than :data:`OUTSIDE_MM` outside the hull."""
+        m = self.mesh_outside_mm
+        return float(np.mean(m > OUTSIDE_MM)) if len(m) else 0.0
+
+    def line(self) -> str:
+        """One line for ``dynhair info``."""
+        d = self.rim_to_mesh_mm
+        if len(d) >= MIN_RIM_PIXELS:
+            near = (f"skin outline → mesh {np.median(d):.1f} mm median, "
+                    f"{np.percentile(d, 90):.1f} mm 90th pct ({len(d)} px)")
+        else:
+            near = f"skin outline → mesh: too little skin outline ({len(d)} px; hair hides it)"
+        return (f"{near}; {100 * self.outside_share:.0f} % of {len(self.mesh_outside_mm)} "
+                f"face/neck vertices > {OUTSIDE_MM:.0f} mm outside the hull ({self.views} views)")
+
+
+def spread_views(cameras, centre, k: int, start=(0,)) -> list[int]:
+    """Indices of at most ``k`` cameras whose directions from ``centre`` ((3,) world m)
+    are spread out (farthest-point sampling on the unit sphere from the cameras ``start``),
+    sorted."""
+    d = np.array([c.center - centre for c in cameras], np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    chosen = list(dict.fromkeys(int(i) for i in start))[:k] or [0]
+    gap = np.min(1 - d @ d[chosen].T, axis=1)
+    while len(chosen) < min(k, len(cameras)):
+        i = int(np.argmax(gap))
+        chosen.append(i)
+        gap = np.minimum(gap, 1 - d @ d[i])
+    return sorted(chosen)
+
+
+def board_card_quad(corners, inner_corners, margin_squares: float = 2.0) -> np.ndarray:
+    """(4, 3) world corners of the board card: the inner-corner grid ``corners``
+    ((cols·rows, 3), row-major as ``chessboard.corners_head``) grown by ``margin_squares``
+    squares on every side (one square of outer squares, the card's white border)."""
+    c = np.asarray(corners, np.float64)
+    cols, rows = (int(n) for n in inner_corners)
+    ex = (c[cols - 1] - c[0]) / (cols - 1)
+    ey = (c[-cols] - c[0]) / (rows - 1)
+    m = margin_squares
+    return np.array([c[0] - m * ex - m * ey, c[cols - 1] + m * ex - m * ey,
+                     c[-1] + m * ex + m * ey, c[-cols] - m * ex + m * ey])
+
+
+def neck_cut(head: Head) -> tuple[np.ndarray, np.ndarray] | None:
+    """The mesh's open boundary (the neck cut) as a plane ``(point (3,), normal (3,))``,
+    the normal toward the head; None for a closed mesh."""
+    F = head.faces
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    edges, count = np.unique(e, axis=0, return_counts=True)
+    b = np.unique(edges[count == 1])
+    if len(b) < 3:
+        return None
+    P = head.vertices[b].astype(np.float64)
+    p0 = P.mean(0)
+    n = np.linalg.svd(P - p0)[2][-1]
+    if (head.vertices.mean(0) - p0) @ n < 0:
+        n = -n
+    return p0, n
+
+
+def head_region(head: Head) -> tuple[np.ndarray, float]:
+    """The head part of a mesh that may carry shoulders: ``(centre (3,), radius)``, a ball
+    of :data:`HEAD_RADIUS` times the scalp's median radius about its centroid (on the
+    template it reaches the chin and the neck; the shoulders are outside)."""
+    S = head.vertices[head.scalp_vertices].astype(np.float64)
+    c = S.mean(0)
+    return c, HEAD_RADIUS * float(np.median(np.linalg.norm(S - c, axis=1)))
+
+
+def _skin_and_background(fg, hair, board_px, margin_px):
+    """Per view: skin (H, W) bool (foreground farther than ``margin_px`` from hair and the
+    board card) and the pixel distance to the background (H, W) float32."""
+    hair = np.zeros_like(fg) if hair is None else np.asarray(hair, bool)
+    other = hair.astype(np.uint8)
+    if board_px is not None:
+        cv2.fillConvexPoly(other, np.round(board_px).astype(np.int32), 1)
+    skin = fg & (cv2.distanceTransform(1 - other, cv2.DIST_L2, 5) > margin_px)
+    to_background = cv2.distanceTransform(fg.astype(np.uint8), cv2.DIST_L2, 5)
+    return skin, to_background
+
+
+def _silhouette_distance_px(cam, head: Head, shape) -> np.ndarray:
+    """(H, W) float32 pixel distance to the boundary of the mesh's silhouette (both sides)."""
+    uv, _ = cam.project(head.vertices.astype(np.float64))
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillPoly(mask, list(np.round(uv[head.faces] * 4).astype(np.int32)), 1,
+                 lineType=cv2.LINE_8, shift=2)
+    return np.maximum(cv2.distanceTransform(1 - mask, cv2.DIST_L2, 5),
+                      cv2.distanceTransform(mask, cv2.DIST_L2, 5))
+
+
+def hull_fit(cameras, foregrounds, hair_masks, head: Head, board_quad=None) -> HullFit:
+    """The fit measure (module docstring) of ``head`` (world metres) in these views.
+
+    cameras : V Cameras; foregrounds : V (H, W) bool (not backdrop); hair_masks : V (H, W)
+    bool or None (no hair known: all foreground is skin); board_quad : (4, 3) world metres,
+    the board card (:func:`board_card_quad`) or None.
+    """
+    centre, radius = head_region(head)
+    cut = neck_cut(head)
+    rim_mm, views = [], []
+    for cam, fg, hair in zip(cameras, foregrounds, hair_masks):
+        fg = np.asarray(fg, bool)
+        depth = float(cam.world_to_camera(centre[None])[0, 2])
+        mm_per_px = depth / cam.K[0, 0] * 1000.0
+        bq = None if board_quad is None else cam.project(np.asarray(board_quad))[0]
+        skin, to_bg = _skin_and_background(fg, hair, bq, HAIR_MARGIN_M * 1000.0 / mm_per_px)
+        views.append((cam, fg))
+        rim = skin & (to_bg <= 1.0)
+        rim[:2], rim[-2:], rim[:, :2], rim[:, -2:] = False, False, False, False
+        ys, xs = np.nonzero(rim)
+        # the rim pixel's ray at the head's depth: inside the head ball, not past the neck cut
+        xn = cv2.undistortPoints(np.stack([xs, ys], 1).astype(np.float64)[:, None],
+                                 cam.K, cam.dist).reshape(-1, 2)
+        X = (np.concatenate([xn, np.ones((len(xn), 1))], 1) * depth - cam.t) @ cam.R
+        keep = np.linalg.norm(X - centre, axis=1) < radius
+        if cut is not None:
+            keep &= (X - cut[0]) @ cut[1] > -NECK_MARGIN_M
+        sil = _silhouette_distance_px(cam, head, fg.shape)
+        rim_mm.append(sil[ys[keep], xs[keep]] * mm_per_px)
+    return HullFit(np.concatenate(rim_mm) if rim_mm else np.zeros(0),
+                   _mesh_outside_mm(head, views, cut, centre, radius), len(views))
+
+
+def _mesh_outside_mm(head: Head, views, cut, centre, radius) -> np.ndarray:
+    """Per non-scalp vertex of the head region (away from the neck cut): mm outside the
+    foreground, worst view."""
+    P = head.vertices.astype(np.float64)
+    keep = np.linalg.norm(P - centre, axis=1) < radius
+    keep[head.scalp_vertices] = False
+    if cut is not None:
+        keep &= (P - cut[0]) @ cut[1] > 2 * NECK_MARGIN_M
+    P = P[keep]
+    worst = np.zeros(len(P))
+    for cam, fg in views:
+        outside = cv2.distanceTransform((~fg).astype(np.uint8), cv2.DIST_L2, 5)
+        uv, z = cam.project(P)
+        x, y = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        ok = (z > 0) & (x >= 0) & (y >= 0) & (x < fg.shape[1]) & (y < fg.shape[0])
+        mm = np.zeros(len(P))
+        mm[ok] = outside[y[ok], x[ok]] * z[ok] / cam.K[0, 0] * 1000.0
+        worst = np.maximum(worst, mm)
+    return worst
+
+
+def capture_hull_fit(cap, max_views: int = 8, frame: int | None = None) -> HullFit | None:
+    """:func:`hull_fit` of a loaded capture's head at ``frame`` (default: the first painted
+    frame) in at most ``max_views`` views spread round it (the painted views of that frame
+    first). Hair: the painted masks where painted, else the hair classifier trained on all
+    painted masks. None when the capture has no painted masks (skin is then unknown).
+    """
+    from .format import read_mask
+    from .head import head_to_world
+    from .head_fit import foreground_mask
+
+    painted = {(v, f): p for v, frames in cap.masks.items() for f, p in frames.items()}
+    if not painted:
+        return None
+    frame = min(f for _, f in painted) if frame is None else int(frame)
+    R, t = cap.head_pose(frame)
+    head = Head(head_to_world(cap.head.vertices, R, t), cap.head.faces, cap.head.scalp_vertices)
+    names = cap.view_names
+    cams = [cap.view(n).camera for n in names]
+    chosen = spread_views(cams, head.vertices.mean(0), max_views,
+                          [i for i, n in enumerate(names) if (n, frame) in painted])
+    images = [cap.view(names[i]).source.read(frame) for i in chosen]
+    hair = [read_mask(painted[(names[i], frame)]) if (names[i], frame) in painted else None
+            for i in chosen]
+    foregrounds = [foreground_mask(im) for im in images]
+    if any(h is None for h in hair):
+        from dynhair.preprocess.background import train_hair_classifier
+
+        training = [(cap.view(v).source.read(f), read_mask(p)) for (v, f), p in painted.items()]
+        clf = train_hair_classifier([im for im, _ in training], [m for _, m in training])
+        hair = [h if h is not None else hair_near_outline(im, fg, clf)
+                for im, fg, h in zip(images, foregrounds, hair)]
+    quad = None
+    if cap.chessboard is not None:
+        corners = head_to_world(np.asarray(cap.chessboard["corners_head"], np.float64), R, t)
+        quad = board_card_quad(corners, cap.chessboard["inner_corners"])
+    return hull_fit([cams[i] for i in chosen], foregrounds, hair, head, quad)
+
+
+def hair_near_outline(image, foreground, clf, band_px: int = 16) -> np.ndarray:
+    """(H, W) bool hair mask from the classifier ``clf`` (:func:`~dynhair.preprocess.
+    background.train_hair_classifier`), scored only on the foreground within ``band_px``
+    of the background (all :func:`hull_fit` looks at; a tenth of the pixels)."""
+    from dynhair.preprocess.background import pixel_features
+
+    fg = np.asarray(foreground, bool)
+    band = fg & (cv2.distanceTransform(fg.astype(np.uint8), cv2.DIST_L2, 5) <= band_px)
+    f = pixel_features(image, clf.texture, clf.texture_sigma)[band].astype(np.float64)
+    hair = np.zeros(fg.shape, bool)
+    if len(f):
+        prior = np.log(clf.prior_hair) - np.log1p(-clf.prior_hair)
+        hair[band] = clf.hair.score_samples(f) - clf.background.score_samples(f) + prior > 0
+    return hair

@@ -1,0 +1,47 @@
+"""The head-fit measure of ``dynhair info``: small for the true head, clearly larger when
+the head is displaced by 1 cm or scaled by 10 %."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dynhair.capture import load_capture
+from dynhair.capture.head import Head
+from dynhair.capture.hull_fit import board_card_quad, capture_hull_fit, spread_views
+from dynhair.synth import make_capture
+
+
+@pytest.fixture(scope="module")
+def cap(tmp_path_factory):
+    d = make_capture(tmp_path_factory.mktemp("hullfit") / "c", preset="tiny", seed=1,
+                     progress=False, workers=1, views=6, frames=1)
+    return load_capture(d)
+
+
+def _with_head(cap, vertices):
+    h = cap.head
+    return dataclasses.replace(cap, head=Head(vertices, h.faces, h.scalp_vertices))
+
+
+def test_true_head_reads_small_and_a_wrong_head_reads_large(cap):
+    V = cap.head.vertices.astype(np.float64)
+    c = V.mean(0)
+    true = capture_hull_fit(cap)
+    assert len(true.rim_to_mesh_mm) > 200
+    assert np.median(true.rim_to_mesh_mm) < 4.0 and true.outside_share < 0.02
+    for wrong in (V + [0.01, 0, 0], V + [0, -0.01, 0], c + 1.1 * (V - c), c + 0.9 * (V - c)):
+        fit = capture_hull_fit(_with_head(cap, wrong))
+        assert np.median(fit.rim_to_mesh_mm) > 1.8 * np.median(true.rim_to_mesh_mm)
+        assert "mm median" in fit.line()
+
+
+def test_views_spread_round_the_head_and_the_card_grows_the_corner_grid(cap):
+    cams = [v.camera for v in cap.views]
+    chosen = spread_views(cams, cap.head.vertices.mean(0), 3, start=[2])
+    assert len(chosen) == 3 and 2 in chosen
+    corners = np.asarray(cap.chessboard["corners_head"], np.float64)
+    quad = board_card_quad(corners, cap.chessboard["inner_corners"], margin_squares=1.0)
+    step = cap.chessboard["square"]
+    assert np.allclose(np.linalg.norm(quad[1] - quad[0]), (cap.chessboard["inner_corners"][0] + 1)
+                       * step)
