@@ -30,9 +30,13 @@ def test_true_head_reads_small_and_a_wrong_head_reads_large(cap):
     true = capture_hull_fit(cap)
     assert len(true.rim_to_mesh_mm) > 200
     assert np.median(true.rim_to_mesh_mm) < 4.0 and true.outside_share < 0.02
-    for wrong in (V + [0.01, 0, 0], V + [0, -0.01, 0], c + 1.1 * (V - c), c + 0.9 * (V - c)):
+    assert np.median(true.rim_to_mesh_mm) < 1.2 * true.mm_per_px   # about one pixel
+    wrong_heads = {"1 cm aside": (V + [0.01, 0, 0], True), "1 cm forward": (V + [0, -0.01, 0], True),
+                   "10 % bigger": (c + 1.1 * (V - c), True), "10 % smaller": (c + 0.9 * (V - c), False)}
+    for name, (wrong, sticks_out) in wrong_heads.items():
         fit = capture_hull_fit(_with_head(cap, wrong))
-        assert np.median(fit.rim_to_mesh_mm) > 1.8 * np.median(true.rim_to_mesh_mm)
+        assert np.median(fit.rim_to_mesh_mm) > 1.8 * np.median(true.rim_to_mesh_mm), name
+        assert (fit.outside_share > 0.1) == sticks_out, name
         assert "mm median" in fit.line()
 
 

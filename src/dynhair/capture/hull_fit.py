@@ -34,8 +34,9 @@ import numpy as np
 
 from .head import Head
 
+RIM_WINDOW_MM = 20.0    # outline pixels farther than this from the mesh's silhouette are not its
 OUTSIDE_MM = 3.0        # a vertex this far outside the foreground sticks out
-HAIR_MARGIN_M = 0.003   # skin this close to hair is not trusted (hair strands at the rim)
+HAIR_MARGIN_M = 0.006   # skin this close to hair is not trusted (hair strands at the rim)
 NECK_MARGIN_M = 0.005   # hull voxels this far past the neck cut are the body's
 HEAD_RADIUS = 2.8       # the head: within this many scalp radii of the scalp's centroid
 MIN_RIM_PIXELS = 30    # fewer skin-bounded voxels than this: no hull → mesh figure
@@ -45,11 +46,13 @@ MIN_RIM_PIXELS = 30    # fewer skin-bounded voxels than this: no hull → mesh f
 class HullFit:
     """rim_to_mesh_mm : (N,) distances of the skin-bounded hull voxels to the mesh;
     mesh_outside_mm : (M,) per non-scalp vertex, mm outside the foreground (0 inside);
-    views : views used."""
+    views : views used; mm_per_px : the views' median pixel size at the head (the
+    outline distance's resolution: a perfect fit reads about one pixel)."""
 
     rim_to_mesh_mm: np.ndarray
     mesh_outside_mm: np.ndarray
     views: int
+    mm_per_px: float = float("nan")
 
     @property
     def outside_share(self) -> float:
@@ -62,7 +65,8 @@ class HullFit:
         d = self.rim_to_mesh_mm
         if len(d) >= MIN_RIM_PIXELS:
             near = (f"skin outline → mesh {np.median(d):.1f} mm median, "
-                    f"{np.percentile(d, 90):.1f} mm 90th pct ({len(d)} px)")
+                    f"{np.percentile(d, 90):.1f} mm 90th pct ({len(d)} px of "
+                    f"{self.mm_per_px:.1f} mm)")
         else:
             near = f"skin outline → mesh: too little skin outline ({len(d)} px; hair hides it)"
         return (f"{near}; {100 * self.outside_share:.0f} % of {len(self.mesh_outside_mm)} "
@@ -154,28 +158,29 @@ def hull_fit(cameras, foregrounds, hair_masks, head: Head, board_quad=None) -> H
     """
     centre, radius = head_region(head)
     cut = neck_cut(head)
-    rim_mm, views = [], []
+    rim_mm, views, px_mm = [], [], []
     for cam, fg, hair in zip(cameras, foregrounds, hair_masks):
         fg = np.asarray(fg, bool)
         depth = float(cam.world_to_camera(centre[None])[0, 2])
         mm_per_px = depth / cam.K[0, 0] * 1000.0
+        px_mm.append(mm_per_px)
         bq = None if board_quad is None else cam.project(np.asarray(board_quad))[0]
         skin, to_bg = _skin_and_background(fg, hair, bq, HAIR_MARGIN_M * 1000.0 / mm_per_px)
         views.append((cam, fg))
         rim = skin & (to_bg <= 1.0)
         rim[:2], rim[-2:], rim[:, :2], rim[:, -2:] = False, False, False, False
         ys, xs = np.nonzero(rim)
-        # the rim pixel's ray at the head's depth: inside the head ball, not past the neck cut
-        xn = cv2.undistortPoints(np.stack([xs, ys], 1).astype(np.float64)[:, None],
-                                 cam.K, cam.dist).reshape(-1, 2)
-        X = (np.concatenate([xn, np.ones((len(xn), 1))], 1) * depth - cam.t) @ cam.R
-        keep = np.linalg.norm(X - centre, axis=1) < radius
-        if cut is not None:
-            keep &= (X - cut[0]) @ cut[1] > -NECK_MARGIN_M
-        sil = _silhouette_distance_px(cam, head, fg.shape)
-        rim_mm.append(sil[ys[keep], xs[keep]] * mm_per_px)
+        keep = np.ones(len(xs), bool)
+        if cut is not None and len(xs):   # the rim pixel's ray at the head's depth
+            xn = cv2.undistortPoints(np.stack([xs, ys], 1).astype(np.float64)[:, None],
+                                     cam.K, cam.dist).reshape(-1, 2)
+            X = (np.concatenate([xn, np.ones((len(xn), 1))], 1) * depth - cam.t) @ cam.R
+            keep = (X - cut[0]) @ cut[1] > -NECK_MARGIN_M
+        d = _silhouette_distance_px(cam, head, fg.shape)[ys[keep], xs[keep]] * mm_per_px
+        rim_mm.append(d[d <= RIM_WINDOW_MM])
     return HullFit(np.concatenate(rim_mm) if rim_mm else np.zeros(0),
-                   _mesh_outside_mm(head, views, cut, centre, radius), len(views))
+                   _mesh_outside_mm(head, views, cut, centre, radius), len(views),
+                   float(np.median(px_mm)) if px_mm else float("nan"))
 
 
 def _mesh_outside_mm(head: Head, views, cut, centre, radius) -> np.ndarray:
