@@ -5,24 +5,27 @@ Two figures, from at most 8 views of one frame:
 * **skin outline → mesh** (mm, median and 90th pct): per view, the outline of the
   foreground (:func:`~.head_fit.foreground_mask`) where it is skin — not hair (the hair
   masks, :data:`HAIR_MARGIN_M` of margin) and not the board card (its quad from
-  ``chessboard.corners_head``, projected) — and where the outline's ray passes through the
-  head (a ball round the scalp, :func:`head_region`, on the head's side of the mesh's neck
-  cut: no torso, no shoulders). Each such pixel's distance to the boundary of the mesh's
-  projected silhouette, in mm at the head's depth. Those rays graze the real head, so a
-  true head reads about a pixel; a head too small, too big or misplaced reads more.
-* **face/neck vertices outside the hull** (%): per non-scalp vertex of the head region, how
+  ``chessboard.corners_head``, projected) — and where the mesh is: within
+  :data:`RIM_WINDOW_MM` of its projected silhouette and, for a mesh cut open at the neck,
+  on the head's side of the cut (the body below is not in the mesh). Each such pixel's
+  distance to the boundary of the mesh's silhouette, in mm at the head's depth. Those rays
+  graze the real head (or body, if the mesh has one), so a true mesh reads about a pixel;
+  one too small, too big or misplaced reads more.
+* **face/neck vertices outside the hull** (%): per non-scalp vertex of the head (a ball
+  round the scalp, :func:`head_region`: no shoulders), how
   far (mm at its depth) its projection falls outside the foreground in the worst view; the
   share beyond :data:`OUTSIDE_MM` is the mesh sticking out of the visual hull (too big or
   misplaced). It needs no skin and still speaks when hair hides every outline.
 
 A voxel hull of the skin silhouettes was tried first and dropped: with 6 views it bulges
 over the chin and neck, and read 9.5 mm median for the demo's true head against 5.8–11 mm
-for heads moved by 1 cm (``docs/calibration.md``).
+for heads moved by 1 cm (``docs/head_fit.md``).
 
 :func:`hull_fit` measures from images and masks; :func:`capture_hull_fit` from a capture
 (``dynhair info``): the frame of the painted masks, at most ``max_views`` views spread round
 the head (the painted ones first), the hair of the others from the classifier trained on
-the painted masks, scored near the outline only (:func:`hair_near_outline`).
+the painted masks, scored near the outline only (:func:`hair_near_outline`). Measured on
+the test captures: ``docs/head_fit.md``.
 """
 
 from __future__ import annotations
@@ -102,18 +105,35 @@ def board_card_quad(corners, inner_corners, margin_squares: float = 2.0) -> np.n
 
 
 def neck_cut(head: Head) -> tuple[np.ndarray, np.ndarray] | None:
-    """The mesh's open boundary (the neck cut) as a plane ``(point (3,), normal (3,))``,
-    the normal toward the head; None for a closed mesh."""
-    F = head.faces
+    """The mesh's neck cut as a plane ``(point (3,), normal (3,))``, the normal toward the
+    head: its open boundary, or else its largest flat cap (coplanar triangles, ≥ 1 % of the
+    area; the template's). None when it has neither (a closed, round mesh)."""
+    V, F = head.vertices.astype(np.float64), head.faces
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     edges, count = np.unique(e, axis=0, return_counts=True)
     b = np.unique(edges[count == 1])
-    if len(b) < 3:
-        return None
-    P = head.vertices[b].astype(np.float64)
-    p0 = P.mean(0)
-    n = np.linalg.svd(P - p0)[2][-1]
-    if (head.vertices.mean(0) - p0) @ n < 0:
+    if len(b) >= 3:
+        p0 = V[b].mean(0)
+        n = np.linalg.svd(V[b] - p0)[2][-1]
+    else:
+        T = V[F]
+        cross = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+        area = np.linalg.norm(cross, axis=1) / 2
+        ok = area > 0
+        normal = cross[ok] / (2 * area[ok, None])
+        centroid = T[ok].mean(1)
+        key = np.concatenate([np.round(normal / 0.02), np.round(
+            np.sum(normal * centroid, 1, keepdims=True) / 0.001)], 1)
+        groups, inverse = np.unique(key, axis=0, return_inverse=True)
+        weight = np.bincount(inverse.ravel(), area[ok], len(groups))
+        g = int(np.argmax(weight))
+        if weight[g] < 0.01 * area.sum() or np.sum(inverse.ravel() == g) < 20:
+            return None
+        sel = inverse.ravel() == g
+        p0 = np.average(centroid[sel], axis=0, weights=area[ok][sel])
+        n = np.average(normal[sel], axis=0, weights=area[ok][sel])
+        n /= np.linalg.norm(n)
+    if (V.mean(0) - p0) @ n < 0:
         n = -n
     return p0, n
 

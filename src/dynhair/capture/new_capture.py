@@ -212,7 +212,8 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
     board : ``{"inner_corners": [cols, rows], "square": metres}`` of the face-mounted board.
     masks : folder of painted hair masks ``<view>_<frame>.png`` (1–3 are enough).
     fps : frame rate, overriding the videos' (needed for frame folders).
-    fit_report : optional ``callable(str)`` told how the template was placed.
+    fit_report : optional ``callable(str)`` told how the template was placed and how well
+        it fits (:func:`~.head_fit.head_fit_line`).
     """
     from .format import read_mask, write_capture_json
     from .head import read_obj, read_scalp_json, write_head_motion_json, write_obj, write_scalp_json
@@ -276,11 +277,6 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
         board_corners = fit.board_corners
         vertices, faces, scalp_idx = fit.head.vertices, fit.head.faces, fit.head.scalp_vertices
         parting = fit.head.parting_line
-        if fit_report is not None:
-            rim = fit.rim_mm
-            fit_report(f"template head placed by the chessboard ({fit.board_views} views); "
-                       + (f"silhouette rim {np.median(rim):.1f} mm median, "
-                          f"{np.percentile(rim, 90):.1f} mm 90th pct" if len(rim) else ""))
     else:
         try:
             vertices, faces = read_obj(head)
@@ -305,5 +301,11 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
                        head={"mesh": "head.obj", "scalp_vertices": "scalp.json",
                              "parting_line": parting},
                        head_motion=head_motion, chessboard=chessboard, masks=mask_files or None)
-    load_capture(out)  # the folder must be one dynhair accepts
+    cap = load_capture(out)  # the folder must be one dynhair accepts
+    if template_head and fit_report is not None:
+        from .head_fit import head_fit_line
+
+        line = head_fit_line(cap)
+        fit_report(f"template head placed by the chessboard ({fit.board_views} views)"
+                   + (f"; {line}" if line else ""))
     return out
