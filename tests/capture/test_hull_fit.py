@@ -1,14 +1,17 @@
 """The head-fit measure of ``dynhair info``: small for the true head, clearly larger when
 the head is displaced by 1 cm or scaled by 10 %."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from dynhair.capture import load_capture
 from dynhair.capture.head import Head
-from dynhair.capture.hull_fit import board_card_quad, capture_hull_fit, spread_views
+from dynhair.capture.hull_fit import (
+    board_card_quad,
+    capture_fit_views,
+    capture_hull_fit,
+    spread_views,
+)
 from dynhair.synth import make_capture
 
 
@@ -19,25 +22,23 @@ def cap(tmp_path_factory):
     return load_capture(d)
 
 
-def _with_head(cap, vertices):
-    h = cap.head
-    return dataclasses.replace(cap, head=Head(vertices, h.faces, h.scalp_vertices))
-
-
 def test_true_head_reads_small_and_a_wrong_head_reads_large(cap):
-    V = cap.head.vertices.astype(np.float64)
+    views = capture_fit_views(cap)
+    h = views.head
+    V = h.vertices.astype(np.float64)
     c = V.mean(0)
-    true = capture_hull_fit(cap)
+    true = views.fit()
     assert len(true.rim_to_mesh_mm) > 200
     assert np.median(true.rim_to_mesh_mm) < 4.0 and true.outside_share < 0.02
     assert np.median(true.rim_to_mesh_mm) < 1.2 * true.mm_per_px   # about one pixel
     wrong_heads = {"1 cm aside": (V + [0.01, 0, 0], True), "1 cm forward": (V + [0, -0.01, 0], True),
                    "10 % bigger": (c + 1.1 * (V - c), True), "10 % smaller": (c + 0.9 * (V - c), False)}
     for name, (wrong, sticks_out) in wrong_heads.items():
-        fit = capture_hull_fit(_with_head(cap, wrong))
+        fit = views.fit(Head(wrong, h.faces, h.scalp_vertices))
         assert np.median(fit.rim_to_mesh_mm) > 1.8 * np.median(true.rim_to_mesh_mm), name
         assert (fit.outside_share > 0.1) == sticks_out, name
         assert "mm median" in fit.line()
+    assert capture_hull_fit(cap).line() == true.line()
 
 
 def test_views_spread_round_the_head_and_the_card_grows_the_corner_grid(cap):

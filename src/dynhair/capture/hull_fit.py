@@ -224,11 +224,38 @@ def _mesh_outside_mm(head: Head, views, cut, centre, radius) -> np.ndarray:
     return worst
 
 
+@dataclass(frozen=True)
+class FitViews:
+    """What :func:`hull_fit` reads of a capture, to score several meshes at one cost.
+
+    cameras : V Cameras; foregrounds, hair : V (H, W) bool; board_quad : (4, 3) world m or
+    None; head : the capture's own head in the world at that frame.
+    """
+
+    cameras: list
+    foregrounds: list
+    hair: list
+    board_quad: np.ndarray | None
+    head: Head
+
+    def fit(self, head: Head | None = None) -> HullFit:
+        """:func:`hull_fit` of ``head`` (world metres; default the capture's own)."""
+        return hull_fit(self.cameras, self.foregrounds, self.hair,
+                        self.head if head is None else head, self.board_quad)
+
+
 def capture_hull_fit(cap, max_views: int = 8, frame: int | None = None) -> HullFit | None:
-    """:func:`hull_fit` of a loaded capture's head at ``frame`` (default: the first painted
-    frame) in at most ``max_views`` views spread round it (the painted views of that frame
-    first). Hair: the painted masks where painted, else the hair classifier trained on all
-    painted masks. None when the capture has no painted masks (skin is then unknown).
+    """:func:`hull_fit` of a loaded capture's head (:func:`capture_fit_views`); None when
+    the capture has no painted masks."""
+    views = capture_fit_views(cap, max_views, frame)
+    return None if views is None else views.fit()
+
+
+def capture_fit_views(cap, max_views: int = 8, frame: int | None = None) -> FitViews | None:
+    """The views :func:`capture_hull_fit` scores: ``frame`` (default the first painted
+    frame), at most ``max_views`` views spread round the head (the painted views of that
+    frame first). Hair: the painted masks where painted, else the hair classifier trained
+    on all painted masks. None when the capture has no painted masks (skin is unknown).
     """
     from .format import read_mask
     from .head import head_to_world
@@ -259,7 +286,7 @@ def capture_hull_fit(cap, max_views: int = 8, frame: int | None = None) -> HullF
     if cap.chessboard is not None:
         corners = head_to_world(np.asarray(cap.chessboard["corners_head"], np.float64), R, t)
         quad = board_card_quad(corners, cap.chessboard["inner_corners"])
-    return hull_fit([cams[i] for i in chosen], foregrounds, hair, head, quad)
+    return FitViews([cams[i] for i in chosen], foregrounds, hair, quad, head)
 
 
 def hair_near_outline(image, foreground, clf, band_px: int = 16) -> np.ndarray:
