@@ -94,7 +94,12 @@ def spread_views(cameras, centre, k: int, start=(0,)) -> list[int]:
 def board_card_quad(corners, inner_corners, margin_squares: float = 2.0) -> np.ndarray:
     """(4, 3) world corners of the board card: the inner-corner grid ``corners``
     ((cols·rows, 3), row-major as ``chessboard.corners_head``) grown by ``margin_squares``
-    squares on every side (one square of outer squares, the card's white border)."""
+    squares on every side (one square of outer squares, the card's white border).
+
+    >>> grid = np.array([[x * 0.01, y * 0.01, 0] for y in range(2) for x in range(3)])
+    >>> board_card_quad(grid, (3, 2), margin_squares=1.0).round(3).tolist()
+    [[-0.01, -0.01, 0.0], [0.03, -0.01, 0.0], [0.03, 0.02, 0.0], [-0.01, 0.02, 0.0]]
+    """
     c = np.asarray(corners, np.float64)
     cols, rows = (int(n) for n in inner_corners)
     ex = (c[cols - 1] - c[0]) / (cols - 1)
