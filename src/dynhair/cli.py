@@ -108,7 +108,7 @@ def info(
     head_fit: bool = typer.Option(True, help="Say how well the head fits the images: skin "
                                   "outline → mesh distance and face/neck vertices outside "
                                   "the foreground, in ≤ 8 views of the painted frame "
-                                  "(a few seconds)."),
+                                  "(5–10 s)."),
 ):
     """Validate a capture and describe it (views, frames, cameras, head, ground truth)."""
     typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
