@@ -114,7 +114,7 @@ def info(
     typer.echo(_load_checked(capture, _check_frames_option(check_frames), quiet, describe=True))
     if head_fit:
         from dynhair.capture import load_capture
-        from dynhair.newcapture.head_fit import head_fit_line
+        from dynhair.newcapture.hull_fit import head_fit_line
 
         line = head_fit_line(load_capture(capture, check_frames="first"))
         if line:

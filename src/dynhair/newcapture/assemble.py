@@ -213,7 +213,7 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
     masks : folder of painted hair masks ``<view>_<frame>.png`` (1–3 are enough).
     fps : frame rate, overriding the videos' (needed for frame folders).
     fit_report : optional ``callable(str)`` told how the template was placed and how well
-        it fits (:func:`~.head_fit.head_fit_line`).
+        it fits (:func:`~.hull_fit.head_fit_line`).
     """
     from ..capture.format import read_mask, write_capture_json
     from ..capture.head import (
@@ -309,7 +309,7 @@ def new_capture(videos, cameras_json, out, *, head=None, scalp=None, template_he
                        head_motion=head_motion, chessboard=chessboard, masks=mask_files or None)
     cap = load_capture(out)  # the folder must be one dynhair accepts
     if template_head and fit_report is not None:
-        from .head_fit import head_fit_line
+        from .hull_fit import head_fit_line
 
         line = head_fit_line(cap)
         fit_report(f"template head placed by the chessboard ({fit.board_views} views)"

@@ -324,14 +324,3 @@ def fit_template_head(cameras, images, hair_masks=None, board=None, silhouettes:
                           [h if h is not None else np.zeros(f.shape, bool)
                            for h, f in zip(hair, foregrounds)])
     return HeadFit(head, float(scale), R, t, method, pose[3], corners, rim)
-
-
-def head_fit_line(cap, max_views: int = 8) -> str | None:
-    """One line on how well the capture's head fits its images, for ``dynhair info``:
-    :func:`~.hull_fit.capture_hull_fit` (skin outline → mesh distance, and the share of the
-    face/neck vertices outside the foreground) over at most ``max_views`` views of the
-    painted frame. None when the capture has no painted masks."""
-    from .hull_fit import capture_hull_fit
-
-    fit = capture_hull_fit(cap, max_views)
-    return None if fit is None else fit.line()

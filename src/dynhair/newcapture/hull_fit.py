@@ -308,3 +308,12 @@ def hair_near_outline(image, foreground, clf, band_px: int = 16) -> np.ndarray:
         prior = np.log(clf.prior_hair) - np.log1p(-clf.prior_hair)
         hair[band] = clf.hair.score_samples(f) - clf.background.score_samples(f) + prior > 0
     return hair
+
+
+def head_fit_line(cap, max_views: int = 8) -> str | None:
+    """One line on how well the capture's head fits its images, for ``dynhair info``:
+    :func:`capture_hull_fit` (skin outline → mesh distance, and the share of the
+    face/neck vertices outside the foreground) over at most ``max_views`` views of the
+    painted frame. None when the capture has no painted masks."""
+    fit = capture_hull_fit(cap, max_views)
+    return None if fit is None else fit.line()
