@@ -52,46 +52,6 @@ def _lerp(values, x, y, z, ch):  # pragma: no cover - compiled
     return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz
 
 
-@numba.njit(cache=True, parallel=True)
-def _grow(roots, dirs, origin, voxel, field, dist, step, d_bound, cos_turn, out, valid
-          ):  # pragma: no cover - compiled
-    n, k = out.shape[0], out.shape[1]
-    nx, ny, nz = field.shape[0], field.shape[1], field.shape[2]
-    for s in numba.prange(n):
-        px, py, pz = roots[s, 0], roots[s, 1], roots[s, 2]
-        out[s, 0, 0], out[s, 0, 1], out[s, 0, 2] = px, py, pz
-        qx, qy, qz = dirs[s, 0], dirs[s, 1], dirs[s, 2]
-        count = 1
-        for i in range(1, k):
-            gx = (px - origin[0]) / voxel
-            gy = (py - origin[1]) / voxel
-            gz = (pz - origin[2]) / voxel
-            vx = _lerp(field, gx, gy, gz, 0)
-            vy = _lerp(field, gx, gy, gz, 1)
-            vz = _lerp(field, gx, gy, gz, 2)
-            norm = np.sqrt(vx * vx + vy * vy + vz * vz)
-            if norm < 1e-6:
-                break
-            vx, vy, vz = vx / norm, vy / norm, vz / norm
-            if vx * qx + vy * qy + vz * qz < cos_turn:        # (ii) sharp turn
-                break
-            nxp, nyp, nzp = px + step * vx, py + step * vy, pz + step * vz
-            hx = (nxp - origin[0]) / voxel
-            hy = (nyp - origin[1]) / voxel
-            hz = (nzp - origin[2]) / voxel
-            if hx < 0 or hy < 0 or hz < 0 or hx > nx - 1 or hy > ny - 1 or hz > nz - 1:
-                break                                          # (i) left the grid
-            if _lerp(dist, hx, hy, hz, 0) > d_bound:          # (i) left the hair volume
-                break
-            px, py, pz = nxp, nyp, nzp
-            qx, qy, qz = vx, vy, vz
-            out[s, i, 0], out[s, i, 1], out[s, i, 2] = px, py, pz
-            count += 1
-        for i in range(count, k):
-            out[s, i, 0], out[s, i, 1], out[s, i, 2] = px, py, pz
-        valid[s] = count
-
-
 def grow_strands(roots, root_dirs, grid: VoxelGrid, direction, distance, *,
                  step_m: float = 0.003, d_bound_m: float = 0.010, max_turn_deg: float = 90.0,
                  max_points: int = 100) -> tuple[np.ndarray, np.ndarray]:
@@ -133,19 +93,10 @@ def grow_strands(roots, root_dirs, grid: VoxelGrid, direction, distance, *,
     d = np.asarray(root_dirs, np.float64)
     if r.ndim != 2 or r.shape[1] != 3 or d.shape != r.shape:
         raise ValueError(f"roots and root_dirs must both be (N, 3), got {r.shape}, {d.shape}")
-    f = np.ascontiguousarray(direction, np.float32)
-    dist = np.ascontiguousarray(distance, np.float32)
-    if f.shape != grid.shape + (3,) or dist.shape != grid.shape:
-        raise ValueError(f"direction {f.shape} and distance {dist.shape} must be "
-                         f"{grid.shape + (3,)} and {grid.shape} (the grid)")
-    if not (step_m > 0 and max_points >= 1 and max_points <= np.iinfo(np.int16).max):
-        raise ValueError(f"need step_m > 0 and 1 <= max_points <= 32767, got {step_m}, "
-                         f"{max_points}")
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
-    out = np.empty((len(r), int(max_points), 3), np.float32)
-    valid = np.empty(len(r), np.int16)
-    _grow(r, d, grid.origin, float(grid.voxel), f, dist[..., None], float(step_m),
-          float(d_bound_m), float(np.cos(np.deg2rad(max_turn_deg))), out, valid)
+    # growing is tracing forward from the roots with no stop voxels
+    out, valid, _ = trace_field(r, d, grid, direction, distance, step_m=step_m,
+                                d_bound_m=d_bound_m, max_turn_deg=max_turn_deg,
+                                max_points=max_points)
     return out, valid
 
 
