@@ -554,7 +554,7 @@ def evaluate(
         if strands:
             from dynhair.evaluate.coverage import format_coverage_table
             from dynhair.evaluate.temporal import evaluate_sequence, format_sequence_table
-            from dynhair.stages.evaluation import run_coverage
+            from dynhair.stages.evaluation import run_coverage, run_ribbon_support
             from dynhair.stages.spacetime import read_strands
 
             stores = read_strands(run_dir)
@@ -567,6 +567,7 @@ def evaluate(
                 res, missing = {"coverage": None}, str(exc)
             scored = evaluate_sequence(cap, stores) if cap.ground_truth is not None else {}
             res.update(scored)
+            res["ribbon_support"] = run_ribbon_support(cap, run_dir)
             typer.echo(json.dumps(res, indent=1, default=float))
             if res["coverage"] is not None:
                 typer.echo(format_coverage_table(res["coverage"], "Coverage of the hair masks "
@@ -575,6 +576,14 @@ def evaluate(
                 typer.echo(f"no coverage: {missing}")
             if scored:
                 typer.echo(format_sequence_table(scored))
+            for name, sup in (res["ribbon_support"] or {}).items():
+                prec = (f" (precision {sup['precision_near']:.2f} near, "
+                        f"{sup['precision_inferred']:.2f} inferred)"
+                        if "precision_near" in sup else "")
+                typer.echo(f"{name}: {sup['near']:.0%} of the strand length within "
+                           f"{sup['near_m'] * 1000:.0f} mm of a ribbon (measured), "
+                           f"{sup['band'] + sup['hull']:.0%} farther (inferred: "
+                           f"{sup['hull']:.0%} in the hull only){prec}")
         view_paths = ({v: read_view_paths(run_dir, v) for v in cap.view_names}
                       if paths or prediction else None)
         if paths:
