@@ -224,54 +224,23 @@ def _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
         snn = 0.0
         cov = 0.0
         bad = False
-        if dj[0] == 0.0 and dj[1] == 0.0 and dj[2] == 0.0 and dj[3] == 0.0 and dj[4] == 0.0:
-            # no distortion in view j: the window maps by the relative pose (reference camera
-            # to camera j) and j's pinhole, one product per sample instead of two
-            l00 = Rj[0, 0] * Rr[0, 0] + Rj[0, 1] * Rr[0, 1] + Rj[0, 2] * Rr[0, 2]
-            l01 = Rj[0, 0] * Rr[1, 0] + Rj[0, 1] * Rr[1, 1] + Rj[0, 2] * Rr[1, 2]
-            l02 = Rj[0, 0] * Rr[2, 0] + Rj[0, 1] * Rr[2, 1] + Rj[0, 2] * Rr[2, 2]
-            l10 = Rj[1, 0] * Rr[0, 0] + Rj[1, 1] * Rr[0, 1] + Rj[1, 2] * Rr[0, 2]
-            l11 = Rj[1, 0] * Rr[1, 0] + Rj[1, 1] * Rr[1, 1] + Rj[1, 2] * Rr[1, 2]
-            l12 = Rj[1, 0] * Rr[2, 0] + Rj[1, 1] * Rr[2, 1] + Rj[1, 2] * Rr[2, 2]
-            l20 = Rj[2, 0] * Rr[0, 0] + Rj[2, 1] * Rr[0, 1] + Rj[2, 2] * Rr[0, 2]
-            l21 = Rj[2, 0] * Rr[1, 0] + Rj[2, 1] * Rr[1, 1] + Rj[2, 2] * Rr[1, 2]
-            l22 = Rj[2, 0] * Rr[2, 0] + Rj[2, 1] * Rr[2, 1] + Rj[2, 2] * Rr[2, 2]
-            m0 = tj[0] - (l00 * tr[0] + l01 * tr[1] + l02 * tr[2])
-            m1 = tj[1] - (l10 * tr[0] + l11 * tr[1] + l12 * tr[2])
-            m2 = tj[2] - (l20 * tr[0] + l21 * tr[1] + l22 * tr[2])
-            fxj, fyj, sk, cxj, cyj = Kj[0, 0], Kj[1, 1], Kj[0, 1], Kj[0, 2], Kj[1, 2]
-            for b in range(-r1, r1 + 1):
-                ry = xn[p, 1] + b * step / fy
-                for a in range(-r1, r1 + 1):
-                    rx = xn[p, 0] + a * step / fx
-                    den = nx * rx + ny * ry + nz
-                    if abs(den) < 1e-9 or num / den <= 0.0:
-                        bad = True
-                        break
-                    lam = num / den
-                    cz = lam * (l20 * rx + l21 * ry + l22) + m2
-                    if cz < NEAR:
-                        bad = True
-                        break
-                    cx = (lam * (l00 * rx + l01 * ry + l02) + m0) / cz
-                    cy = (lam * (l10 * rx + l11 * ry + l12) + m1) / cz
-                    u = fxj * cx + sk * cy + cxj
-                    v = fyj * cy + cyj
-                    if not (u >= 0.0 and v >= 0.0 and u <= wj - 1.0 and v <= hj - 1.0):
-                        bad = True
-                        break
-                    g = _bilinear(img, j, u, v, wj, hj)
-                    w_s = ws[p, s]
-                    sn += w_s * g
-                    snn += w_s * g * g
-                    cov += wr[p, s] * g
-                    s += 1
-                if bad:
-                    break
-            r1_loop = -1        # the general loop below does not run
-        else:
-            r1_loop = r1
-        for b in range(-r1_loop, r1_loop + 1):
+        # no distortion in view j: the window maps by the relative pose (reference camera
+        # to camera j) and j's pinhole, one product per sample instead of two
+        pinhole = dj[0] == 0.0 and dj[1] == 0.0 and dj[2] == 0.0 and dj[3] == 0.0 and dj[4] == 0.0
+        l00 = Rj[0, 0] * Rr[0, 0] + Rj[0, 1] * Rr[0, 1] + Rj[0, 2] * Rr[0, 2]
+        l01 = Rj[0, 0] * Rr[1, 0] + Rj[0, 1] * Rr[1, 1] + Rj[0, 2] * Rr[1, 2]
+        l02 = Rj[0, 0] * Rr[2, 0] + Rj[0, 1] * Rr[2, 1] + Rj[0, 2] * Rr[2, 2]
+        l10 = Rj[1, 0] * Rr[0, 0] + Rj[1, 1] * Rr[0, 1] + Rj[1, 2] * Rr[0, 2]
+        l11 = Rj[1, 0] * Rr[1, 0] + Rj[1, 1] * Rr[1, 1] + Rj[1, 2] * Rr[1, 2]
+        l12 = Rj[1, 0] * Rr[2, 0] + Rj[1, 1] * Rr[2, 1] + Rj[1, 2] * Rr[2, 2]
+        l20 = Rj[2, 0] * Rr[0, 0] + Rj[2, 1] * Rr[0, 1] + Rj[2, 2] * Rr[0, 2]
+        l21 = Rj[2, 0] * Rr[1, 0] + Rj[2, 1] * Rr[1, 1] + Rj[2, 2] * Rr[1, 2]
+        l22 = Rj[2, 0] * Rr[2, 0] + Rj[2, 1] * Rr[2, 1] + Rj[2, 2] * Rr[2, 2]
+        m0 = tj[0] - (l00 * tr[0] + l01 * tr[1] + l02 * tr[2])
+        m1 = tj[1] - (l10 * tr[0] + l11 * tr[1] + l12 * tr[2])
+        m2 = tj[2] - (l20 * tr[0] + l21 * tr[1] + l22 * tr[2])
+        fxj, fyj, sk, cxj, cyj = Kj[0, 0], Kj[1, 1], Kj[0, 1], Kj[0, 2], Kj[1, 2]
+        for b in range(-r1, r1 + 1):
             ry = xn[p, 1] + b * step / fy
             for a in range(-r1, r1 + 1):
                 rx = xn[p, 0] + a * step / fx
@@ -280,12 +249,25 @@ def _patch_cost(p, z, tilt, xn, e1, e2, ws, wr, wsum, var, radius, step, fx, fy,
                     bad = True
                     break
                 lam = num / den
-                qx, qy, qz = lam * rx - tr[0], lam * ry - tr[1], lam - tr[2]
-                wx = Rr[0, 0] * qx + Rr[1, 0] * qy + Rr[2, 0] * qz
-                wy = Rr[0, 1] * qx + Rr[1, 1] * qy + Rr[2, 1] * qz
-                wz = Rr[0, 2] * qx + Rr[1, 2] * qy + Rr[2, 2] * qz
-                u, v, zc = _project(wx, wy, wz, Rj, tj, Kj, dj)
-                if zc < NEAR or not (u >= 0.0 and v >= 0.0 and u <= wj - 1.0 and v <= hj - 1.0):
+                if pinhole:
+                    zc = lam * (l20 * rx + l21 * ry + l22) + m2
+                    if zc < NEAR:
+                        bad = True
+                        break
+                    cx = (lam * (l00 * rx + l01 * ry + l02) + m0) / zc
+                    cy = (lam * (l10 * rx + l11 * ry + l12) + m1) / zc
+                    u = fxj * cx + sk * cy + cxj
+                    v = fyj * cy + cyj
+                else:
+                    qx, qy, qz = lam * rx - tr[0], lam * ry - tr[1], lam - tr[2]
+                    wx = Rr[0, 0] * qx + Rr[1, 0] * qy + Rr[2, 0] * qz
+                    wy = Rr[0, 1] * qx + Rr[1, 1] * qy + Rr[2, 1] * qz
+                    wz = Rr[0, 2] * qx + Rr[1, 2] * qy + Rr[2, 2] * qz
+                    u, v, zc = _project(wx, wy, wz, Rj, tj, Kj, dj)
+                    if zc < NEAR:
+                        bad = True
+                        break
+                if not (u >= 0.0 and v >= 0.0 and u <= wj - 1.0 and v <= hj - 1.0):
                     bad = True
                     break
                 g = _bilinear(img, j, u, v, wj, hj)
