@@ -71,8 +71,8 @@ from ..strands import resample_polylines
 from .grid import VoxelGrid, sample_trilinear
 
 __all__ = ["EMParams", "EMResult", "gaussian_weights", "resample_uniform", "e_step_average",
-           "e_step_spread",
-           "m_step", "m_step_energy", "m_step_terms", "make_warp", "optimize_sequence"]
+           "e_step_spread", "m_step", "m_step_energy", "m_step_solve", "m_step_terms",
+           "make_warp", "optimize_sequence"]
 
 
 @dataclass(frozen=True)
@@ -399,6 +399,15 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
     >>> bool(np.allclose(x[0, 0], s[0, 0])), bool(e[0] < m_step_energy(s, s, g, f)[0])
     (True, True)
     """
+    y = np.asarray(target, np.float64)
+    x = m_step_solve(target, grid, field, roots, alpha_direction, iterations, start, ribbons)
+    return x, m_step_energy(x, y, grid, field, alpha_direction, _steps(y), ribbons=ribbons)
+
+
+def m_step_solve(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 1.0,
+                 iterations: int = 3, start=None, ribbons=None) -> np.ndarray:
+    """:func:`m_step`'s aligned strands alone, (N, K, 3) float64 metres (same parameters),
+    for a caller that scores them itself (e.g. term by term, :func:`m_step_terms`)."""
     from .ribbon_term import solve_tridiagonal, strand_tangents
 
     y = np.asarray(target, np.float64)
@@ -433,7 +442,7 @@ def m_step(target, grid: VoxelGrid, field, roots=None, alpha_direction: float = 
             continue
         sol = solveh_banded(ab, rhs.transpose(1, 0, 2).reshape(k - 1, -1), check_finite=False)
         x[:, 1:] = sol.reshape(k - 1, n, 3).transpose(1, 0, 2)
-    return x, m_step_energy(x, y, grid, field, alpha_direction, h, ribbons=ribbons)
+    return x
 
 
 def make_warp(cameras, path_indices, params=None, head_motion: Callable | None = None,

@@ -38,7 +38,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["RibbonTermParams", "RibbonPoints", "cauchy", "strand_tangents",
-           "solve_tridiagonal", "ribbon_cost"]
+           "solve_tridiagonal", "ribbon_cost", "strand_ribbon_energy"]
 
 
 @dataclass(frozen=True)
@@ -211,5 +211,3 @@ def solve_tridiagonal(diag, off: float, rhs) -> np.ndarray:
         y[:, i] -= c[:, i, None] * y[:, i + 1]
     return y
 
-
-__all__ += ["strand_ribbon_energy"]

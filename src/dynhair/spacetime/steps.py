@@ -39,8 +39,8 @@ from .em import (
     e_step_average,
     e_step_spread,
     gaussian_weights,
-    m_step,
     m_step_energy,
+    m_step_solve,
     m_step_terms,
     resample_uniform,
 )
@@ -432,8 +432,9 @@ def _m_step_frame(inputs, t: int, target, spread, roots, previous, had_previous,
         from .ribbon_term import RibbonPoints
 
         ribbons = RibbonPoints.from_ribbons(inputs.ribbons(t), em.ribbon_term())
-    x, _ = m_step(target, grid, fld, roots, em.alpha_direction, em.m_iterations,
-                  ribbons=ribbons)
+    # the strands alone: their energy is scored term by term just below
+    x = m_step_solve(target, grid, fld, roots, em.alpha_direction, em.m_iterations,
+                     ribbons=ribbons)
     new = m_step_terms(x, target, grid, fld, em.alpha_direction, ribbons=ribbons)
     total = new["total"] + spread
     before = total.copy()
