@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["spacetime_cost", "run_spacetime", "former_source", "measure_spacetime",
-           "one_frame_cost"]
+__all__ = ["spacetime_cost", "run_spacetime", "run_cli", "link_stages", "former_source",
+           "measure_spacetime", "one_frame_cost"]
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -96,13 +96,28 @@ def former_source(commit: str, dest) -> Path:
     return out / "src"
 
 
-def _link_upstream(src_run: Path, dst_run: Path) -> None:
-    """Hard-link every non-§5 stage folder of ``src_run`` into ``dst_run`` (same inputs)."""
+def link_stages(src_run: Path, dst_run: Path, keep) -> None:
+    """Hard-link the stage folders of ``src_run`` whose name ``keep(name)`` accepts into
+    ``dst_run``, where not there yet: a former code's run starts from today's upstream
+    outputs (their cache keys depend on configs, not code)."""
     dst_run.mkdir(parents=True, exist_ok=True)
     for stage in src_run.iterdir():
-        if stage.is_dir() and not stage.name.startswith("spacetime") and \
-                not (dst_run / stage.name).exists():
+        if stage.is_dir() and keep(stage.name) and not (dst_run / stage.name).exists():
             shutil.copytree(stage, dst_run / stage.name, copy_function=os.link)
+
+
+def run_cli(args, source=None, timeout: float = 3600.0, what: str = "run") -> None:
+    """``dynhair ARGS`` in a subprocess, one numba / OpenMP thread, with ``source`` (a former
+    commit's ``src/`` tree) first on its ``PYTHONPATH``; RuntimeError naming ``what`` and the
+    output's last lines when it fails."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    if source is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(source), env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "dynhair.cli", *map(str, args)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+    if res.returncode != 0:
+        tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
+        raise RuntimeError(f"{what} failed ({' '.join(cmd[2:])}): {' | '.join(tail)}")
 
 
 def run_spacetime(capture, run, strands: int, frames: range, source=None,
@@ -117,17 +132,9 @@ def run_spacetime(capture, run, strands: int, frames: range, source=None,
     timeout : seconds.
     extra : more ``dynhair run`` arguments.
     """
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    if source is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(source), env.get("PYTHONPATH", "")])
-    cmd = [sys.executable, "-m", "dynhair.cli", "run", str(capture), "-o", str(run),
-           "--ribbons", "gt", "--strands", str(int(strands)), "--frames",
-           f"{frames.start}:{frames.stop}", "--stages", "spacetime", "--workers", "1", "-q",
-           *extra]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    if res.returncode != 0:
-        tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
-        raise RuntimeError(f"§5 run failed ({' '.join(cmd[2:])}): {' | '.join(tail)}")
+    run_cli(["run", capture, "-o", run, "--ribbons", "gt", "--strands", int(strands),
+             "--frames", f"{frames.start}:{frames.stop}", "--stages", "spacetime",
+             "--workers", "1", "-q", *extra], source, timeout, "§5 run")
     return spacetime_cost(run)
 
 
@@ -167,7 +174,7 @@ def measure_spacetime(capture, work, strands: int, frames: range, former: str | 
     for name, tree in codes.items():
         run = today if tree is None else work / f"run_{tag}_{name}"
         if tree is not None:
-            _link_upstream(today, run)
+            link_stages(today, run, lambda name: not name.startswith("spacetime"))
         out[name] = run_spacetime(capture, run, strands, frames, source=tree, timeout=timeout)
         out[name]["ms_per_strand_frame"] = (1000.0 * out[name]["cpu_seconds"]
                                             / (strands * len(frames)))

@@ -20,11 +20,9 @@ small capture first so that the timed runs do not.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
+
+from .spacetime_speed import former_source, link_stages, run_cli
 
 __all__ = ["SECTION3_STAGES", "measure_section3", "section3_cost"]
 
@@ -61,25 +59,8 @@ def section3_cost(run, views: int, frames: int) -> dict:
 
 
 def _run_section3(capture, run, source, frames: range, timeout: float) -> None:
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    if source is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(source), env.get("PYTHONPATH", "")])
-    cmd = [sys.executable, "-m", "dynhair.cli", "run", str(capture), "-o", str(run),
-           "--stages", "ribbons", "--frames", f"{frames.start}:{frames.stop}", "--workers", "1",
-           "-q"]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    if res.returncode != 0:
-        tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
-        raise RuntimeError(f"§3 run failed ({' '.join(cmd[2:])}): {' | '.join(tail)}")
-
-
-def _link_before_section3(src_run: Path, dst_run: Path) -> None:
-    """Hard-link the stage folders of ``src_run`` that come before §3 into ``dst_run``."""
-    dst_run.mkdir(parents=True, exist_ok=True)
-    for stage in src_run.iterdir():
-        if stage.is_dir() and stage.name not in SECTION3_STAGES and \
-                not (dst_run / stage.name).exists():
-            shutil.copytree(stage, dst_run / stage.name, copy_function=os.link)
+    run_cli(["run", capture, "-o", run, "--stages", "ribbons", "--frames",
+             f"{frames.start}:{frames.stop}", "--workers", "1", "-q"], source, timeout, "§3 run")
 
 
 def measure_section3(capture, work, frames: range = range(0, 1),
@@ -101,7 +82,6 @@ def measure_section3(capture, work, frames: range = range(0, 1),
     dict ``{"today": cost, former: cost}`` of :func:`section3_cost`.
     """
     from ..capture import load_capture
-    from .spacetime_speed import former_source
 
     work = Path(work)
     cap = load_capture(capture)
@@ -114,7 +94,7 @@ def measure_section3(capture, work, frames: range = range(0, 1),
             _run_section3(warm_capture, work / f"warm_{name}", tree, range(0, 1), timeout)
         run = today if tree is None else work / f"run_{Path(capture).name}_{name}"
         if tree is not None:
-            _link_before_section3(today, run)
+            link_stages(today, run, lambda name: name not in SECTION3_STAGES)
         _run_section3(capture, run, tree, frames, timeout)
         out[name] = section3_cost(run, views, len(frames))
     return out
