@@ -15,16 +15,16 @@ Two measurements place it, in this order:
    foreground. :func:`fit_to_silhouettes` minimises both (truncated squares, mm) over
    scale, rotation and translation, from step 1's pose.
 
-:func:`rim_distance_mm` is the fit's residual over every rim pixel; ``dynhair info`` prints
-the stricter :mod:`.hull_fit` measure (skin outline near the head only, board card and
-neck cut excluded, and the mesh's face/neck vertices outside the foreground).
+``dynhair info`` prints the fit's quality by the :mod:`.hull_fit` measure (skin outline
+near the head only, board card and neck cut excluded, and the mesh's face/neck vertices
+outside the foreground).
 
 Measured (``/tmp/head/measure.py`` in the issue-31 report): on the synthetic ``demo``
 capture the board alone puts the template 1.0 mm (median) from the GT head, the silhouette
 refinement 6.7 mm (scale 1.06): the thin layer of hair lying on the scalp, which the hair
 classifier takes for skin, makes the rim a few mm outside the head all over the crown. So
-:func:`fit_template_head` uses the board alone unless asked; the rim distance stays the fit
-report. Cost: about 1 s per view (board detection at two scales, the foreground model).
+:func:`fit_template_head` uses the board alone unless asked. Cost: about 1 s per view
+(board detection at two scales; the foreground model with the silhouettes).
 """
 
 from __future__ import annotations
@@ -234,21 +234,6 @@ def fit_to_silhouettes(template: TemplateHead, cameras, foregrounds, hair_masks,
     return unpack(x)
 
 
-def rim_distance_mm(head: Head, cameras, foregrounds, hair_masks,
-                    within_mm: float = 3 * RIM_TRUNCATION_MM) -> np.ndarray:
-    """Distance (mm, at the head's depth) from each rim pixel (non-hair outline of the
-    foreground) to the mesh's silhouette, over all views; rim pixels farther than
-    ``within_mm`` are left out (body, props). Returns (N,) float64 (may be empty)."""
-    centre = head.vertices.mean(0)
-    out = []
-    for cam, fg, hair in zip(cameras, foregrounds, hair_masks):
-        view = _view_data(cam, fg, hair, centre)
-        sil = _silhouette_dt(view, head.vertices.astype(np.float64), head.faces)
-        d = sil[view.rim[:, 1], view.rim[:, 0]] * view.mm_per_px
-        out.append(d[d <= within_mm])
-    return np.concatenate(out) if out else np.zeros(0)
-
-
 def _board_pose_or_raise(cameras, images, board):
     pose = board_pose(cameras, images, board["inner_corners"], float(board["square"]))
     if pose is None:
@@ -272,8 +257,7 @@ class HeadFit:
     """A placed template. head : the placed mesh (world metres); scale, R (3, 3), t (3,) :
     ``X = scale · R @ X_template + t``; method : ``"board"``, ``"board+silhouettes"``;
     board_views : views that found the board; board_corners : (M, 3) world metres, the
-    board's inner corners (``corners_head`` when head coordinates are the world); rim_mm : rim distances after
-    the fit (:func:`rim_distance_mm`)."""
+    board's inner corners (``corners_head`` when head coordinates are the world)."""
 
     head: Head
     scale: float
@@ -282,7 +266,6 @@ class HeadFit:
     method: str
     board_views: int
     board_corners: np.ndarray
-    rim_mm: np.ndarray
 
 
 def fit_template_head(cameras, images, hair_masks=None, board=None, silhouettes: bool = False,
@@ -311,16 +294,12 @@ def fit_template_head(cameras, images, hair_masks=None, board=None, silhouettes:
     R, t = pose[:2]
     corners = board_on_template(board["inner_corners"], board["square"]) @ R.T + t
     scale, method = 1.0, "board"
-    foregrounds = [foreground_mask(img) for img in images]
     hair = list(hair_masks) if hair_masks is not None else [None] * len(cameras)
     if silhouettes and any(h is not None for h in hair):
         use = [i for i, h in enumerate(hair) if h is not None]
         scale, R, t = fit_to_silhouettes(template, [cameras[i] for i in use],
-                                         [foregrounds[i] for i in use], [hair[i] for i in use],
-                                         scale, R, t)
+                                         [foreground_mask(images[i]) for i in use],
+                                         [hair[i] for i in use], scale, R, t)
         method = "board+silhouettes"
     head = transform_head(template.head, scale, R, t)
-    rim = rim_distance_mm(head, cameras, foregrounds,
-                          [h if h is not None else np.zeros(f.shape, bool)
-                           for h, f in zip(hair, foregrounds)])
-    return HeadFit(head, float(scale), R, t, method, pose[3], corners, rim)
+    return HeadFit(head, float(scale), R, t, method, pose[3], corners)
